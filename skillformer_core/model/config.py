@@ -19,6 +19,7 @@ __all__ = [
     "ENCODER_KINDS",
     "TEXT_KINDS",
     "FUSION_KINDS",
+    "OUTPUT_ACTIVATIONS",
     "DEFAULT_IMAGE_SIZES",
     "EncoderConfig",
     "TextConfig",
@@ -29,6 +30,8 @@ __all__ = [
 ENCODER_KINDS = ("conv", "clip", "dinov2", "faf", "efficientnet_lite0")
 #: Frozen sentence encoders for the skill descriptions (see :mod:`skillformer_core.model.text`).
 TEXT_KINDS = ("minilm", "clip")
+#: Maps of the progress head's output into [-1, 1] (see ``ModelConfig.output_activation``).
+OUTPUT_ACTIVATIONS = ("tanh", "clamp")
 #: "attention": SkillFormer's bidirectional token fusion; "film": the FiLM baseline (no memory).
 FUSION_KINDS = ("attention", "film")
 
@@ -231,6 +234,11 @@ class ModelConfig:
     use_memory: bool = True
     #: "attention" = SkillFormer; "film" = the FiLM baseline (never uses memory).
     fusion: str = "attention"
+    #: How the head's output is mapped into [-1, 1]. "tanh": tanh (saturates: a target of exactly +-1 is
+    #: never reached, and near it the gradient vanishes, so a completed continuous skill tends to plateau
+    #: around 0.9 -- below the 0.95 event threshold). "clamp": the raw head output is trained against the
+    #: targets and clamped to [-1, 1] at inference (eval mode), so completed skills sit at +-1.
+    output_activation: str = "tanh"
     #: Encoder of the wrist RGB frames.
     rgb_encoder: EncoderConfig = field(default_factory=EncoderConfig)
     #: Encoder shared by both tactile sensors (its projection has a LayerNorm, as in the paper).
@@ -256,6 +264,7 @@ class ModelConfig:
         _check_bool(owner, "use_tactile", self.use_tactile)
         _check_bool(owner, "use_memory", self.use_memory)
         _check_choice(owner, "fusion", self.fusion, FUSION_KINDS)
+        _check_choice(owner, "output_activation", self.output_activation, OUTPUT_ACTIVATIONS)
         if self.use_memory and self.fusion == "attention" and self.memory_slots < 1:
             raise ConfigError(f"{owner}.memory_slots must be >= 1 when use_memory is True, got {self.memory_slots}")
         for name, cls in (("rgb_encoder", EncoderConfig), ("tactile_encoder", EncoderConfig), ("text", TextConfig)):

@@ -16,7 +16,7 @@ from torch import Tensor, nn
 
 from ..errors import ModelError
 from .config import ModelConfig
-from .skillformer import VisuotactileBase, WindowFrames, WindowTokens
+from .skillformer import VisuotactileBase, WindowFrames, WindowTokens, progress_output
 
 __all__ = ["FiLMBlock", "FiLMBaseline"]
 
@@ -98,7 +98,8 @@ class FiLMBaseline(VisuotactileBase):
                 visual = v_block(visual, [skill, touch])
                 tactile = t_block(tactile, [skill])
             pooled = torch.cat([visual.mean(dim=1), tactile.mean(dim=1)], dim=-1)  # (B, 2d)
-        return torch.tanh(self.head(self.out_norm(pooled)).squeeze(-1))  # (B,)
+        raw = self.head(self.out_norm(pooled)).squeeze(-1)
+        return progress_output(raw, self.config.output_activation, self.training)  # (B,)
 
     def forward(
         self,

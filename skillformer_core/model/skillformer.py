@@ -48,6 +48,20 @@ __all__ = [
 MODALITY_RGB, MODALITY_TACTILE_LEFT, MODALITY_TACTILE_RIGHT = 0, 1, 2
 
 
+
+def progress_output(raw: Tensor, activation: str, training: bool) -> Tensor:
+    """Map the head's raw output into [-1, 1] (``ModelConfig.output_activation``).
+
+    "tanh" squashes in both modes. "clamp" leaves the output linear while training (so a target of
+    exactly +-1 is reachable and its gradient does not vanish) and clamps it to [-1, 1] in eval mode,
+    which is what evaluation, event selection and the live node run.
+    """
+    if activation == "tanh":
+        return torch.tanh(raw)
+    if activation == "clamp":
+        return raw if training else raw.clamp(-1.0, 1.0)
+    raise ModelError(f"unknown output activation {activation!r}")
+
 @dataclass
 class WindowTokens:
     """Encoded observation window(s): the fusion's input. The model never sees images here.
@@ -369,7 +383,7 @@ class SkillFormer(VisuotactileBase):
         tokens = torch.cat(parts, dim=1)  # (B, L, d)
         hidden = self.transformer(tokens)  # (B, L, d), bidirectional: no mask
         state = self.out_norm(hidden[:, -1])  # (B, d) = h_t^k
-        return torch.tanh(self.head(state).squeeze(-1))  # (B,)
+        return progress_output(self.head(state).squeeze(-1), self.config.output_activation, self.training)  # (B,)
 
     def forward(
         self,

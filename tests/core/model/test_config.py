@@ -29,6 +29,7 @@ def test_kind_default_image_sizes_are_resolved() -> None:
         (lambda: ModelConfig(dropout=1.5), "dropout", "1.5"),
         (lambda: ModelConfig(tactile_horizon=0), "tactile_horizon", "0"),
         (lambda: ModelConfig(fusion="cross"), "fusion", "'cross'"),
+        (lambda: ModelConfig(output_activation="relu"), "output_activation", "'relu'"),
         (lambda: ModelConfig(text_dim=512), "text_dim", "512"),
         (lambda: ModelConfig(use_memory=True, memory_slots=0), "memory_slots", "0"),
         (lambda: EncoderConfig(kind="resnet"), "kind", "'resnet'"),

@@ -66,6 +66,23 @@ def test_tanh_bounds_hold_for_extreme_weights() -> None:
     assert torch.all(out.abs() > 0.99)  # saturated, not clipped elsewhere
 
 
+@pytest.mark.parametrize("fusion", ["attention", "film"])
+def test_clamp_output_is_linear_in_training_and_clamped_in_eval(fusion: str) -> None:
+    model = make_model(output_activation="clamp", fusion=fusion, use_memory=fusion == "attention")
+    with torch.no_grad():
+        model.head[-1].weight.mul_(1000.0)
+    current = random_tokens(model, 4)
+    memory = random_tokens(model, 4, 3, seed=3) if fusion == "attention" else None
+    skills = torch.randn(4, 384)
+    with torch.no_grad():
+        clamped = model.fuse(current, memory, skills)
+        model.train()
+        raw = model.fuse(current, memory, skills)
+    assert torch.all(raw.abs() > 1.5)  # linear: the huge head weights show up unsquashed
+    torch.testing.assert_close(clamped, raw.clamp(-1.0, 1.0))
+    assert set(clamped.abs().unique().tolist()) == {1.0}
+
+
 def test_output_depends_on_memory_only_with_use_memory() -> None:
     skills = torch.randn(2, 384)
     model = make_model()
