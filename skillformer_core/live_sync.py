@@ -22,12 +22,14 @@ class LiveSynchronizer:
     """``add(stream, stamp_ns, payload) -> completed sets``, resetting on a backward clock jump."""
 
     def __init__(self, num_streams: int = 3, queue_size: int = 30, max_interval_ns: int | None = None,
-                 age_penalty: float = 0.0, jump_tolerance_ns: int = 500_000_000) -> None:
-        self._sync = ApproximateTimeSynchronizer(num_streams, queue_size=queue_size,
-                                                 max_interval_ns=max_interval_ns, age_penalty=age_penalty)
+                 age_penalty: float = 0.0, jump_tolerance_ns: int = 500_000_000,
+                 min_interval_ns: tuple[int, ...] | None = None) -> None:
+        self._sync = ApproximateTimeSynchronizer(num_streams, queue_size=queue_size, max_interval_ns=max_interval_ns,
+                                                 age_penalty=age_penalty, min_interval_ns=min_interval_ns)
         self._jump_tolerance_ns = jump_tolerance_ns
         self._last: list[int | None] = [None] * num_streams
         self._dropped_before = [0] * num_streams
+        self._violations_before = [0] * num_streams
         self.clock_resets = 0
 
     def add(self, stream: int, stamp_ns: int, payload: Any) -> list[SyncedSet]:
@@ -40,6 +42,7 @@ class LiveSynchronizer:
     def reset(self) -> None:
         """Forget queued messages (a new timeline); cumulative drop counts are kept."""
         self._dropped_before = list(self.dropped)
+        self._violations_before = list(self.bound_violations)
         self._sync.reset()
         self._last = [None] * len(self._last)
 
@@ -47,3 +50,9 @@ class LiveSynchronizer:
     def dropped(self) -> tuple[int, ...]:
         """Per-stream messages never used in a set, since construction."""
         return tuple(a + b for a, b in zip(self._dropped_before, self._sync.dropped))
+
+    @property
+    def bound_violations(self) -> tuple[int, ...]:
+        """Per-stream gaps below the configured ``min_interval_ns`` bound, since construction."""
+        current = self._sync.stats()["bound_violations"]
+        return tuple(a + b for a, b in zip(self._violations_before, current))

@@ -97,6 +97,14 @@ class SyncNodeConfig(_NodeConfig):
     queue_size: int = 30
     #: ApproximateTime age penalty (>= 0): prefers emitting sets sooner over minimal spread.
     age_penalty: float = 0.0
+    #: Lower bounds on the stamp gap between two messages of one stream, milliseconds (0 = none, C++'s
+    #: default). ApproximateTime must wait for later messages to prove a set optimal; a bound lets it
+    #: use messages that cannot have arrived yet, so sets go out sooner (same sets while the bound
+    #: holds; a gap below it is counted in the synchronizer's bound_violations). Keep them below the
+    #: smallest gap the drivers produce: capture-stamped D455 frames at 30 Hz are 33 ms apart;
+    #: publish-stamped GelSight frames at 25 Hz jitter down to ~13 ms on the synthetic recordings.
+    rgb_min_interval_ms: float = 25.0
+    tactile_min_interval_ms: float = 10.0
     #: Output topic of skillformer_msgs/SyncedObservation.
     output_topic: str = "/skillformer/synced_observation"
     #: Sets waiting to be converted and published (drop-oldest beyond this).
@@ -120,10 +128,26 @@ class SyncNodeConfig(_NodeConfig):
             raise ConfigError(f"output_queue_size must be >= 1, got {self.output_queue_size}")
         if self.age_penalty < 0:
             raise ConfigError(f"age_penalty must be >= 0, got {self.age_penalty}")
+        for name in ("rgb_min_interval_ms", "tactile_min_interval_ms"):
+            if not 0.0 <= getattr(self, name) <= 1_000.0:
+                raise ConfigError(f"{name} must be in [0, 1000], got {getattr(self, name)}")
 
     @property
     def slop_ns(self) -> int:
         return int(round(self.slop_ms * 1e6))
+
+    @property
+    def min_interval_ns(self) -> tuple[int, int, int]:
+        """Per-stream lower bounds (rgb, left, right) in nanoseconds."""
+        rgb, tac = (int(round(v * 1e6)) for v in (self.rgb_min_interval_ms, self.tactile_min_interval_ms))
+        return (rgb, tac, tac)
+
+    def make_synchronizer(self) -> "LiveSynchronizer":
+        """The live synchronizer these settings describe (the sync node's and in-process mode's)."""
+        from .live_sync import LiveSynchronizer
+
+        return LiveSynchronizer(num_streams=3, queue_size=self.queue_size, max_interval_ns=self.slop_ns,
+                                age_penalty=self.age_penalty, min_interval_ns=self.min_interval_ns)
 
 
 @dataclass(frozen=True)
@@ -145,6 +169,9 @@ class InferNodeConfig(_NodeConfig):
     tactile_transport: str = "raw"
     input_reliability: str = "best_effort"
     slop_ms: float = 40.0
+    age_penalty: float = 0.0
+    rgb_min_interval_ms: float = 25.0
+    tactile_min_interval_ms: float = 10.0
     #: Observations waiting for the model (drop-oldest beyond this; drops are counted on /diagnostics).
     queue_size: int = 2
     #: Outputs.
@@ -183,7 +210,8 @@ class InferNodeConfig(_NodeConfig):
             rgb_topic=self.rgb_topic, tactile_left_topic=self.tactile_left_topic,
             tactile_right_topic=self.tactile_right_topic, rgb_transport=self.rgb_transport,
             tactile_transport=self.tactile_transport, input_reliability=self.input_reliability,
-            slop_ms=self.slop_ms,
+            slop_ms=self.slop_ms, age_penalty=self.age_penalty, rgb_min_interval_ms=self.rgb_min_interval_ms,
+            tactile_min_interval_ms=self.tactile_min_interval_ms,
         )
 
 

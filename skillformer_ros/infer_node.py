@@ -94,7 +94,7 @@ class InferNode(Node):
         else:
             sync_cfg = cfg.sync_config()
             self._topics = (sync_cfg.rgb_topic, sync_cfg.tactile_left_topic, sync_cfg.tactile_right_topic)
-            self._sync = LiveSynchronizer(3, queue_size=sync_cfg.queue_size, max_interval_ns=sync_cfg.slop_ns)
+            self._sync = sync_cfg.make_synchronizer()
             transports = (cfg.rgb_transport, cfg.tactile_transport, cfg.tactile_transport)
             qos = sensor_input_qos(cfg.input_reliability)
             for stream, (topic, transport) in enumerate(zip(self._topics, transports)):

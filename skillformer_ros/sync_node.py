@@ -73,8 +73,7 @@ class SyncNode(Node):
 
     # -- callbacks: check, synchronize, enqueue; never decode or block -------------------------------
     def _make_synchronizer(self, cfg: SyncNodeConfig) -> LiveSynchronizer:
-        return LiveSynchronizer(num_streams=3, queue_size=cfg.queue_size, max_interval_ns=cfg.slop_ns,
-                                age_penalty=cfg.age_penalty)
+        return cfg.make_synchronizer()
 
     def _on_image(self, stream: int, msg: Image | CompressedImage) -> None:
         where = self._topics[stream]
@@ -133,7 +132,9 @@ class SyncNode(Node):
             values += [KeyValue(key=f"{st.name}.health", value=st.health.value),
                        KeyValue(key=f"{st.name}.rate_hz", value=f"{st.rate_hz:.2f}"),
                        KeyValue(key=f"{st.name}.rejected", value=str(st.rejected)),
-                       KeyValue(key=f"{st.name}.sync_dropped", value=str(self._sync.dropped[stream]))]
+                       KeyValue(key=f"{st.name}.sync_dropped", value=str(self._sync.dropped[stream])),
+                       KeyValue(key=f"{st.name}.min_interval_violations",
+                                value=str(self._sync.bound_violations[stream]))]
         status.level = worst
         status.message = "ok" if worst == DiagnosticStatus.OK else "a sensor stream is waiting or stale"
         status.values = values

@@ -13,6 +13,8 @@ skillformer_infer:
     tactile_transport: raw
     input_reliability: best_effort
     slop_ms: 40.0
+    rgb_min_interval_ms: 25.0     # in_process mode only; see config/nodes/sync.yaml
+    tactile_min_interval_ms: 10.0
     queue_size: 2                 # observations waiting for the model; older ones are dropped and counted
     progress_topic: /skill_progress
     events_topic: /skill_events

@@ -12,5 +12,7 @@ skillformer_sync:
     slop_ms: 40.0                 # largest stamp spread of a synchronized set
     queue_size: 30
     age_penalty: 0.0
+    rgb_min_interval_ms: 25.0     # stamp-gap lower bounds: sets go out sooner (0 = none); see SyncNodeConfig
+    tactile_min_interval_ms: 10.0
     output_topic: /skillformer/synced_observation
     output_queue_size: 4

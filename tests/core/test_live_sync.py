@@ -33,3 +33,49 @@ def test_small_reordering_is_not_a_jump() -> None:
     sync.add(0, 100 * MS, "late")  # 60 ms behind the newest rgb stamp: jitter, not a new timeline
     assert sync.clock_resets == 0
     assert sum(sync.dropped) >= 1  # the out-of-order message is dropped by the policy and counted
+
+
+def _jittered_streams(seed: int, n: int = 120) -> list[tuple[int, int, int]]:
+    """(arrival_ns, stream, stamp_ns): RGB at 30 Hz, two tactile streams at 25 Hz with publish jitter."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n):
+        out.append((int(i * 33.333 * MS), 0, int(i * 33.333 * MS)))
+    for stream, phase in ((1, 7), (2, 19)):
+        for i in range(int(n * 0.8)):
+            stamp = int((phase + i * 40.0 + rng.uniform(0.0, 12.0)) * MS)
+            out.append((stamp, stream, stamp))
+    return sorted(out)
+
+
+def test_min_interval_bounds_emit_the_same_sets_sooner() -> None:
+    from skillformer_core.node_config import SyncNodeConfig
+
+    for seed in range(5):
+        messages = _jittered_streams(seed)
+        results = []
+        for rgb_ms, tac_ms in ((0.0, 0.0), (25.0, 20.0)):
+            sync = SyncNodeConfig(rgb_min_interval_ms=rgb_ms, tactile_min_interval_ms=tac_ms).make_synchronizer()
+            arrival = {}
+            sets, waits = [], []
+            for now, stream, stamp in messages:
+                arrival[(stream, stamp)] = now
+                for s in sync.add(stream, stamp, None):
+                    sets.append(s.stamps_ns)
+                    waits.append(now - max(arrival[(i, t)] for i, t in enumerate(s.stamps_ns)))
+            results.append((sets, waits, sync.bound_violations))
+        (exact, exact_wait, _), (bounded, bounded_wait, violations) = results
+        assert violations == (0, 0, 0)  # gaps are >= 28 ms here, above both bounds
+        assert bounded == exact[: len(bounded)] and len(bounded) >= len(exact)
+        assert sum(bounded_wait[: len(exact)]) < 0.8 * sum(exact_wait)  # the proof needs fewer later messages
+
+
+def test_bound_violations_are_counted_across_resets() -> None:
+    sync = LiveSynchronizer(3, max_interval_ns=20 * MS, min_interval_ns=(30 * MS, 0, 0))
+    sync.add(0, 1000 * MS, None)
+    sync.add(0, 1010 * MS, None)  # 10 ms after its predecessor: below the 30 ms bound
+    assert sync.bound_violations == (1, 0, 0)
+    sync.add(0, 10 * MS, None)  # a backward jump: the policy restarts, the count stays
+    assert sync.clock_resets == 1 and sync.bound_violations == (1, 0, 0)

@@ -18,6 +18,13 @@ def test_shipped_params_files_load() -> None:
     infer = load_ros_params(CONFIG / "infer.yaml", "skillformer_infer", InferNodeConfig)
     assert infer.task == "lamp_replacement" and infer.input_mode == "synced"
     assert infer.sync_config().rgb_topic == infer.rgb_topic
+    assert sync.min_interval_ns == (25_000_000, 10_000_000, 10_000_000)
+
+
+def test_in_process_synchronizer_gets_every_sync_setting() -> None:
+    infer = InferNodeConfig(slop_ms=30.0, age_penalty=0.5, rgb_min_interval_ms=20.0, tactile_min_interval_ms=0.0)
+    sync = infer.sync_config()
+    assert (sync.slop_ms, sync.age_penalty, sync.min_interval_ns) == (30.0, 0.5, (20_000_000, 0, 0))
 
 
 @pytest.mark.parametrize(
@@ -30,6 +37,7 @@ def test_shipped_params_files_load() -> None:
         ({"tactile_left_topic": "/camera/camera/color/image_raw"}, "three different topics"),
         ({"slop_ms": "40"}, "must be float"),
         ({"colour": 1}, "unknown parameter"),
+        ({"tactile_min_interval_ms": -5.0}, "tactile_min_interval_ms must be in"),
     ],
 )
 def test_sync_config_errors(values, message) -> None:

@@ -1,0 +1,234 @@
+"""End-to-end latency of the live pipeline while a recording plays at 1x: sensor message -> progress.
+
+For each task, a recording (the sample bag in ``bags/`` by default, or ``--bag``) is played by
+``skillformer-bag play`` at its original timing through ``skillformer-sync`` and ``skillformer-infer``
+(real processes, started by the launcher with the shipped node parameter files and the shipped CPU
+checkpoint of the task). This process listens beside them, on the same three sensor topics the
+synchronizer subscribes to and on ``/skill_progress``:
+
+- every sensor message's arrival time is recorded under its header stamp;
+- a ``SkillProgress`` carries the stamp of the newest observation it used (``header.stamp``), so
+  ``arrival(progress) - arrival(sensor message with that stamp)`` is the end-to-end latency from the
+  moment the newest sensor message of the tick was available on the wire to the moment its progress
+  was. Both arrivals are seen by this one process, on one clock, so the player's own timing error and
+  the delivery to the synchronizer cancel out; what is measured is sync waiting + synced-message hop
+  + queueing + compute + publish.
+
+Also reported: the inference node's own compute latency per tick (``SkillProgress.latency_ms``),
+progress messages received vs. the synchronized sets an offline export of the same recording gives,
+and the load average (the machines are shared: compare tasks and runs only within one run).
+
+    .venv/bin/python benchmarks/bench_pipeline.py                      # all three sample bags, 2 loops
+    .venv/bin/python benchmarks/bench_pipeline.py --tasks lamp_replacement --loops 5 --out e2e.json
+
+Target (issue #5): end-to-end p99 <= 25 ms at the 25-30 Hz sensor rates.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from skillformer_core.bagio import BagReader  # noqa: E402
+from skillformer_core.tasks import builtin_task_names  # noqa: E402
+
+NS = 1_000_000_000
+
+
+def sensor_topics(bag: Path) -> dict[str, tuple[str, str]]:
+    """topic -> (role, message type) of the three sensor streams of a recording."""
+    with BagReader(bag) as reader:
+        topics = dict(reader.topics)
+    out: dict[str, tuple[str, str]] = {}
+    for topic, msgtype in topics.items():
+        role = "rgb" if "camera" in topic else "tactile_left" if "left" in topic else \
+            "tactile_right" if "right" in topic else None
+        if role is not None:
+            out[topic] = (role, msgtype)
+    if sorted(r for r, _ in out.values()) != ["rgb", "tactile_left", "tactile_right"]:
+        raise SystemExit(f"{bag}: cannot find the three sensor topics in {sorted(topics)}")
+    return out
+
+
+def launch_document(bag: Path, checkpoint: Path, task: str, topics: dict[str, tuple[str, str]],
+                    num_threads: int | None) -> dict[str, Any]:
+    by_role = {role: (topic, "compressed" if t.endswith("CompressedImage") else "raw")
+               for topic, (role, t) in topics.items()}
+    infer_params: dict[str, Any] = {"checkpoint": str(checkpoint), "task": task}
+    if num_threads is not None:
+        infer_params["num_threads"] = num_threads
+    return {
+        "name": f"bench_pipeline_{task}",
+        "env": {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"},
+        "exit_grace_s": 2.0,
+        "processes": [
+            {"name": "sync", "module": "skillformer_ros.sync_node",
+             "params_file": str(ROOT / "config/nodes/sync.yaml"),
+             "params": {"rgb_topic": by_role["rgb"][0], "rgb_transport": by_role["rgb"][1],
+                        "tactile_left_topic": by_role["tactile_left"][0],
+                        "tactile_right_topic": by_role["tactile_right"][0],
+                        "tactile_transport": by_role["tactile_left"][1]},
+             "required": True},
+            {"name": "infer", "module": "skillformer_ros.infer_node",
+             "params_file": str(ROOT / "config/nodes/infer.yaml"), "params": infer_params, "required": True},
+            {"name": "player", "bag_play": {"bag": str(bag), "rate": 1.0, "wait_for_subscribers": 2,
+                                            "wait_timeout_s": 60.0, "delay_s": 3.0},
+             "exit_when_done": True},
+        ],
+    }
+
+
+class Listener:
+    """Records arrival times of sensor messages (by stamp) and of progress messages."""
+
+    def __init__(self, topics: dict[str, tuple[str, str]]) -> None:
+        import rclpy
+        from rclpy.node import Node
+        from sensor_msgs.msg import CompressedImage, Image
+        from skillformer_msgs.msg import SkillProgress
+
+        from skillformer_ros.qos import progress_qos, sensor_input_qos
+
+        rclpy.init()
+        self._rclpy = rclpy
+        self.node = Node("bench_pipeline_listener")
+        self.sensor_arrival: dict[int, float] = {}
+        self.progress: list[tuple[int, float, float]] = []  # (stamp_ns, arrival_s, compute latency ms)
+        self._lock = threading.Lock()
+        for topic, (_, msgtype) in topics.items():
+            cls = CompressedImage if msgtype.endswith("CompressedImage") else Image
+            self.node.create_subscription(cls, topic, self._on_sensor, sensor_input_qos("best_effort", 50))
+        self.node.create_subscription(SkillProgress, "/skill_progress", self._on_progress, progress_qos())
+
+    @staticmethod
+    def _stamp(msg: Any) -> int:
+        return int(msg.header.stamp.sec) * NS + int(msg.header.stamp.nanosec)
+
+    def _on_sensor(self, msg: Any) -> None:
+        now = time.perf_counter()
+        stamp = self._stamp(msg)
+        with self._lock:
+            self.sensor_arrival.setdefault(stamp, now)
+
+    def _on_progress(self, msg: Any) -> None:
+        now = time.perf_counter()
+        with self._lock:
+            self.progress.append((self._stamp(msg), now, float(msg.latency_ms)))
+
+    def spin_until(self, done: threading.Event) -> None:
+        from rclpy.executors import SingleThreadedExecutor
+
+        executor = SingleThreadedExecutor()
+        executor.add_node(self.node)
+        while not done.is_set():
+            executor.spin_once(timeout_sec=0.05)
+        executor.remove_node(self.node)
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        self._rclpy.shutdown()
+
+
+def _stats(values: list[float]) -> dict[str, float]:
+    if not values:
+        return {"n": 0}
+    a = np.asarray(values, dtype=np.float64)
+    return {"n": int(a.size), "p50_ms": round(float(np.percentile(a, 50)), 2),
+            "p90_ms": round(float(np.percentile(a, 90)), 2), "p99_ms": round(float(np.percentile(a, 99)), 2),
+            "max_ms": round(float(a.max()), 2), "mean_ms": round(float(a.mean()), 2)}
+
+
+def run_task(task: str, bag: Path, checkpoint: Path, loops: int, num_threads: int | None,
+             verbose: bool) -> dict[str, Any]:
+    topics = sensor_topics(bag)
+    e2e: list[float] = []
+    compute: list[float] = []
+    received = 0
+    unmatched = 0
+    for loop in range(loops):
+        listener = Listener(topics)
+        done = threading.Event()
+        spinner = threading.Thread(target=listener.spin_until, args=(done,), daemon=True)
+        spinner.start()
+        with tempfile.TemporaryDirectory() as tmp:
+            spec = Path(tmp) / "launch.yaml"
+            spec.write_text(yaml.safe_dump(launch_document(bag, checkpoint, task, topics, num_threads)))
+            out = None if verbose else subprocess.DEVNULL
+            code = subprocess.run([sys.executable, "-m", "skillformer_ros.launch", str(spec)],
+                                  cwd=ROOT, stdout=out, stderr=out).returncode
+        time.sleep(0.5)  # the last progress messages in flight
+        done.set()
+        spinner.join()
+        listener.close()
+        if code != 0:
+            raise SystemExit(f"{task}: the launch session failed with exit code {code} (rerun with --verbose)")
+        for stamp, arrival, latency in listener.progress:
+            sent = listener.sensor_arrival.get(stamp)
+            if sent is None:
+                unmatched += 1
+                continue
+            e2e.append((arrival - sent) * 1e3)
+            compute.append(latency)
+        received += len(listener.progress)
+        print(f"  {task} loop {loop + 1}/{loops}: {len(listener.progress)} progress messages", flush=True)
+    return {
+        "bag": str(bag.relative_to(ROOT) if bag.is_relative_to(ROOT) else bag),
+        "checkpoint": str(checkpoint.relative_to(ROOT) if checkpoint.is_relative_to(ROOT) else checkpoint),
+        "loops": loops,
+        "progress_messages": received,
+        "unmatched_stamps": unmatched,
+        "end_to_end": _stats(e2e),
+        "compute": _stats(compute),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--tasks", nargs="+", default=builtin_task_names())
+    parser.add_argument("--bag", type=Path, default=None, help="recording to play (default: bags/<task>_0000)")
+    parser.add_argument("--loops", type=int, default=2, help="times the recording is played per task")
+    parser.add_argument("--threads", type=int, default=None, help="inference node torch threads (default: infer.yaml)")
+    parser.add_argument("--out", type=Path, default=None, help="also write the JSON here")
+    parser.add_argument("--verbose", action="store_true", help="show the nodes' output")
+    args = parser.parse_args(argv)
+    load_before = os.getloadavg()
+    results: dict[str, Any] = {}
+    for task in args.tasks:
+        bag = args.bag if args.bag is not None else ROOT / "bags" / f"{task}_0000"
+        checkpoint = ROOT / "checkpoints" / f"cpu_{task}"
+        results[task] = run_task(task, bag, checkpoint, args.loops, args.threads, args.verbose)
+    doc = {
+        "benchmark": "bench_pipeline",
+        "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version()},
+        "load_before": [round(x, 2) for x in load_before],
+        "load_after": [round(x, 2) for x in os.getloadavg()],
+        "target": {"end_to_end_p99_ms": 25.0},
+        "tasks": results,
+    }
+    text = json.dumps(doc, indent=2)
+    print(text)
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = args.out.with_suffix(args.out.suffix + ".tmp")
+        tmp.write_text(text + "\n")
+        tmp.replace(args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
