@@ -14,7 +14,7 @@ MSG_SOURCES := $(wildcard msg_schemas/msg/*.msg msg_schemas/srv/*.srv) msg_schem
 # Keep every ROS run of this tree on this machine (see tests/conftest.py for per-run domain ids).
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
-.PHONY: setup test test-fast demo bags data checkpoints results benchmarks clean-venv
+.PHONY: setup test test-fast demo bags data checkpoints results robustness benchmarks clean-venv
 
 setup: $(PKG_STAMP)
 
@@ -68,6 +68,17 @@ ABLATIONS := $(foreach t,$(TASKS),cpu_$(t)_vision_only cpu_$(t)_no_events cpu_$(
 results: checkpoints
 	scripts/train_and_ship.sh $(ABLATIONS)
 	$(PY) -m skillformer_ros.results --checkpoints checkpoints --data data/export --out artifacts/results
+
+# The paper's robustness suite (clean + 19 perturbation levels) for every cpu_<task>[_variant] checkpoint on
+# each task's held-out split: artifacts/robustness/<task>/ (robustness.json / .md, radar_<task>.png).
+# Finished cells are reused on a re-run (delete artifacts/robustness to recompute everything).
+# A quick look: make robustness ROBUSTNESS_ARGS="--max-episodes 1 --perturb blur:15 hflip memory_blackout"
+ROBUSTNESS_ARGS ?=
+robustness: setup
+	for t in $(TASKS); do \
+	    $(PY) -m skillformer_ros.bag_cli robustness --checkpoints-dir checkpoints --data data/export/$$t \
+	        --out artifacts/robustness/$$t --resume $(ROBUSTNESS_ARGS) || exit 1; \
+	done
 
 clean-venv:
 	rm -rf $(VENV) msg_schemas/build

@@ -1,4 +1,4 @@
-"""``skillformer-bag``: the offline bag tool (synth, info, export, eval, play, record).
+"""``skillformer-bag``: the offline bag tool (synth, info, export, eval, robustness, play, record).
 
 Each subcommand lives in its own module under :mod:`skillformer_ros.cli`; this file only dispatches.
 Errors of the core (:class:`skillformer_core.errors.SkillformerError`) are printed as one line naming
@@ -22,6 +22,7 @@ SUBCOMMANDS = {
     "info": "info_cmd",
     "export": "export_cmd",
     "eval": "eval_cmd",
+    "robustness": "robustness_cmd",
     "play": "play_cmd",
     "record": "record_cmd",
 }
