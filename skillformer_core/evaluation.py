@@ -317,8 +317,11 @@ class ResolvedModel:
     metadata: dict[str, Any]
 
 
-def resolve_model(source: Any, skill_embeddings: Any = None) -> ResolvedModel:
-    """A model and its skill embeddings from a checkpoint directory, a loaded checkpoint or a module."""
+def resolve_model(source: Any, skill_embeddings: Any = None, clip_models: bool = False) -> ResolvedModel:
+    """A model and its skill embeddings from a checkpoint directory, a loaded checkpoint or a module.
+
+    ``clip_models``: also accept the ReWiND baseline (a clip model, not a per-tick window model).
+    """
     if isinstance(source, ResolvedModel):
         if skill_embeddings is None:
             return source
@@ -341,7 +344,7 @@ def resolve_model(source: Any, skill_embeddings: Any = None) -> ResolvedModel:
         if checkpoint is None and getattr(source, "path", None) is not None:
             checkpoint = str(source.path)
     missing = [name for name in ("encode_rgb", "encode_tactile", "fuse") if not callable(getattr(model, name, None))]
-    if missing:
+    if missing and not (clip_models and _is_rewind(model)):
         raise CheckpointError(
             f"{checkpoint or type(model).__name__}: a {type(model).__name__} is not a per-tick window model "
             f"(no {', '.join(missing)}); score its predictions with report_from_predictions()"
@@ -415,8 +418,10 @@ def evaluate(
     if not episodes:
         raise DatasetError("evaluate() needs at least one episode")
     task = _task_of(task, episodes)
-    resolved = resolve_model(checkpoint_or_model, skill_embeddings)
+    resolved = resolve_model(checkpoint_or_model, skill_embeddings, clip_models=True)
     embeddings = skill_embeddings_for(resolved.skill_embeddings, task)
+    if _is_rewind(resolved.model):
+        return _evaluate_rewind(resolved, embeddings, episodes, task, perturbation, device, label, on_episode)
     estimator = OnlineEstimator(resolved.model, task, embeddings, device=device, memory_capacity=memory_capacity,
                                 active_source=active_source, dtype=dtype)
     results: list[EpisodeEval] = []
@@ -448,6 +453,51 @@ def evaluate(
         checkpoint_metadata=_jsonable(resolved.metadata),
         environment=_environment(),
     )
+
+
+def _is_rewind(model: Any) -> bool:
+    from .model.rewind import ReWiNDModel
+
+    return isinstance(model, ReWiNDModel)
+
+
+def _evaluate_rewind(
+    resolved: ResolvedModel,
+    embeddings: Any,
+    episodes: Sequence[Any],
+    task: TaskSpec,
+    perturbation: Perturbation | None,
+    device: str,
+    label: str | None,
+    on_episode: Callable[[EpisodeEval], None] | None,
+) -> EvalReport:
+    """The ReWiND baseline: causal clips of its frozen frame features (as it was trained), then the
+    same metrics as every other model. It has no windows, memory or tracker, so the perturbations
+    of the robustness suite (which act through the online estimator) are refused rather than faked."""
+    if perturbation is not None and perturbation.label != "clean":
+        raise ConfigError(f"perturbation {perturbation.label!r}: the ReWiND baseline is evaluated clean only "
+                          "(perturbations act on the online estimator's windows and memory)")
+    from .training.rewind_trainer import rewind_predict_episode
+
+    settings = dict(resolved.metadata.get("rewind") or {})
+    model = resolved.model.to(device)
+    emb = torch.as_tensor(np.asarray(embeddings) if not isinstance(embeddings, torch.Tensor) else embeddings,
+                          dtype=torch.float32)
+    predictions = {}
+    for i, episode in enumerate(episodes):
+        name = _episode_id(episode, i)
+        _check_episode(episode, task, name)
+        predictions[name] = rewind_predict_episode(
+            model, episode, task, emb, frame_stride=int(settings.get("frame_stride", 4)),
+            clip_frames=settings.get("clip_frames"))
+    config = getattr(resolved.model, "config", None)
+    report = report_from_predictions(
+        predictions, episodes, task, label=label, checkpoint=resolved.checkpoint,
+        model_config=config.to_dict() if hasattr(config, "to_dict") else None)
+    if on_episode is not None:
+        for result in report.episodes:
+            on_episode(result)
+    return report
 
 
 def report_from_predictions(

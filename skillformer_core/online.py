@@ -160,7 +160,8 @@ class OnlineEstimator:
     """Causal per-tick progress estimation with a token cache, event memory and skill tracking.
 
     ``skill_embeddings`` is ``(S, E)`` in ``task.skill_names`` order (from the checkpoint).
-    ``memory_capacity`` defaults to ``task.memory_slots`` (0 for a model without memory). The model is
+    ``memory_capacity`` defaults to ``min(task.memory_slots, model memory_slots)`` (0 for a model
+    without memory). The model is
     put in eval mode and moved to ``device`` (in place, as ``nn.Module.to`` does); ``dtype`` converts it
     too, ``None`` keeps its parameter precision.
     """
@@ -190,7 +191,9 @@ class OnlineEstimator:
             )
         uses_memory = bool(getattr(config, "has_memory", getattr(config, "use_memory", False)))
         if memory_capacity is None:
-            memory_capacity = task.memory_slots if uses_memory else 0
+            # The task's K, capped by the slots the model has embeddings for (as training does): a
+            # K=1 ablation checkpoint runs blind search with one slot.
+            memory_capacity = min(task.memory_slots, config.memory_slots) if uses_memory else 0
         if isinstance(memory_capacity, bool) or not isinstance(memory_capacity, int) or memory_capacity < 0:
             raise ConfigError(f"memory_capacity must be an integer >= 0, got {memory_capacity!r}")
         if memory_capacity > 0 and not uses_memory:

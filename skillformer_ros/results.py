@@ -1,7 +1,7 @@
 """``python -m skillformer_ros.results``: the results table of every trained checkpoint.
 
-Evaluates each checkpoint under ``--checkpoints`` (directories named ``cpu_<task>[_<variant>]``, as
-``scripts/train_and_ship.sh`` writes them) on the held-out split of ``--data/<task>`` with the causal,
+Evaluates each checkpoint under ``--checkpoints`` (directories named ``cpu_<task>[_<variant>]`` and
+``rewind_<task>``, as ``scripts/train_and_ship.sh`` writes them) on the held-out split of ``--data/<task>`` with the causal,
 online-style protocol of ``skillformer-bag eval``, and writes ``results.md`` / ``results.json`` (per task:
 every method x every skill, Delay@0.9 / MSE x1e-3 / Pearson r as mean +- std over episodes) plus the
 training cost of each checkpoint (``train_cost.json``) under ``--out``.
@@ -35,12 +35,20 @@ VARIANT_LABELS = {
 }
 
 
+#: Baselines trained by their own configs: directory prefix -> label.
+BASELINE_LABELS = {"rewind": "ReWiND"}
+
+
 def discover(checkpoints: Path) -> list[tuple[str, str, Path]]:
-    """(task, label, checkpoint dir) for every ``cpu_<task>[_variant]`` directory with a config.json."""
+    """(task, label, checkpoint dir) for every ``cpu_<task>[_variant]`` and ``rewind_<task>`` directory
+    with a config.json."""
     found = []
     for task in builtin_task_names():
-        for variant, label in VARIANT_LABELS.items():
-            path = checkpoints / (f"cpu_{task}" + (f"_{variant}" if variant else ""))
+        candidates = [(f"cpu_{task}" + (f"_{variant}" if variant else ""), label)
+                      for variant, label in VARIANT_LABELS.items()]
+        candidates += [(f"{prefix}_{task}", label) for prefix, label in BASELINE_LABELS.items()]
+        for name, label in candidates:
+            path = checkpoints / name
             if (path / "config.json").is_file():
                 found.append((task, label, path))
     return found
