@@ -14,7 +14,7 @@ MSG_SOURCES := $(wildcard msg_schemas/msg/*.msg msg_schemas/srv/*.srv) msg_schem
 # Keep every ROS run of this tree on this machine (see tests/conftest.py for per-run domain ids).
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
-.PHONY: setup test test-fast demo bags data checkpoints results robustness benchmarks clean-venv
+.PHONY: setup test test-fast demo bags data checkpoints results robustness report benchmarks clean-venv
 
 setup: $(PKG_STAMP)
 
@@ -43,6 +43,11 @@ test-fast: setup
 
 demo: setup
 	$(PY) -m skillformer_ros.demo
+
+# One report (artifacts/report/report.md + self-contained report.html) from whatever has been run:
+# results, robustness, benchmarks (artifacts/benchmarks/*.json), training cost, the demo evaluation.
+report: setup
+	$(PY) -m skillformer_ros.report
 
 bags: setup
 	$(PY) -m skillformer_ros.bag_cli synth --task all --episodes 1 --seed 7 --out bags --sample

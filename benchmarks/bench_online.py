@@ -18,6 +18,9 @@ milliseconds per variant, the naive / cache and fp32 / bf16 ratios, and the load
 after (the machines are shared: compare variants within one run, not across runs).
 
     .venv/bin/python benchmarks/bench_online.py --ticks 120 --warmup 10
+    .venv/bin/python benchmarks/bench_online.py --sizes cpu_default --out artifacts/benchmarks/bench_online.json
+
+``--out`` also writes the document to a file (atomically), where ``make report`` reads it.
 """
 
 from __future__ import annotations
@@ -164,6 +167,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sizes", nargs="+", choices=("cpu_default", "paper_fusion"),
                         default=["cpu_default", "paper_fusion"])
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=None, help="also write the JSON document to this file")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     configs = {
@@ -186,7 +190,13 @@ def main(argv: list[str] | None = None) -> int:
             "tasks": {task: bench(config, task, args.ticks, args.warmup, args.seed) for task in args.tasks},
         }
     results["load_average_after"] = os.getloadavg()
-    print(json.dumps(results, indent=1))
+    document = json.dumps(results, indent=1)
+    print(document)
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = args.out.with_name(f".{args.out.name}.tmp")
+        tmp.write_text(document + "\n")
+        os.replace(tmp, args.out)  # a reader never sees half a document
     return 0
 
 

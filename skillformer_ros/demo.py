@@ -7,7 +7,10 @@
    all started and stopped by ``skillformer-launch``. The planner prints the progress it receives
    and every skill event.
 3. Evaluates every shipped checkpoint on the sample recordings with ``skillformer-bag eval`` (causal,
-   online-style) and writes the report under ``artifacts/demo/``.
+   online-style) into ``artifacts/demo/eval/<task>/``.
+4. Writes the project report from what this checkout has (``make report``: the demo evaluation, the
+   training cost of the shipped checkpoints, and results / robustness / benchmarks where they have been
+   run) to ``artifacts/report/report.md`` and ``report.html``.
 
 Usage: ``python -m skillformer_ros.demo [--task lamp_replacement] [--rate 1.0] [--skip-nodes]``
 """
@@ -15,6 +18,7 @@ Usage: ``python -m skillformer_ros.demo [--task lamp_replacement] [--rate 1.0] [
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -125,9 +129,9 @@ def run_nodes(task: str, bags: list[Path], rate: float) -> dict:
 
 
 def run_eval(bags: list[Path]) -> Path:
+    """Evaluate each task's shipped checkpoint on its sample recording; return the evaluation folder."""
     from . import bag_cli
 
-    lines = ["# SkillFormer demo evaluation (sample recordings, shipped checkpoints)", ""]
     for task in builtin_task_names():
         task_bags = [b for b in bags if b.name.startswith(task)]
         if not task_bags:
@@ -138,10 +142,16 @@ def run_eval(bags: list[Path]) -> Path:
                              "--out", str(out), "--plots", "1", "--quiet", "--label", f"SkillFormer ({task})"])
         if code != 0:
             raise SkillformerError(f"evaluation of {task} failed (exit {code})")
-        lines += [f"## {task}", "", (out / "report.md").read_text(), ""]
-    report = OUT / "report.md"
-    report.write_text("\n".join(lines))
-    return report
+    return OUT / "eval"
+
+
+def write_report(eval_dir: Path, out: Path | None = None, root: Path = ROOT) -> dict[str, Path]:
+    """The project report (``make report``) from what the checkout at ``root`` has, with this demo's
+    evaluation as its demo section; written to ``out`` (default ``<root>/artifacts/report``)."""
+    from .report import default_inputs, write_project_report
+
+    inputs = dataclasses.replace(default_inputs(root), demo=eval_dir)
+    return write_project_report(out or root / "artifacts" / "report", inputs)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -155,12 +165,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         bags = _ensure_bags()
         if not args.skip_nodes:
             run_nodes(args.task, bags, args.rate)
-        report = run_eval(bags)
+        eval_dir = run_eval(bags)
+        written = write_report(eval_dir)
     except SkillformerError as exc:
         print(f"demo: error: {exc}", file=sys.stderr)
         return 2
-    print(f"\ndemo: evaluation report written to {report.relative_to(ROOT)}")
-    print(report.read_text())
+    for task_dir in sorted(p for p in eval_dir.iterdir() if (p / "report.md").is_file()):
+        print(f"\n## {task_dir.name}\n\n{(task_dir / 'report.md').read_text()}", end="")
+    print(f"\ndemo: evaluations in {eval_dir.relative_to(ROOT)}/; report written to "
+          f"{written['markdown'].relative_to(ROOT)} and {written['html'].relative_to(ROOT)}")
     return 0
 
 

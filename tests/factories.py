@@ -1,5 +1,5 @@
-"""Small, real objects for tests: a tiny randomly initialised SkillFormer checkpoint for every task, and
-a tiny export root of random-image episodes.
+"""Small, real objects for tests: a tiny randomly initialised SkillFormer checkpoint for every task, a
+tiny export root of random-image episodes, and the files an evaluation leaves (for report tests).
 
 The weights are random (seeded), so outputs are meaningful only as numbers to compare, never as
 progress estimates; tests use them to exercise loading, the runtime and the nodes end to end.
@@ -7,6 +7,9 @@ progress estimates; tests use them to exercise loading, the runtime and the node
 
 from __future__ import annotations
 
+import json
+import struct
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -78,3 +81,52 @@ def tiny_export(root: Path, task_name: str = "lamp_replacement", episodes: int =
         metas.append({"format": "skillformer.episode", "version": 1, **meta})
     write_index(root, metas, test_fraction=1.0)
     return root
+
+
+def tiny_png(value: int) -> bytes:
+    """A valid 2x2 grey PNG whose bytes depend on ``value`` (so images can be told apart)."""
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+
+    raw = b"".join(b"\x00" + bytes([value, value]) for _ in range(2))  # filter byte + 2 pixels per row
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", 2, 2, 8, 0, 0, 0, 0))
+            + chunk(b"IDAT", zlib.compress(raw)) + chunk(b"IEND", b""))
+
+
+FAKE_SKILLS = ("reach bulb", "twist bulb")
+
+
+def fake_summary(mean: float, std: float = 0.0, count: int = 3) -> dict:
+    """A serialised metrics Summary."""
+    return {"mean": mean, "std": std, "count": count}
+
+
+def fake_eval_aggregate(mse: tuple[float, float], delay: float, r: float) -> dict:
+    """A serialised Aggregate over the two FAKE_SKILLS: per-skill std 0, Overall std 2e-3 / 1 / 0.01."""
+    per_skill = {s: {"mse": fake_summary(m), "delay_ticks": fake_summary(delay), "pearson_r": fake_summary(r)}
+                 for s, m in zip(FAKE_SKILLS, mse)}
+    return {"per_skill": per_skill,
+            "overall": {"mse": fake_summary(float(np.mean(mse)), 0.002, 6),
+                        "delay_ticks": fake_summary(delay, 1.0, 6), "pearson_r": fake_summary(r, 0.01, 6)}}
+
+
+def fake_eval_dir(path: Path, label: str, episode: str, with_plot: bool) -> Path:
+    """What ``EvalReport.write`` leaves for one 30-tick lamp episode: report.json (MSE 4e-3 / 20e-3,
+    Delay 6.5, r 0.96, one event, latency 8.25 / 12.5 ms), the raw curves, and a plot (``tiny_png(10)``)
+    if ``with_plot``."""
+    path.mkdir(parents=True)
+    ticks = 30
+    progress = np.tile(np.linspace(0, 1, ticks, dtype=np.float32)[:, None], (1, 2))  # (T, 2)
+    report = {"format": "skillformer.eval_report", "label": label, "task": {"name": "lamp_replacement"},
+              "checkpoint": f"checkpoints/cpu_{label}", "active_source": "tracker",
+              "aggregate": fake_eval_aggregate((0.004, 0.02), 6.5, 0.96), "latency": {"p50_ms": 8.25, "p99_ms": 12.5},
+              "episodes": [{"episode": episode, "num_ticks": ticks,
+                            "events": [{"skill_index": 0, "outcome": 1, "tick": 12}]}]}
+    (path / "report.json").write_text(json.dumps(report))
+    if with_plot:
+        (path / "plots").mkdir()
+        (path / "plots" / f"{episode}.png").write_bytes(tiny_png(10))
+    (path / "predictions").mkdir()
+    np.savez_compressed(path / "predictions" / f"{episode}.npz", progress=progress, targets=progress,
+                        active=np.zeros(ticks, dtype=np.int64), skill_names=np.array(FAKE_SKILLS))
+    return path

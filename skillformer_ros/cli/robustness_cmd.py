@@ -89,7 +89,7 @@ def _models(args: argparse.Namespace, task: str) -> list[Any]:
                zip(args.label or [default_label(Path(c), task) for c in args.checkpoint], args.checkpoint)]
     if args.checkpoints_dir is not None:
         found = [(label, path) for found_task, label, path in discover(Path(args.checkpoints_dir))
-                 if found_task == task]
+                 if found_task == task and _is_window_model(label, path)]
         if not found:
             raise ConfigError(f"--checkpoints-dir {args.checkpoints_dir}: no cpu_{task}[_variant] checkpoint")
         known = {p.resolve() for _, p in entries}
@@ -97,6 +97,21 @@ def _models(args: argparse.Namespace, task: str) -> list[Any]:
     if not entries:
         raise ConfigError("give at least one --checkpoint or a --checkpoints-dir")
     return [SuiteModel(label, str(path)) for label, path in entries]
+
+
+def _is_window_model(label: str, path: Path) -> bool:
+    """Whether a discovered checkpoint runs through the online estimator; the others (the ReWiND clip
+    baseline) are skipped with a note, since every perturbation acts on the estimator's windows and memory."""
+    from skillformer_core.errors import CheckpointError
+    from skillformer_core.evaluation import resolve_model
+
+    try:
+        resolve_model(str(path))
+    except CheckpointError:
+        print(f"robustness: skipping {label} ({path}): not a per-tick window model, evaluated clean only "
+              "by `skillformer-bag eval`", file=sys.stderr)
+        return False
+    return True
 
 
 def _data_task(data: Path, task: Any) -> str | None:

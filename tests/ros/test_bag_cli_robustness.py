@@ -7,13 +7,19 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 
 from skillformer_core.dataset import open_dataset
 from skillformer_core.evaluation import evaluate
+from skillformer_core.model import EncoderConfig, SkillEmbeddings, save_checkpoint
+from skillformer_core.model.rewind import ReWiNDModel, RewindConfig
+from skillformer_core.tasks import builtin_task
 from skillformer_ros.bag_cli import main
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from factories import tiny_checkpoint, tiny_export  # noqa: E402
+
+LAMP = builtin_task("lamp_replacement")
 
 
 @pytest.fixture(scope="module")
@@ -28,6 +34,14 @@ def checkpoints_dir(tmp_path_factory):
     tiny_checkpoint(root / "cpu_lamp_replacement", seed=0)
     tiny_checkpoint(root / "cpu_lamp_replacement_vision_only", seed=1, use_tactile=False)
     tiny_checkpoint(root / "cpu_bottle_capping", seed=2)  # another task: not picked up
+    # The ReWiND clip baseline is evaluated clean only: discovery skips it with a note.
+    torch.manual_seed(0)
+    config = RewindConfig(image_encoder=EncoderConfig(channels=(8, 16), norm_groups=4, freeze=True), d_model=32,
+                          n_heads=2, n_layers=1, dropout=0.0, max_frames=4)
+    emb = torch.nn.functional.normalize(torch.randn(LAMP.num_skills, 384), dim=1)
+    save_checkpoint(root / "rewind_lamp_replacement", ReWiNDModel(config, load_pretrained=False),
+                    skill_embeddings=[SkillEmbeddings(LAMP.name, LAMP.skill_names, emb)],
+                    metadata={"rewind": {"clip_frames": 3, "frame_stride": 2}})
     return root
 
 
@@ -37,7 +51,9 @@ def test_suite_subset_of_discovered_checkpoints(checkpoints_dir, export_root, tm
                  "--out", str(out), "--max-episodes", "2", "--perturb", "blur:7", "tactile_blackout", "--quiet",
                  "--threads", "1"])
     assert code == 0
-    printed = capsys.readouterr().out
+    captured = capsys.readouterr()
+    printed = captured.out
+    assert "skipping ReWiND" in captured.err and "evaluated clean only" in captured.err
     assert "| perturbation | SkillFormer | Vision Only |" in printed and "radar_lamp_replacement.png" in printed
     data = json.loads((out / "robustness.json").read_text())
     assert data["perturbations"] == ["clean", "blur:7", "tactile_blackout"]
