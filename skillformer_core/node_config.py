@@ -76,8 +76,9 @@ def _check_choice(name: str, value: str, choices: tuple[str, ...]) -> None:
 
 
 @dataclass(frozen=True)
-class SyncNodeConfig(_NodeConfig):
-    """skillformer-sync: aligns the D455 colour stream with the two GelSight Mini streams."""
+class _SensorInputs:
+    """The sensor inputs and the synchronizer policy: skillformer-sync's, and skillformer-infer's when it
+    runs the synchronizer in-process (one definition, one validation, one synchronizer factory)."""
 
     #: Wrist camera colour topic (realsense-ros default).
     rgb_topic: str = DEFAULT_RGB_TOPIC
@@ -90,11 +91,8 @@ class SyncNodeConfig(_NodeConfig):
     #: Subscription reliability. best_effort matches both reliable and best-effort publishers, so a QoS
     #: mismatch can never silently stop the stream (a reliable subscriber does not match a best-effort driver).
     input_reliability: str = "best_effort"
-    input_depth: int = 10
     #: ApproximateTime: largest allowed spread of a set (max interval duration), milliseconds.
     slop_ms: float = 40.0
-    #: Per-stream message queue of the synchronizer.
-    queue_size: int = 30
     #: ApproximateTime age penalty (>= 0): prefers emitting sets sooner over minimal spread.
     age_penalty: float = 0.0
     #: Lower bounds on the stamp gap between two messages of one stream, milliseconds (0 = none, C++'s
@@ -105,13 +103,9 @@ class SyncNodeConfig(_NodeConfig):
     #: publish-stamped GelSight frames at 25 Hz jitter down to ~13 ms on the synthetic recordings.
     rgb_min_interval_ms: float = 25.0
     tactile_min_interval_ms: float = 10.0
-    #: Output topic of skillformer_msgs/SyncedObservation.
-    output_topic: str = "/skillformer/synced_observation"
-    #: Sets waiting to be converted and published (drop-oldest beyond this).
-    output_queue_size: int = 4
 
-    def __post_init__(self) -> None:
-        for name in ("rgb_topic", "tactile_left_topic", "tactile_right_topic", "output_topic"):
+    def _check_inputs(self) -> None:
+        for name in ("rgb_topic", "tactile_left_topic", "tactile_right_topic"):
             _check_topic(name, getattr(self, name))
         _check_choice("rgb_transport", self.rgb_transport, _TRANSPORTS)
         _check_choice("tactile_transport", self.tactile_transport, _TRANSPORTS)
@@ -120,12 +114,6 @@ class SyncNodeConfig(_NodeConfig):
             raise ConfigError("rgb_topic, tactile_left_topic and tactile_right_topic must be three different topics")
         if not 0.0 < self.slop_ms <= 10_000.0:
             raise ConfigError(f"slop_ms must be in (0, 10000], got {self.slop_ms}")
-        if self.queue_size < 1:
-            raise ConfigError(f"queue_size must be >= 1, got {self.queue_size}")
-        if self.input_depth < 1:
-            raise ConfigError(f"input_depth must be >= 1, got {self.input_depth}")
-        if self.output_queue_size < 1:
-            raise ConfigError(f"output_queue_size must be >= 1, got {self.output_queue_size}")
         if self.age_penalty < 0:
             raise ConfigError(f"age_penalty must be >= 0, got {self.age_penalty}")
         for name in ("rgb_min_interval_ms", "tactile_min_interval_ms"):
@@ -142,6 +130,29 @@ class SyncNodeConfig(_NodeConfig):
         rgb, tac = (int(round(v * 1e6)) for v in (self.rgb_min_interval_ms, self.tactile_min_interval_ms))
         return (rgb, tac, tac)
 
+
+@dataclass(frozen=True)
+class SyncNodeConfig(_SensorInputs, _NodeConfig):
+    """skillformer-sync: aligns the D455 colour stream with the two GelSight Mini streams."""
+
+    input_depth: int = 10
+    #: Per-stream message queue of the synchronizer.
+    queue_size: int = 30
+    #: Output topic of skillformer_msgs/SyncedObservation.
+    output_topic: str = "/skillformer/synced_observation"
+    #: Sets waiting to be converted and published (drop-oldest beyond this).
+    output_queue_size: int = 4
+
+    def __post_init__(self) -> None:
+        self._check_inputs()
+        _check_topic("output_topic", self.output_topic)
+        if self.queue_size < 1:
+            raise ConfigError(f"queue_size must be >= 1, got {self.queue_size}")
+        if self.input_depth < 1:
+            raise ConfigError(f"input_depth must be >= 1, got {self.input_depth}")
+        if self.output_queue_size < 1:
+            raise ConfigError(f"output_queue_size must be >= 1, got {self.output_queue_size}")
+
     def make_synchronizer(self) -> "LiveSynchronizer":
         """The live synchronizer these settings describe (the sync node's and in-process mode's)."""
         from .live_sync import LiveSynchronizer
@@ -151,8 +162,12 @@ class SyncNodeConfig(_NodeConfig):
 
 
 @dataclass(frozen=True)
-class InferNodeConfig(_NodeConfig):
-    """skillformer-infer: rolling windows, event memory, progress and events for a task planner."""
+class InferNodeConfig(_SensorInputs, _NodeConfig):
+    """skillformer-infer: rolling windows, event memory, progress and events for a task planner.
+
+    The sensor-input fields (topics, transports, synchronizer policy) are used when ``input_mode`` is
+    "in_process" and mean what they mean in :class:`SyncNodeConfig`.
+    """
 
     #: Checkpoint directory (config.json + model.safetensors). Required.
     checkpoint: str = ""
@@ -161,17 +176,6 @@ class InferNodeConfig(_NodeConfig):
     #: "synced": subscribe to skillformer-sync's output; "in_process": run the synchronizer inside this node.
     input_mode: str = "synced"
     synced_topic: str = "/skillformer/synced_observation"
-    #: Raw sensor inputs, used when input_mode is "in_process" (same meaning as in SyncNodeConfig).
-    rgb_topic: str = DEFAULT_RGB_TOPIC
-    tactile_left_topic: str = DEFAULT_TACTILE_LEFT_TOPIC
-    tactile_right_topic: str = DEFAULT_TACTILE_RIGHT_TOPIC
-    rgb_transport: str = "raw"
-    tactile_transport: str = "raw"
-    input_reliability: str = "best_effort"
-    slop_ms: float = 40.0
-    age_penalty: float = 0.0
-    rgb_min_interval_ms: float = 25.0
-    tactile_min_interval_ms: float = 10.0
     #: Observations waiting for the model (drop-oldest beyond this; drops are counted on /diagnostics).
     queue_size: int = 2
     #: Outputs.
@@ -187,10 +191,10 @@ class InferNodeConfig(_NodeConfig):
     device: str = "cpu"
 
     def __post_init__(self) -> None:
+        self._check_inputs()
         for name in ("synced_topic", "progress_topic", "events_topic", "active_skill_topic"):
             _check_topic(name, getattr(self, name))
         _check_choice("input_mode", self.input_mode, ("synced", "in_process"))
-        self.sync_config()  # the in-process synchronizer fields are validated by SyncNodeConfig itself
         if not self.task:
             raise ConfigError("task must be non-empty")
         if self.queue_size < 1:
@@ -205,14 +209,8 @@ class InferNodeConfig(_NodeConfig):
             raise ConfigError(f"device must be 'cpu' or 'cuda[:N]', got {self.device!r}")
 
     def sync_config(self) -> SyncNodeConfig:
-        """The synchronizer settings for in_process mode."""
-        return SyncNodeConfig(
-            rgb_topic=self.rgb_topic, tactile_left_topic=self.tactile_left_topic,
-            tactile_right_topic=self.tactile_right_topic, rgb_transport=self.rgb_transport,
-            tactile_transport=self.tactile_transport, input_reliability=self.input_reliability,
-            slop_ms=self.slop_ms, age_penalty=self.age_penalty, rgb_min_interval_ms=self.rgb_min_interval_ms,
-            tactile_min_interval_ms=self.tactile_min_interval_ms,
-        )
+        """The synchronizer settings for in_process mode (the shared sensor-input fields)."""
+        return SyncNodeConfig(**{f.name: getattr(self, f.name) for f in fields(_SensorInputs)})
 
 
 def load_ros_params(path: str | Path, node_name: str, cls: type[C]) -> C:

@@ -38,7 +38,6 @@ from skillformer_core.node_config import InferNodeConfig
 from skillformer_core.online import EventRecord, TickResult
 from skillformer_core.queues import DropOldestQueue
 from skillformer_core.runtime import InferenceRuntime
-from skillformer_core.live_sync import LiveSynchronizer
 from skillformer_msgs.msg import SkillEvent, SkillProgress, SyncedObservation
 from skillformer_msgs.srv import ResetEpisode, SetActiveSkill, SetTask
 
