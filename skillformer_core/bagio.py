@@ -717,6 +717,24 @@ def _header_stamp(data: bytes, where: str) -> int:
     return sec * _NS_PER_S + nanosec
 
 
+def _check_reader_metadata(reader: Any, path: Path) -> None:
+    """Refuse metadata that rosbags accepts unchecked (a corrupted metadata.yaml can turn a count into a
+    string), so later arithmetic never fails with a bare TypeError / ValueError."""
+
+    def integer(value: Any, what: str) -> None:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise BagError(f"Bag {path}: metadata.yaml: {what} must be an integer, got {value!r} (corrupt?)")
+
+    integer(reader.message_count, "message_count")
+    integer(reader.start_time, "starting_time")
+    integer(reader.end_time, "duration")
+    for conn in reader.connections:
+        for what, value in (("name", conn.topic), ("type", conn.msgtype)):
+            if not isinstance(value, str):
+                raise BagError(f"Bag {path}: metadata.yaml: topic {what} must be a string, got {value!r} (corrupt?)")
+        integer(conn.msgcount, f"message_count of topic {conn.topic}")
+
+
 class BagReader:
     """Read a rosbag2 directory (MCAP or sqlite3); use as a context manager.
 
@@ -753,6 +771,11 @@ class BagReader:
             reader.open()
         except Exception as exc:  # rosbags raises ReaderError, OSError, KeyError on bad metadata
             raise BagError(f"Could not open bag {self.path}: {exc}") from exc
+        try:
+            _check_reader_metadata(reader, self.path)
+        except BagError:
+            reader.close()
+            raise
         self._reader = reader
 
     def close(self) -> None:
@@ -835,8 +858,32 @@ class BagReader:
         return result
 
     # -- iteration ---------------------------------------------------------------------------------
-    def messages(self, topics: Sequence[str] | None = None) -> Iterator[tuple[str, str, int, bytes]]:
-        """(topic, msgtype, log_time_ns, cdr bytes) in log-time order, optionally for ``topics`` only."""
+    @property
+    def connections(self) -> list[Any]:
+        """The storage's connections (rosbags ``Connection`` records: topic, msgtype, msgcount, ext)."""
+        return list(self._require().connections)
+
+    @property
+    def message_count(self) -> int:
+        return int(self._require().message_count)
+
+    @property
+    def start_time_ns(self) -> int:
+        """Log time of the first message (any topic); 0 for an empty bag."""
+        reader = self._require()
+        return int(reader.start_time) if reader.message_count else 0
+
+    @property
+    def end_time_ns(self) -> int:
+        """Log time of the last message (any topic); 0 for an empty bag."""
+        reader = self._require()
+        # rosbags reports end_time as last + 1 ns (an exclusive bound); give the last message's time.
+        return int(reader.end_time) - 1 if reader.message_count else 0
+
+    def messages(self, topics: Sequence[str] | None = None,
+                 start_ns: int | None = None) -> Iterator[tuple[str, str, int, bytes]]:
+        """(topic, msgtype, log_time_ns, cdr bytes) in log-time order, optionally for ``topics`` only and
+        from log time ``start_ns`` on."""
         reader = self._require()
         if topics is None:
             conns = list(reader.connections)
@@ -849,7 +896,7 @@ class BagReader:
             conns = [c for c in reader.connections if c.topic in wanted]
         if not conns:
             return
-        iterator = reader.messages(connections=conns)
+        iterator = reader.messages(connections=conns, start=start_ns)
         while True:
             try:
                 conn, log_time_ns, data = next(iterator)
@@ -857,6 +904,13 @@ class BagReader:
                 return
             except Exception as exc:  # truncated chunk, corrupt sqlite page, bad compression ...
                 raise BagError(f"Could not read bag {self.path} (truncated or corrupt?): {exc}") from exc
+            # A corrupt sqlite3 record can change a column's type (sqlite is dynamically typed).
+            if not isinstance(data, (bytes, bytearray, memoryview)):
+                raise BagError(f"Could not read bag {self.path}: topic {conn.topic}: message data is "
+                               f"{type(data).__name__}, not bytes (corrupt storage file)")
+            if isinstance(log_time_ns, bool) or not isinstance(log_time_ns, int):
+                raise BagError(f"Could not read bag {self.path}: topic {conn.topic}: log time {log_time_ns!r} "
+                               "is not an integer (corrupt storage file)")
             yield conn.topic, conn.msgtype, int(log_time_ns), data
 
     def images(self, topics: Sequence[str]) -> Iterator[ImageRecord]:

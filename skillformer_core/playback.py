@@ -25,6 +25,7 @@ from typing import Any, Collection, Iterator, Mapping, Sequence
 
 import numpy as np
 
+from .bagio import BagReader
 from .errors import BagError, ConfigError
 
 __all__ = [
@@ -207,15 +208,15 @@ def _qos_names(connection: Any) -> tuple[str | None, str | None]:
 class RawBagReader:
     """Stream serialized messages of a rosbag2 directory in log-time order; use as a context manager.
 
-    This reads with rosbags directly (not :mod:`skillformer_core.bagio`, whose reader yields decoded image
-    records): playback must pass on every type byte for byte, including types this process cannot decode.
+    A view of :class:`skillformer_core.bagio.BagReader` (the one bag reader: opening, validation,
+    corrupt-storage errors) that keeps every message serialized, so playback passes on every type byte
+    for byte, including types this process cannot decode, and that adds each topic's recorded QoS.
     """
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
-        self._reader: Any = None
+        self._bag = BagReader(self.path)
         self.topics: dict[str, BagTopic] = {}
-        self._connections: dict[str, list[Any]] = {}
 
     def __enter__(self) -> "RawBagReader":
         self.open()
@@ -225,72 +226,41 @@ class RawBagReader:
         self.close()
 
     def open(self) -> None:
-        from rosbags.rosbag2 import Reader
-
-        if not self.path.exists():
-            raise BagError(f"Could not open bag {self.path}: no such file or directory")
-        try:
-            reader = Reader(self.path)
-            reader.open()
-        except Exception as exc:  # rosbags raises its own ReaderError / yaml errors
-            raise BagError(f"Could not open bag {self.path}: {exc}") from exc
-        self._reader = reader
+        self._bag.open()
         by_topic: dict[str, list[Any]] = {}
-        for conn in reader.connections:
+        for conn in self._bag.connections:
             by_topic.setdefault(conn.topic, []).append(conn)
+        topics = {}
         for topic, conns in by_topic.items():
             types = sorted({c.msgtype for c in conns})
             if len(types) != 1:
+                self._bag.close()
                 raise BagError(f"{self.path}: topic {topic} is recorded with several types {types}")
             reliability, durability = _qos_names(conns[0])
-            self.topics[topic] = BagTopic(topic, types[0], sum(c.msgcount for c in conns), reliability, durability)
-        self._connections = by_topic
+            topics[topic] = BagTopic(topic, types[0], sum(c.msgcount for c in conns), reliability, durability)
+        self.topics = topics
 
     def close(self) -> None:
-        if self._reader is not None:
-            self._reader.close()
-            self._reader = None
-
-    def _require_open(self) -> Any:
-        if self._reader is None:
-            raise BagError(f"{self.path}: RawBagReader is not open (use it as a context manager)")
-        return self._reader
+        self._bag.close()
 
     @property
     def start_time_ns(self) -> int:
         """Log time of the first message (any topic); 0 for an empty bag."""
-        reader = self._require_open()
-        return int(reader.start_time) if reader.message_count else 0
+        return self._bag.start_time_ns
 
     @property
     def end_time_ns(self) -> int:
         """Log time of the last message (any topic); 0 for an empty bag."""
-        reader = self._require_open()
-        # rosbags reports end_time as last + 1 ns (an exclusive bound); give the last message's time.
-        return int(reader.end_time) - 1 if reader.message_count else 0
+        return self._bag.end_time_ns
 
     @property
     def message_count(self) -> int:
-        return int(self._require_open().message_count)
+        return self._bag.message_count
 
     def messages(self, topics: Collection[str] = (), start_ns: int | None = None) -> Iterator[RawMessage]:
         """Messages of ``topics`` (all when empty) with log time >= ``start_ns``, in log-time order."""
-        reader = self._require_open()
-        unknown = [t for t in topics if t not in self.topics]
-        if unknown:
-            raise BagError(f"{self.path}: no topic {', '.join(unknown)} (topics: {sorted(self.topics)})")
-        conns = [c for t in (topics or self.topics) for c in self._connections[t]]
-        index: dict[str, int] = {}
-        try:
-            for conn, log_time_ns, data in reader.messages(connections=conns, start=start_ns):
-                index[conn.topic] = index.get(conn.topic, -1) + 1
-                yield RawMessage(conn.topic, conn.msgtype, int(log_time_ns),
-                                 data if isinstance(data, bytes) else bytes(data))
-        except BagError:
-            raise
-        except Exception as exc:
-            where = ", ".join(f"{t} #{i}" for t, i in sorted(index.items())) or "the first message"
-            raise BagError(f"{self.path}: could not read messages after {where}: {exc}") from exc
+        for topic, msgtype, log_time_ns, data in self._bag.messages(list(topics) or None, start_ns=start_ns):
+            yield RawMessage(topic, msgtype, log_time_ns, data if isinstance(data, bytes) else bytes(data))
 
 
 # ---------------------------------------------------------------------------------------------------

@@ -203,12 +203,12 @@ def test_raw_reader_streams_bytes_in_log_time_order(tmp_path: Path, storage: str
         assert [m.log_time_ns for m in later] == [S + 230 * MS, S + 330 * MS]
         again = list(reader.messages())  # a second pass (loop) reads the same again
         assert [m.data for m in again] == [m.data for m in msgs]
-        with pytest.raises(BagError, match="no topic /nope"):
+        with pytest.raises(BagError, match="topic /nope not found"):
             list(reader.messages(topics=["/nope"]))
 
 
 def test_raw_reader_errors_name_the_bag(tmp_path: Path) -> None:
-    with pytest.raises(BagError, match="Could not open bag .*missing"):
+    with pytest.raises(BagError, match="Bag .*missing does not exist"):
         RawBagReader(tmp_path / "missing").open()
     (tmp_path / "junk").mkdir()
     (tmp_path / "junk" / "metadata.yaml").write_text("not: a bag\n")
