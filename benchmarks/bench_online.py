@@ -10,7 +10,8 @@ side on the same random frames, interleaved tick by tick so machine noise hits t
   live node pays is included;
 - ``naive``: every tick re-encodes all ``H_rgb + 2 H_tac`` frames of the current window, then the
   same batched fusion;
-- ``cache_bf16``: ``cache`` with the model in bfloat16 (a separate copy of the same weights).
+- ``cache_bf16``: ``cache`` with the model in bfloat16 (a separate copy of the same weights);
+- ``cache_mixed``: bf16 fusion with fp32 encoders (the inference node's ``precision: mixed``).
 
 plus the components of a cached tick measured alone (``encode_rgb`` of 1 frame, ``encode_tactile`` of
 2, one ``fuse`` of all S skills with K memory slots). Prints one JSON document: p50 / p99 / mean
@@ -123,6 +124,8 @@ def bench(config: ModelConfig, task_name: str, ticks: int, warmup: int, seed: in
     cache = OnlineEstimator(model, task, embeddings)
     cache_raw = OnlineEstimator(model, task, embeddings)
     cache_bf16 = OnlineEstimator(model_bf16, task, embeddings, dtype=torch.bfloat16)
+    cache_mixed = OnlineEstimator(copy.deepcopy(model), task, embeddings, dtype=torch.bfloat16,
+                                  encoder_dtype=torch.float32)
     naive = NaiveWindowEstimator(model, embeddings, cache.memory.capacity)
     rng = np.random.default_rng(seed)
     (w, h), (tw, th) = config.rgb_encoder.image_size, config.tactile_encoder.image_size
@@ -132,7 +135,7 @@ def bench(config: ModelConfig, task_name: str, ticks: int, warmup: int, seed: in
     raw = [rng.integers(0, 256, (8, 480, 640, 3), dtype=np.uint8),
            rng.integers(0, 256, (8, 240, 320, 3), dtype=np.uint8),
            rng.integers(0, 256, (8, 240, 320, 3), dtype=np.uint8)]
-    times: dict[str, list[float]] = {"cache": [], "cache_raw": [], "naive": [], "cache_bf16": []}
+    times: dict[str, list[float]] = {"cache": [], "cache_raw": [], "naive": [], "cache_bf16": [], "cache_mixed": []}
     for t in range(warmup + ticks):
         k = t % 8
         stamps = (t * 40_000_000,) * 3
@@ -142,7 +145,9 @@ def bench(config: ModelConfig, task_name: str, ticks: int, warmup: int, seed: in
         b = (time.perf_counter() - started) * 1e3  # includes the resize from camera size
         c = naive.step(small[0][k], small[1][k], small[2][k])
         d = cache_bf16.step(small[0][k], small[1][k], small[2][k], stamps).latency_ms
+        e = cache_mixed.step(small[0][k], small[1][k], small[2][k], stamps).latency_ms
         if t >= warmup:
+            times["cache_mixed"].append(e)
             times["cache"].append(a)
             times["cache_raw"].append(b)
             times["naive"].append(c)
@@ -151,6 +156,7 @@ def bench(config: ModelConfig, task_name: str, ticks: int, warmup: int, seed: in
     out["naive_over_cache_p50"] = out["naive"]["p50_ms"] / out["cache"]["p50_ms"]
     out["naive_over_cache_mean"] = out["naive"]["mean_ms"] / out["cache"]["mean_ms"]
     out["fp32_over_bf16_p50"] = out["cache"]["p50_ms"] / out["cache_bf16"]["p50_ms"]
+    out["fp32_over_mixed_p50"] = out["cache"]["p50_ms"] / out["cache_mixed"]["p50_ms"]
     out["components_fp32"] = components(model, embeddings, cache.memory.capacity, reps=max(10, ticks // 2))
     out["skills"] = task.num_skills
     out["memory_slots"] = cache.memory.capacity

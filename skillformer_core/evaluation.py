@@ -408,6 +408,7 @@ def evaluate(
     memory_capacity: int | None = None,
     label: str | None = None,
     on_episode: Callable[[EpisodeEval], None] | None = None,
+    encoder_dtype: torch.dtype | None = None,
 ) -> EvalReport:
     """Run ``episodes`` (exported :class:`~skillformer_core.dataset.EpisodeData`) and score every skill.
 
@@ -423,7 +424,7 @@ def evaluate(
     if _is_rewind(resolved.model):
         return _evaluate_rewind(resolved, embeddings, episodes, task, perturbation, device, label, on_episode)
     estimator = OnlineEstimator(resolved.model, task, embeddings, device=device, memory_capacity=memory_capacity,
-                                active_source=active_source, dtype=dtype)
+                                active_source=active_source, dtype=dtype, encoder_dtype=encoder_dtype)
     results: list[EpisodeEval] = []
     for i, episode in enumerate(episodes):
         name = _episode_id(episode, i)

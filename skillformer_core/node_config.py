@@ -32,6 +32,7 @@ DEFAULT_TACTILE_RIGHT_TOPIC = "/gsmini_right/image_raw"
 
 _TRANSPORTS = ("raw", "compressed")
 _RELIABILITY = ("best_effort", "reliable")
+_PRECISIONS = ("fp32", "bf16", "mixed")  # skillformer_core.online.PRECISIONS (kept torch-free here)
 
 C = TypeVar("C", bound="_NodeConfig")
 
@@ -189,6 +190,9 @@ class InferNodeConfig(_SensorInputs, _NodeConfig):
     #: Torch threads for inference and the compute device ("cpu" or "cuda").
     num_threads: int = 2
     device: str = "cpu"
+    #: Inference precision: "fp32"; "bf16"; "mixed" = bf16 fusion transformer with fp32 frame
+    #: encoders (fastest on CPUs with AVX512-BF16; see benchmarks/bench_online.py).
+    precision: str = "fp32"
 
     def __post_init__(self) -> None:
         self._check_inputs()
@@ -207,6 +211,7 @@ class InferNodeConfig(_SensorInputs, _NodeConfig):
             raise ConfigError(f"num_threads must be >= 1, got {self.num_threads}")
         if self.device != "cpu" and not self.device.startswith("cuda"):
             raise ConfigError(f"device must be 'cpu' or 'cuda[:N]', got {self.device!r}")
+        _check_choice("precision", self.precision, _PRECISIONS)
 
     def sync_config(self) -> SyncNodeConfig:
         """The synchronizer settings for in_process mode (the shared sensor-input fields)."""

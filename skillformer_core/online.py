@@ -54,6 +54,8 @@ __all__ = [
     "TickResult",
     "EpisodeRun",
     "OnlineEstimator",
+    "PRECISIONS",
+    "precision_dtypes",
     "run_episode",
 ]
 
@@ -147,6 +149,23 @@ class _TokenRing:
         return self.tokens.index_select(0, index).unsqueeze(0), self.stamps[positions]  # (1, H, d), (H,)
 
 
+#: Named inference precisions -> (fusion dtype, encoder dtype). "mixed": bf16 fusion transformer with
+#: fp32 conv encoders -- on CPUs with AVX512-BF16 the fusion's matmuls are ~1.8x faster in bf16 while
+#: small convolutions are slower in bf16 than in fp32 (benchmarks/bench_online.py measures all three).
+PRECISIONS: dict[str, tuple[torch.dtype, torch.dtype]] = {
+    "fp32": (torch.float32, torch.float32),
+    "bf16": (torch.bfloat16, torch.bfloat16),
+    "mixed": (torch.bfloat16, torch.float32),
+}
+
+
+def precision_dtypes(name: str) -> tuple[torch.dtype, torch.dtype]:
+    """(fusion dtype, encoder dtype) of a named precision; ConfigError naming the choices otherwise."""
+    if name not in PRECISIONS:
+        raise ConfigError(f"precision must be one of {', '.join(PRECISIONS)}, got {name!r}")
+    return PRECISIONS[name]
+
+
 def _to_tensor(frames: np.ndarray, device: torch.device, dtype: torch.dtype) -> Tensor:
     """uint8 ``(N, H, W, 3)`` -> float ``(N, 3, H, W)`` in [0, 1]."""
     frames = np.ascontiguousarray(frames)
@@ -163,7 +182,8 @@ class OnlineEstimator:
     ``memory_capacity`` defaults to ``min(task.memory_slots, model memory_slots)`` (0 for a model
     without memory). The model is
     put in eval mode and moved to ``device`` (in place, as ``nn.Module.to`` does); ``dtype`` converts it
-    too, ``None`` keeps its parameter precision.
+    too, ``None`` keeps its parameter precision; ``encoder_dtype`` then runs the frame encoders in
+    another precision than the fusion (see :data:`PRECISIONS`).
     """
 
     def __init__(
@@ -175,6 +195,7 @@ class OnlineEstimator:
         memory_capacity: int | None = None,
         active_source: Literal["tracker", "oracle"] = "tracker",
         dtype: torch.dtype | None = None,
+        encoder_dtype: torch.dtype | None = None,
     ) -> None:
         config = getattr(model, "config", None)
         if config is None:
@@ -208,6 +229,11 @@ class OnlineEstimator:
         self._device = torch.device(device)
         self._dtype = dtype
         self.model = model.to(device=self._device, dtype=dtype).eval()
+        if encoder_dtype is not None and encoder_dtype != dtype:
+            if not callable(getattr(model, "set_encoder_dtype", None)):
+                raise ConfigError(f"{type(model).__name__} cannot run its encoders in another precision")
+            model.set_encoder_dtype(encoder_dtype)
+        self._encoder_dtype = encoder_dtype or dtype
         self.config = config
         self.task = task
         self.skill_embeddings = skill_embeddings.detach().to(device=self._device, dtype=dtype)
@@ -278,10 +304,10 @@ class OnlineEstimator:
         return image
 
     def _encode(self, rgb: np.ndarray, left: np.ndarray, right: np.ndarray) -> tuple[Tensor, Tensor | None]:
-        rgb_token = self.model.encode_rgb(_to_tensor(rgb[None], self._device, self._dtype))  # (1, d)
+        rgb_token = self.model.encode_rgb(_to_tensor(rgb[None], self._device, self._encoder_dtype))  # (1, d)
         if not self.use_tactile:
             return rgb_token[0], None
-        pair = _to_tensor(np.stack([left, right]), self._device, self._dtype)  # (2, 3, h, w): one call
+        pair = _to_tensor(np.stack([left, right]), self._device, self._encoder_dtype)  # (2, 3, h, w): one call
         if not self._needs_background:
             return rgb_token[0], self.model.encode_tactile(pair)  # (2, d)
         if self._background is None:

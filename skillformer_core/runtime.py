@@ -30,7 +30,7 @@ from .images import as_rgb_uint8
 from .model import load_checkpoint
 from .model.checkpoint import LoadedCheckpoint
 from .monitor import Health, StreamMonitor, StreamStatus, is_backward_jump
-from .online import OnlineEstimator, TickResult
+from .online import OnlineEstimator, TickResult, precision_dtypes
 from .tasks import TaskSpec, builtin_task, load_task
 
 __all__ = ["RuntimeCounters", "RuntimeStatus", "InferenceRuntime", "resolve_task"]
@@ -80,9 +80,12 @@ class InferenceRuntime:
         device: str = "cpu",
         stale_after_s: float = 0.5,
         clock_jump_tolerance_s: float = 0.5,
+        precision: str = "fp32",
     ) -> None:
         self.checkpoint = checkpoint
         self.device = device
+        self.precision = precision
+        self._dtypes = precision_dtypes(precision)
         self._lock = threading.RLock()
         self._jump_ns = int(clock_jump_tolerance_s * 1e9)
         self.monitors = {name: StreamMonitor(name, stale_after_s=stale_after_s) for name in stream_names}
@@ -95,18 +98,20 @@ class InferenceRuntime:
     @classmethod
     def load(cls, checkpoint_dir: str | Path, task: str, device: str = "cpu", num_threads: int | None = None,
              stream_names: Sequence[str] = ("rgb", "tactile_left", "tactile_right"),
-             stale_after_s: float = 0.5) -> "InferenceRuntime":
+             stale_after_s: float = 0.5, precision: str = "fp32") -> "InferenceRuntime":
         if not str(checkpoint_dir):
             raise ConfigError("checkpoint must be set to a checkpoint directory")
         if num_threads is not None:
             torch.set_num_threads(num_threads)
         loaded = load_checkpoint(checkpoint_dir)
         return cls(loaded, resolve_task(task), stream_names=stream_names, device=device,
-                   stale_after_s=stale_after_s)
+                   stale_after_s=stale_after_s, precision=precision)
 
     def _make_estimator(self, task: TaskSpec) -> OnlineEstimator:
         embeddings = self.checkpoint.embeddings_for(task)  # CheckpointError names the checkpoint and task
-        return OnlineEstimator(self.checkpoint.model, task, embeddings, device=self.device)
+        fusion, encoders = self._dtypes
+        return OnlineEstimator(self.checkpoint.model, task, embeddings, device=self.device, dtype=fusion,
+                               encoder_dtype=encoders)
 
     # ------------------------------------------------------------------------------ properties
     @property

@@ -74,7 +74,8 @@ class InferNode(Node):
         self._params = ConfigParameters(self, InferNodeConfig, read_only=read_only)
         cfg = self.config = self._params.config
         self.runtime = InferenceRuntime.load(cfg.checkpoint, cfg.task, device=cfg.device,
-                                             num_threads=cfg.num_threads, stale_after_s=cfg.stale_after_s)
+                                             num_threads=cfg.num_threads, stale_after_s=cfg.stale_after_s,
+                                             precision=cfg.precision)
         self._queue: DropOldestQueue[_Observation] = DropOldestQueue(cfg.queue_size)
         self._progress_pub = self.create_publisher(SkillProgress, cfg.progress_topic, progress_qos())
         self._event_pub = self.create_publisher(SkillEvent, cfg.events_topic, event_qos())

@@ -23,3 +23,4 @@ skillformer_infer:
     diagnostics_period_s: 1.0
     num_threads: 2
     device: cpu
+    precision: fp32               # fp32 | bf16 | mixed (bf16 fusion, fp32 encoders)

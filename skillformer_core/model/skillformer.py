@@ -156,7 +156,8 @@ class VisuotactileBase(nn.Module):
     # ------------------------------------------------------------------------------- encoding
     def encode_rgb(self, frames: Tensor) -> Tensor:
         """``(N, 3, H, W)`` float in [0, 1] -> ``(N, d)`` projected per-frame RGB tokens (no embeddings)."""
-        return self.rgb_proj(self.rgb_encoder(frames.to(self.dtype)))
+        tokens = self.rgb_proj(self.rgb_encoder(frames.to(self.rgb_proj.weight.dtype)))
+        return tokens.to(self.dtype)  # encoders may run in another precision than the fusion
 
     def encode_tactile(self, frames: Tensor, background: Tensor | None = None, sensor: str | None = None) -> Tensor:
         """``(N, 3, h, w)`` float in [0, 1] -> ``(N, d)``; the same encoder and projection for both sensors.
@@ -165,12 +166,24 @@ class VisuotactileBase(nn.Module):
         """
         if self.tactile_encoder is None or self.tactile_proj is None:
             raise ModelError("encode_tactile: this model was built with use_tactile=False")
-        frames = frames.to(self.dtype)
+        dtype = self.tactile_proj[0].weight.dtype
+        frames = frames.to(dtype)
         if self.tactile_encoder.needs_background:
+            background = None if background is None else background.to(dtype)
             feats = self.tactile_encoder(frames, background=background, sensor=sensor)
         else:
             feats = self.tactile_encoder(frames)
-        return self.tactile_proj(feats)
+        return self.tactile_proj(feats).to(self.dtype)
+
+    def set_encoder_dtype(self, dtype: torch.dtype) -> None:
+        """Run the frame encoders and their projections in ``dtype`` while the fusion keeps its own
+        precision (e.g. fp32 convolutions, which have no fast bf16 path on many CPUs, feeding a bf16
+        fusion transformer); tokens are cast to the fusion's dtype on the way out."""
+        modules = [self.rgb_encoder, self.rgb_proj]
+        if self.tactile_encoder is not None and self.tactile_proj is not None:
+            modules += [self.tactile_encoder, self.tactile_proj]
+        for module in modules:
+            module.to(dtype)
 
     def encode_window(
         self,

@@ -54,6 +54,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--device", default="cpu", help="torch device (default cpu)")
     p.add_argument("--dtype", choices=("float32", "bfloat16"), default=None,
                    help="compute precision (default: the checkpoint's stored precision)")
+    p.add_argument("--precision", choices=("fp32", "bf16", "mixed"), default=None,
+                   help="as the inference node's precision parameter (mixed: bf16 fusion, fp32 encoders); "
+                        "overrides --dtype")
     p.add_argument("--label", default=None, help="method name in the report (default: the checkpoint's name)")
     p.add_argument("--export-dir", default=None, metavar="DIR",
                    help="keep the episodes exported from bags here (default: a temporary directory)")
@@ -112,6 +115,7 @@ def run(args: argparse.Namespace) -> int:
 
     from skillformer_core.errors import ConfigError, DatasetError
     from skillformer_core.evaluation import evaluate, resolve_model
+    from skillformer_core.online import precision_dtypes
     from skillformer_core.perturbations import parse_perturbation
 
     if args.max_episodes is not None and args.max_episodes < 1:
@@ -132,10 +136,14 @@ def run(args: argparse.Namespace) -> int:
             episodes = episodes[: args.max_episodes]
         if not episodes:
             raise DatasetError(f"{args.data}: no episodes to score (split {args.split or 'default'!r})")
+        dtype = None if args.dtype is None else getattr(torch, args.dtype)
+        encoder_dtype = None
+        if args.precision is not None:
+            dtype, encoder_dtype = precision_dtypes(args.precision)
         bar = tqdm(total=len(episodes), unit="episode", desc="eval", disable=args.quiet, file=sys.stderr)
         report = evaluate(
             resolved, episodes, task, args.active_source, perturbation,
-            device=args.device, dtype=None if args.dtype is None else getattr(torch, args.dtype),
+            device=args.device, dtype=dtype, encoder_dtype=encoder_dtype,
             memory_capacity=args.memory_capacity, label=args.label or Path(args.checkpoint).name,
             on_episode=lambda _result: bar.update(1),
         )

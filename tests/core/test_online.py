@@ -385,3 +385,30 @@ def test_invalid_configuration_and_inputs() -> None:
     from skillformer_core.errors import ImageError
     with pytest.raises(ImageError, match="tactile_left"):
         estimator.step(rgb, left[..., :2], right, (300, 300, 300))
+
+
+@pytest.mark.parametrize("fusion", ["attention", "film"])
+def test_mixed_precision_runs_encoders_in_fp32_and_fusion_in_bf16(fusion: str) -> None:
+    from skillformer_core.online import precision_dtypes
+
+    torch.manual_seed(4)
+    config = tiny_config(fusion=fusion, use_memory=fusion == "attention")
+    reference = build_model(config).eval()
+    mixed_model = build_model(config).eval()
+    mixed_model.load_state_dict(reference.state_dict())
+    embeddings = torch.randn(BLIND.num_skills, 384)
+    fp32 = OnlineEstimator(reference, BLIND, embeddings)
+    fusion_dtype, encoder_dtype = precision_dtypes("mixed")
+    mixed = OnlineEstimator(mixed_model, BLIND, embeddings, dtype=fusion_dtype, encoder_dtype=encoder_dtype)
+    assert all(p.dtype == torch.float32 for p in mixed_model.rgb_encoder.parameters())
+    assert all(p.dtype == torch.float32 for p in mixed_model.tactile_proj.parameters())
+    assert mixed_model.skill_proj.weight.dtype == torch.bfloat16
+    rgb, left, right = random_episode(10, seed=5)
+    for t in range(10):
+        a = fp32.step(rgb[t], left[t], right[t], (t, t, t))
+        b = mixed.step(rgb[t], left[t], right[t], (t, t, t))
+        assert b.progress.dtype == np.float32
+        np.testing.assert_allclose(b.progress, a.progress, atol=3e-2)  # bf16 fusion: ~3 significant digits
+    assert mixed._rings["rgb"].tokens.dtype == torch.bfloat16  # the cache holds fusion-precision tokens
+    with pytest.raises(ConfigError, match="precision must be one of fp32, bf16, mixed"):
+        precision_dtypes("fp16")
