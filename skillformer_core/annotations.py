@@ -171,7 +171,7 @@ def load_annotation(path: str | Path, task: TaskSpec | None = None) -> EpisodeAn
         data = json.loads(path.read_text())
     except OSError as exc:
         raise AnnotationError(f"Could not read annotation {path}: {exc}") from exc
-    except json.JSONDecodeError as exc:
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:  # a corrupt file may not even be UTF-8
         raise AnnotationError(f"Could not parse annotation {path}: {exc}") from exc
     annotation = EpisodeAnnotation.from_dict(data, source=str(path))
     if task is not None:

@@ -23,6 +23,7 @@ from .errors import ImageError
 __all__ = [
     "RAW_ENCODINGS",
     "COMPRESSED_FORMATS",
+    "MAX_COMPRESSED_PIXELS",
     "channels_of",
     "compressed_kind",
     "image_from_raw",
@@ -39,6 +40,10 @@ __all__ = [
 RAW_ENCODINGS: Final[dict[str, int]] = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4, "mono8": 1}
 #: compressed kinds and the cv2.imencode extension of each.
 COMPRESSED_FORMATS: Final[dict[str, str]] = {"jpeg": ".jpg", "png": ".png"}
+#: Largest frame a JPEG/PNG header may claim (8192 x 8192, well above any wrist camera or GelSight).
+#: A corrupt header can claim 30000 x 30000 in a 2 KB payload, and cv2 would allocate and fill
+#: gigabytes for it before noticing the data ends; such a frame is refused as corrupt instead.
+MAX_COMPRESSED_PIXELS: Final[int] = 8192 * 8192
 
 # cv2 colour conversions from each raw encoding to RGB (None: already RGB).
 _TO_RGB: Final[dict[str, int | None]] = {
@@ -215,6 +220,41 @@ def compressed_dimensions(data: bytes | bytearray | memoryview | np.ndarray, kin
     return None
 
 
+_PNG_SIGNATURE: Final[bytes] = b"\x89PNG\r\n\x1a\n"
+
+
+def _payload_kind(buf: np.ndarray) -> str | None:
+    """"jpeg" / "png" from the payload's leading signature bytes; None for anything else."""
+    head = bytes(buf[:8])
+    if head[:2] == b"\xff\xd8":
+        return "jpeg"
+    if head == _PNG_SIGNATURE:
+        return "png"
+    return None
+
+
+def _check_png_chunks(buf: np.ndarray, where: str) -> None:
+    """Walk the PNG chunk list (length, type, data, CRC) and refuse a chunk running past the payload.
+
+    cv2's PNG reader spends seconds on a 100-byte payload whose chunk length was corrupted to ~2 GB;
+    every chunk length is checked here first (a handful of chunks per frame, so this costs nothing).
+    """
+    data = buf.tobytes() if isinstance(buf, np.ndarray) else bytes(buf)
+    pos, n = len(_PNG_SIGNATURE), len(data)
+    while pos + 8 <= n:
+        length = int.from_bytes(data[pos:pos + 4], "big")
+        kind = data[pos + 4:pos + 8]
+        if pos + 12 + length > n:
+            raise ImageError(
+                f"{_prefix(where)}could not decode {n} bytes as png: chunk {kind!r} at offset {pos} claims "
+                f"{length} bytes, only {n - pos - 12} left (truncated or corrupt)"
+            )
+        pos += 12 + length
+        if kind == b"IEND":
+            return
+    raise ImageError(f"{_prefix(where)}could not decode {n} bytes as png: no IEND chunk (truncated)")
+
+
 def image_from_compressed(
     data: bytes | bytearray | memoryview | np.ndarray,
     fmt: str,
@@ -229,6 +269,9 @@ def image_from_compressed(
     default) picks the largest reduction that still leaves at least ``size`` (1 without ``size``, and
     always 1 for PNG), read from the frame header. The live nodes and the exporter both call this with
     the same ``size``, so their frames agree exactly.
+
+    Refused before cv2 sees them (ImageError): a payload that is neither JPEG nor PNG by its signature,
+    a PNG chunk running past the payload, a header claiming more than :data:`MAX_COMPRESSED_PIXELS`.
     """
     kind = compressed_kind(fmt, where)
     if reduce is not None and reduce not in _REDUCED_FLAGS:
@@ -237,12 +280,26 @@ def image_from_compressed(
     buf = data if isinstance(data, np.ndarray) else np.frombuffer(data, dtype=np.uint8)
     if buf.size == 0:
         raise ImageError(f"{_prefix(where)}empty {kind} payload")
+    # cv2 decodes whatever the bytes are (BMP, TIFF, ...), whatever the format string says; judge the
+    # payload by its own signature, so the frame-size guard below sees the header cv2 will read.
+    actual = _payload_kind(buf)
+    if actual is None:
+        raise ImageError(
+            f"{_prefix(where)}could not decode {buf.size} bytes as {kind} (format {fmt!r}): the payload is "
+            f"neither JPEG nor PNG (starts with {bytes(buf[:8]).hex()})"
+        )
+    if actual == "png":
+        _check_png_chunks(buf, where)
+    dims = compressed_dimensions(buf, actual)
+    if dims is not None and dims[0] * dims[1] > MAX_COMPRESSED_PIXELS:
+        raise ImageError(
+            f"{_prefix(where)}{actual} header claims a {dims[0]}x{dims[1]} frame in {buf.size} bytes "
+            f"(more than {MAX_COMPRESSED_PIXELS} pixels): refused as corrupt"
+        )
     if reduce is None:
         reduce = 1
-        if target is not None and kind == "jpeg":
-            dims = compressed_dimensions(buf, kind)
-            if dims is not None:
-                reduce = reduction_for(dims[0], dims[1], target)
+        if target is not None and actual == "jpeg" and dims is not None:
+            reduce = reduction_for(dims[0], dims[1], target)
     bgr = cv2.imdecode(buf, _REDUCED_FLAGS[reduce])
     if bgr is None or bgr.size == 0:
         raise ImageError(f"{_prefix(where)}could not decode {buf.size} bytes as {kind} (format {fmt!r})")
