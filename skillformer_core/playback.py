@@ -103,6 +103,10 @@ class PlaybackOptions:
     #: Before starting, wait until every played topic has at least this many matched subscriptions
     #: (plus a short settle, so that the subscribers' side of the match is complete as well).
     wait_for_subscribers: int = 0
+    #: Before starting, also wait until each of these topics (usually not played ones: e.g. the
+    #: synchronizer's output, to know the inference node is up) has at least N subscriptions:
+    #: ``{"/skillformer/synced_observation": 1}``, stored as sorted ``(topic, N)`` pairs.
+    wait_for_topics: tuple[tuple[str, int], ...] = ()
     #: Give up waiting for subscribers after this long (then play anyway, with a warning).
     wait_timeout_s: float = 10.0
     #: After the last message, wait up to this long for reliable subscribers to acknowledge everything:
@@ -146,6 +150,23 @@ class PlaybackOptions:
         if (isinstance(self.wait_for_subscribers, bool) or not isinstance(self.wait_for_subscribers, int)
                 or self.wait_for_subscribers < 0):
             raise ConfigError(f"wait_for_subscribers must be an int >= 0, got {self.wait_for_subscribers!r}")
+        waits = self.wait_for_topics.items() if isinstance(self.wait_for_topics, Mapping) else self.wait_for_topics
+        wait_for: dict[str, int] = {}
+        for pair in waits:
+            if isinstance(pair, str):
+                topic, _, count = pair.rpartition(":") if ":" in pair else (pair, "", "1")
+                try:
+                    pair = (topic, int(count))
+                except ValueError:
+                    raise ConfigError(f"wait_for_topics entry must look like '/topic[:N]', got {pair!r}") from None
+            if not isinstance(pair, (tuple, list)) or len(pair) != 2:
+                raise ConfigError(f"wait_for_topics entries must be (topic, count) pairs, got {pair!r}")
+            topic = check_topic_name(pair[0], "wait_for_topics topic")
+            count = pair[1]
+            if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+                raise ConfigError(f"wait_for_topics count for {topic} must be an int >= 1, got {count!r}")
+            wait_for[topic] = count
+        object.__setattr__(self, "wait_for_topics", tuple(sorted(wait_for.items())))
         _finite("wait_timeout_s", self.wait_timeout_s, 0.0)
         _finite("flush_timeout_s", self.flush_timeout_s, 0.0)
         if self.loop_gap_s is not None:

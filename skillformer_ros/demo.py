@@ -56,6 +56,11 @@ def _sensor_topics(bag: Path) -> dict[str, tuple[str, str]]:
     return roles
 
 
+#: What the player waits for before the first message: the inference node subscribed to the
+#: synchronizer's output, and the planner to the progress (model loading takes seconds on a loaded machine).
+READY_TOPICS = {"/skillformer/synced_observation": 1, "/skill_progress": 1}
+
+
 def demo_launch_spec(bag: Path, checkpoint: Path, task: str, summary: Path, rate: float = 1.0):
     """The demo session: player -> sync -> infer -> planner, as a validated launch spec."""
     roles = _sensor_topics(bag)
@@ -76,8 +81,11 @@ def demo_launch_spec(bag: Path, checkpoint: Path, task: str, summary: Path, rate
              "params": {"checkpoint": str(checkpoint), "task": task}, "required": True},
             {"name": "planner", "module": "skillformer_ros.planner_example",
              "args": ["--every", "25", "--summary", str(summary)]},
+            # Start once the synchronizer listens to the sensors, the inference node to the synchronizer
+            # and the planner to the progress (model loading can take seconds on a loaded machine).
             {"name": "player", "bag_play": {"bag": str(bag), "rate": rate, "wait_for_subscribers": 1,
-                                            "wait_timeout_s": 30.0, "delay_s": 3.0},
+                                            "wait_for_topics": dict(READY_TOPICS),
+                                            "wait_timeout_s": 60.0, "delay_s": 1.0},
              "exit_when_done": True},
         ],
     }

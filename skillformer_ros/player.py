@@ -219,19 +219,25 @@ class BagPlayer:
 
     def _wait_for_subscribers(self) -> None:
         wanted = self.options.wait_for_subscribers
-        if wanted <= 0:
+        extra = dict(self.options.wait_for_topics)
+        if wanted <= 0 and not extra:
             return
         deadline = time.monotonic() + self.options.wait_timeout_s
         while not self._stop.is_set():
-            short = {t: p.get_subscription_count() for t, p in self._publishers.items()
-                     if p.get_subscription_count() < wanted}
+            # topic -> (have, want) for every condition not met yet
+            short = {t: (p.get_subscription_count(), wanted) for t, p in self._publishers.items()
+                     if wanted > 0 and p.get_subscription_count() < wanted}
+            for topic, count in extra.items():
+                have = self._node.count_subscribers(topic)
+                if have < count:
+                    short[topic] = (have, count)
             if not short:
                 self._stop.wait(_MATCH_SETTLE_S)
                 return
             if time.monotonic() >= deadline:
                 self._node.get_logger().warning(
-                    f"{self.bag}: playing without {wanted} subscriber(s) after {self.options.wait_timeout_s} s "
-                    f"on {', '.join(f'{t} ({n})' for t, n in sorted(short.items()))}")
+                    f"{self.bag}: playing anyway after {self.options.wait_timeout_s} s without the subscribers "
+                    f"waited for: {', '.join(f'{t} ({n} of {w})' for t, (n, w) in sorted(short.items()))}")
                 return
             self._stop.wait(0.02)
 

@@ -46,6 +46,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--delay", type=float, default=0.0, metavar="S", help="wait S seconds before the first message")
     p.add_argument("--wait-for-subscribers", type=int, default=0, metavar="N",
                    help="first wait until every played topic has N subscribers")
+    p.add_argument("--wait-for-topic", action="append", default=[], metavar="TOPIC[:N]", dest="wait_for_topics",
+                   help="first wait until TOPIC (any topic, e.g. /skillformer/synced_observation) has N "
+                        "subscribers (default 1; repeatable)")
     p.add_argument("--wait-timeout", type=float, default=10.0, metavar="S",
                    help="give up waiting for subscribers after S seconds (default 10)")
     p.add_argument("--flush-timeout", type=float, default=1.0, metavar="S",
@@ -71,6 +74,7 @@ def options_from_args(args: argparse.Namespace) -> PlaybackOptions:
         clock_hz=args.clock,
         delay_s=args.delay,
         wait_for_subscribers=args.wait_for_subscribers,
+        wait_for_topics=tuple(args.wait_for_topics),
         wait_timeout_s=args.wait_timeout,
         flush_timeout_s=args.flush_timeout,
         loop_gap_s=args.loop_gap,
@@ -101,6 +105,8 @@ def play_args(options: PlaybackOptions) -> list[str]:
         out += ["--delay", repr(options.delay_s)]
     if options.wait_for_subscribers != defaults.wait_for_subscribers:
         out += ["--wait-for-subscribers", str(options.wait_for_subscribers)]
+    for topic, count in options.wait_for_topics:
+        out += ["--wait-for-topic", f"{topic}:{count}"]
     if options.wait_timeout_s != defaults.wait_timeout_s:
         out += ["--wait-timeout", repr(options.wait_timeout_s)]
     if options.flush_timeout_s != defaults.flush_timeout_s:

@@ -57,12 +57,21 @@ def test_check_topic_name() -> None:
         ({"qos_depth": 0}, "qos_depth"),
         ({"clock_hz": -1.0}, "clock_hz"),
         ({"wait_for_subscribers": -1}, "wait_for_subscribers"),
+        ({"wait_for_topics": {"/a": 0}}, "wait_for_topics count for /a"),
+        ({"wait_for_topics": ("/a:many",)}, "wait_for_topics entry"),
+        ({"wait_for_topics": {"a": 1}}, "wait_for_topics topic"),
         ({"loop_gap_s": -1.0}, "loop_gap_s"),
     ],
 )
 def test_options_validation_names_the_field(kwargs: dict, field: str) -> None:
     with pytest.raises(ConfigError, match=field):
         PlaybackOptions(**kwargs)
+
+
+def test_wait_for_topics_accepts_mapping_rules_and_pairs() -> None:
+    a = PlaybackOptions(wait_for_topics={"/z": 2, "/a": 1})
+    b = PlaybackOptions(wait_for_topics=("/a", "/z:2"))
+    assert a == b and a.wait_for_topics == (("/a", 1), ("/z", 2))
 
 
 def test_remap_accepts_mapping_rules_and_pairs_and_normalises() -> None:

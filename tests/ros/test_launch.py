@@ -117,6 +117,7 @@ def test_play_args_round_trip_through_the_play_parser() -> None:
     options = PlaybackOptions(rate=0.5, loop=True, start_offset_s=1.5, topics=("/a", "/b"),
                               remap={"/a": "/x", "/b": "/y"}, qos_reliability="best_effort", qos_depth=3,
                               clock_hz=40.0, delay_s=0.2, wait_for_subscribers=2, wait_timeout_s=4.0,
+                              wait_for_topics={"/skillformer/synced_observation": 1, "/other": 3},
                               flush_timeout_s=0.5,
                               loop_gap_s=0.1)
     parser = argparse.ArgumentParser()

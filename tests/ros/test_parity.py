@@ -45,7 +45,7 @@ def test_played_recording_matches_offline_evaluation(tmp_path) -> None:
     # Online: the real nodes in separate processes under skillformer-launch, the bag played at 1x.
     summary = tmp_path / "planner.json"
     launch = tmp_path / "parity.yaml"
-    from skillformer_ros.demo import demo_launch_spec  # the demo's session, with test settings
+    from skillformer_ros.demo import READY_TOPICS, demo_launch_spec  # the demo session, test settings
 
     spec = demo_launch_spec(BAG, ckpt, "lamp_replacement", summary)
     doc = {
@@ -55,8 +55,9 @@ def test_played_recording_matches_offline_evaluation(tmp_path) -> None:
     for proc in spec.processes:
         entry: dict = {"name": proc.name}
         if proc.bag_play is not None:
-            entry.update(bag_play={"bag": str(BAG), "wait_for_subscribers": 1, "wait_timeout_s": 30.0,
-                                   "delay_s": 10.0}, exit_when_done=True)
+            entry.update(bag_play={"bag": str(BAG), "wait_for_subscribers": 1, "wait_timeout_s": 60.0,
+                                   "wait_for_topics": dict(READY_TOPICS), "delay_s": 1.0},
+                         exit_when_done=True)
         else:
             entry.update(module=proc.module, args=list(proc.args), required=proc.required)
             if proc.params_file:

@@ -192,6 +192,28 @@ def test_player_api_loop_offset_and_stop(tmp_path: Path, ros_node: Any) -> None:
     assert report.passes >= 2 and report.per_topic["/cam"] >= 8
 
 
+def test_player_waits_for_a_subscriber_of_another_topic(tmp_path: Path, ros_node: Any) -> None:
+    from std_msgs.msg import String
+
+    node, executor = ros_node
+    bag = _write_bag(tmp_path / "bag", frames=3, period_ms=20)
+    collector = _Collector(node, ["/cam"])
+    options = PlaybackOptions(topics=("/cam",), wait_for_topics={"/ready_signal": 1}, wait_timeout_s=20.0)
+    player = BagPlayer(node, bag, options)
+    try:
+        player.start()
+        _spin_until(executor, lambda: False, 1.0)  # the /cam subscriber exists, /ready_signal has none
+        assert collector.got == []
+        ready = node.create_subscription(String, "/ready_signal", lambda _msg: None, 1)
+        _spin_until(executor, lambda: len(collector.got) >= 3, 15.0)
+        report = player.wait(5.0)
+        node.destroy_subscription(ready)
+    finally:
+        player.close()
+        collector.close()
+    assert report is not None and report.per_topic == {"/cam": 3} and not report.interrupted
+
+
 def test_player_refuses_unknown_types_and_bad_ranges(tmp_path: Path, ros_node: Any) -> None:
     node, _ = ros_node
     bag = tmp_path / "custom"
