@@ -20,7 +20,7 @@ from skillformer_core.errors import SkillformerError
 from skillformer_core.evaluation import EvalSpec, evaluate_many
 from skillformer_core.tasks import builtin_task_names
 
-__all__ = ["VARIANT_LABELS", "discover", "main"]
+__all__ = ["VARIANT_LABELS", "KEY_SKILLS", "discover", "summary_table", "main"]
 
 #: checkpoint-name suffix -> the method's name in the paper's tables
 VARIANT_LABELS = {
@@ -34,6 +34,9 @@ VARIANT_LABELS = {
     "k1": "SkillFormer (K=1)",
 }
 
+
+#: The skill each task's ablations are about (the paper's discussion): quoted beside the overall figures.
+KEY_SKILLS = {"lamp_replacement": "twist bulb", "bottle_capping": "slide cap", "blind_cube_search": None}
 
 #: Baselines trained by their own configs: directory prefix -> label.
 BASELINE_LABELS = {"rewind": "ReWiND"}
@@ -52,6 +55,46 @@ def discover(checkpoints: Path) -> list[tuple[str, str, Path]]:
             if (path / "config.json").is_file():
                 found.append((task, label, path))
     return found
+
+
+def _cell(summary: dict, scale: float = 1.0, digits: int = 1) -> str:
+    if not summary or summary.get("mean") is None:
+        return "–"
+    return f"{summary['mean'] * scale:.{digits}f} ± {summary['std'] * scale:.{digits}f}"
+
+
+def summary_table(results: dict, costs: dict) -> str:
+    """One row per (task, method), the paper's Tables 1-3 and 5 in short: overall Delay@0.9 (ticks),
+    MSE x1e-3, Pearson r, the task's key skill MSE, the reduction against Vision Only / w/o Events on
+    it, and the training cost."""
+    lines = ["| task | method | Delay@0.9 (ticks) ↓ | MSE ×10⁻³ ↓ | Pearson r ↑ | key skill MSE ×10⁻³ | "
+             "vs Vision Only | vs w/o Events | training |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for task, methods in results["tasks"].items():
+        key = KEY_SKILLS.get(task)
+
+        def key_mse(label: str) -> float | None:
+            agg = methods.get(label, {}).get("aggregate", {})
+            value = agg.get("per_skill", {}).get(key, {}).get("mse") if key else agg.get("overall", {}).get("mse")
+            return None if not value or value.get("mean") is None else value["mean"]
+
+        for label, row in methods.items():
+            agg = row["aggregate"]
+            overall = agg["overall"]
+            mine = key_mse(label)
+            refs = []
+            for ref in ("Vision Only", "w/o Events"):
+                other = key_mse(ref)
+                refs.append("–" if mine is None or other is None or ref == label or other == 0
+                            else f"{(mine - other) / other * 100:+.0f}%")
+            key_cell = (_cell(agg["per_skill"][key]["mse"], 1e3) + f" ({key})") if key else "(overall)"
+            cost = costs.get(f"{task}/{label}")
+            cost_cell = "–" if not cost else (f"{int(cost['step'].removeprefix('step_'))} steps, "
+                                              f"{cost['train_seconds'] / 60:.1f} min")
+            lines.append(f"| {task.replace('_', ' ')} | {label} | {_cell(overall['delay_ticks'], digits=2)} | "
+                         f"{_cell(overall['mse'], 1e3)} | {_cell(overall['pearson_r'], digits=3)} | {key_cell} | "
+                         f"{refs[0]} | {refs[1]} | {cost_cell} |")
+    return "\n".join(lines) + "\n"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -86,6 +129,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         results = args.out / "results.md"
         results.write_text(results.read_text() + "\n".join(lines) + "\n")
         (args.out / "train_cost.json").write_text(json.dumps(costs, indent=1) + "\n")
+        summary = summary_table(json.loads((args.out / "results.json").read_text()), costs)
+        (args.out / "summary.md").write_text(
+            "Overall per task and method (mean ± std over held-out episodes); the key skill's change against "
+            "Vision Only / w/o Events (negative = lower error). Written by `python -m skillformer_ros.results`.\n\n"
+            + summary)
     except SkillformerError as exc:
         print(f"skillformer-results: error: {exc}", file=sys.stderr)
         return 2

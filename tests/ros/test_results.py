@@ -53,6 +53,8 @@ def test_results_table_covers_k1_and_rewind(tmp_path) -> None:
     markdown = (out / "results.md").read_text()
     assert "| ReWiND | Delay@0.9 (ticks)" in markdown and "| SkillFormer (K=1) |" in markdown
     assert "| blind_cube_search | SkillFormer | 1152 | 10.0 min |" in markdown
+    summary = (out / "summary.md").read_text()
+    assert "| blind cube search | SkillFormer (K=1) |" in summary and "| 1152 steps, 10.0 min |" in summary
 
     # The K=1 checkpoint ran with one slot (min(task K, model slots)); the figures are the plain evaluation's.
     episodes = open_dataset(data / "blind_cube_search", split="test")
