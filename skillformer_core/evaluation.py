@@ -29,7 +29,6 @@ import math
 import os
 import platform
 import sys
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Literal, Mapping, Sequence
@@ -40,6 +39,7 @@ from torch import Tensor, nn
 
 from . import __version__
 from .errors import CheckpointError, ConfigError, DatasetError
+from .fsutil import atomic_write_text as _atomic_write_text
 from .metrics import (
     Aggregate,
     SkillMetrics,
@@ -225,18 +225,6 @@ class EvalReport:
                 )
                 written["predictions"].append(path)
         return written
-
-
-def _atomic_write_text(path: Path, text: str) -> Path:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
 
 
 def _metric_table(

@@ -40,6 +40,7 @@ from typing import Any, Iterable, Mapping, Union
 
 from . import __version__
 from .errors import ConfigError, DatasetError
+from .fsutil import atomic_write_bytes as _atomic_write_bytes
 
 __all__ = [
     "Text",
@@ -538,20 +539,6 @@ def build_report(inputs: ReportInputs, title: str = "SkillFormer-ROS report") ->
             training_section(inputs.checkpoints),
         ]
     return Report(title, sections)
-
-
-def _atomic_write_bytes(path: Path, data: bytes) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.chmod(tmp, 0o644)  # mkstemp makes it owner-only; results are for everyone to read
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
 
 
 def write_report(report: Report, out_dir: str | Path) -> dict[str, Path]:

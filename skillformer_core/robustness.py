@@ -31,13 +31,13 @@ from __future__ import annotations
 
 import datetime as _dt
 import hashlib
+import io
 import json
 import math
 import os
 import platform
 import re
 import sys
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,6 +47,8 @@ import numpy as np
 import torch
 
 from . import __version__
+from .fsutil import atomic_write_bytes as _atomic_write_bytes
+from .fsutil import atomic_write_text as _atomic_write_text
 from .errors import ConfigError, DatasetError
 # _episode_id / _task_of: the suite keys its cache by the same episode ids and task evaluate() reports.
 from .evaluation import EpisodeEval, EvalReport, _episode_id, _task_of, evaluate, resolve_model
@@ -402,24 +404,6 @@ def _markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> lis
         "| " + " | ".join(row) + " |" for row in rows]
 
 
-def _atomic_write_text(path: Path, text: str) -> Path:
-    return _atomic_write_bytes(path, text.encode("utf-8"))
-
-
-def _atomic_write_bytes(path: Path, data: bytes) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.chmod(tmp, 0o644)  # mkstemp makes it owner-only; results are for everyone to read
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
 # --------------------------------------------------------------------------------------- running
 
 
@@ -679,14 +663,6 @@ def plot_radar(result: RobustnessResult, path: str | Path, dpi: int = 110) -> Pa
                  f"{largest.clean_mse * MSE_SCALE:.1f} → {largest.perturbed_mse * MSE_SCALE:.1f} ×10⁻³")
     figure.suptitle(title, fontsize=10, y=0.98)
     figure.subplots_adjust(left=0.05, right=0.95, top=0.80, bottom=0.2, wspace=0.35)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        figure.savefig(tmp, format="png")
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png")
+    return _atomic_write_bytes(path, buffer.getvalue())

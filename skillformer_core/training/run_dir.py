@@ -31,22 +31,14 @@ from pathlib import Path
 from typing import Any, Callable
 
 from ..errors import CheckpointError
+from ..fsutil import atomic_write_text as _atomic_write_text
 
 __all__ = ["RunDir", "atomic_write_text"]
 
 
 def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` via a temp file in the same directory and ``os.replace``."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Durable atomic write (fsync before the rename) of a run directory's state file."""
+    _atomic_write_text(path, text, durable=True)
 
 
 class RunDir:

@@ -1,0 +1,40 @@
+"""Atomic file writes: a reader (or a crash) never sees half a file.
+
+Every output of the project (reports, results, robustness tables, run-directory state) is written to a
+temporary file in the destination directory and renamed over the target with ``os.replace``, which is
+atomic on POSIX file systems. Results are meant to be shared, so files get mode 0644 (``mkstemp``
+creates them owner-only). ``durable=True`` also fsyncs the data before the rename (training state,
+where a power loss must not leave an empty file behind the rename).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+__all__ = ["atomic_write_bytes", "atomic_write_text"]
+
+
+def atomic_write_bytes(path: str | Path, data: bytes, durable: bool = False) -> Path:
+    """Write ``data`` to ``path`` atomically (parent directories are created); returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            if durable:
+                fh.flush()
+                os.fsync(fh.fileno())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def atomic_write_text(path: str | Path, text: str, durable: bool = False) -> Path:
+    """UTF-8 ``text`` to ``path`` atomically; see :func:`atomic_write_bytes`."""
+    return atomic_write_bytes(path, text.encode("utf-8"), durable=durable)
