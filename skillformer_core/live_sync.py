@@ -40,11 +40,18 @@ class LiveSynchronizer:
         return self._sync.add(stream, stamp_ns, payload)
 
     def reset(self) -> None:
-        """Forget queued messages (a new timeline); cumulative drop counts are kept."""
-        self._dropped_before = list(self.dropped)
+        """Forget queued messages (a new timeline), counting them as dropped; cumulative counts are kept.
+
+        So every message is accounted for: used in a set, dropped, or still queued (:meth:`queued`).
+        """
+        self._dropped_before = [d + q for d, q in zip(self.dropped, self._sync.queued())]
         self._violations_before = list(self.bound_violations)
         self._sync.reset()
         self._last = [None] * len(self._last)
+
+    def queued(self) -> tuple[int, ...]:
+        """Per stream, messages held and not yet decided."""
+        return self._sync.queued()
 
     @property
     def dropped(self) -> tuple[int, ...]:

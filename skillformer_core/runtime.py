@@ -7,7 +7,11 @@ windows, event memory, skill tracking) plus the deployment concerns the paper do
 - sensors stall: per-stream monitors say which input is stale; the node stops publishing progress it
   cannot support and resumes when data returns (it never invents frames);
 - clocks jump: a stamp far behind the previous one (a bag played in a loop, a restarted driver) starts
-  a new episode, because windows and memory from the old timeline would be meaningless;
+  a new episode, because windows and memory from the old timeline would be meaningless; stamps that
+  leap ahead of their arrival times (a host clock stepped forward) are counted and reported, and the
+  episode goes on (the robot is still mid-task);
+- restarts: every episode records why it began (:class:`EpisodeOrigin`); the first one began when the
+  node started, so its event memory lacks anything that happened before, and the status says so;
 - bad input: a malformed frame raises a typed error *before* any state changes, so the caller can
   log, count and drop it and the estimator is exactly as if the message never arrived.
 
@@ -17,6 +21,7 @@ the result back.
 
 from __future__ import annotations
 
+import enum
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,7 +38,7 @@ from .monitor import Health, StreamMonitor, StreamStatus, is_backward_jump
 from .online import OnlineEstimator, TickResult, precision_dtypes
 from .tasks import TaskSpec, builtin_task, load_task
 
-__all__ = ["RuntimeCounters", "RuntimeStatus", "InferenceRuntime", "resolve_task"]
+__all__ = ["EpisodeOrigin", "RuntimeCounters", "RuntimeStatus", "InferenceRuntime", "resolve_task"]
 
 
 def resolve_task(name_or_path: str) -> TaskSpec:
@@ -43,12 +48,22 @@ def resolve_task(name_or_path: str) -> TaskSpec:
     return builtin_task(name_or_path)
 
 
+class EpisodeOrigin(str, enum.Enum):
+    """Why the current episode (windows, event memory, tracker) began empty."""
+
+    NODE_START = "node_start"  # the runtime was created: a restarted node remembers no earlier event
+    RESET = "reset"  # the planner asked for a new episode
+    CLOCK_JUMP = "clock_jump"  # stamps jumped backwards: a new timeline
+    TASK_SWITCH = "task_switch"  # the planner switched the task
+
+
 @dataclass
 class RuntimeCounters:
     ticks: int = 0  # ticks estimated since start
     episode_ticks: int = 0  # ticks since the current episode started
     bad_inputs: int = 0  # observations refused (malformed frame, bad stamps)
     clock_resets: int = 0  # episodes restarted because stamps jumped backwards
+    clock_jumps_forward: int = 0  # stamps ran ahead of the receive clock by more than the tolerance
     resets: int = 0  # episodes restarted on request
     events: int = 0  # events retained since start
     stale_skipped: int = 0  # observations not estimated because an input was stale
@@ -66,6 +81,12 @@ class RuntimeStatus:
     counters: RuntimeCounters
     latency_ms_p50: float
     latency_ms_p99: float
+    #: Episodes begun since the runtime was created (0 = the one begun at node start) and why this one began.
+    episode: int = 0
+    episode_origin: EpisodeOrigin = EpisodeOrigin.NODE_START
+    #: :meth:`InferenceRuntime.episode_note` at the time of the status ("" when nothing to say).
+    episode_note: str = ""
+    #: Human-readable state worth reporting: stale inputs, then the episode note.
     messages: tuple[str, ...] = field(default_factory=tuple)
 
 
@@ -92,8 +113,10 @@ class InferenceRuntime:
         self.counters = RuntimeCounters()
         self._latencies: list[float] = []
         self._last_stamp_ns: int | None = None
+        self._last_received_s: float | None = None
         self.estimator = self._make_estimator(task)
-        self.started_with_empty_memory = True
+        self.episode = 0
+        self.episode_origin = EpisodeOrigin.NODE_START
 
     @classmethod
     def load(cls, checkpoint_dir: str | Path, task: str, device: str = "cpu", num_threads: int | None = None,
@@ -137,6 +160,8 @@ class InferenceRuntime:
                 stamps_ns: Sequence[int], now_s: float | None = None) -> TickResult | None:
         """Estimate one synchronized tick. ``None`` when an input is stale at ``now_s`` (not estimated).
 
+        ``now_s`` is the monotonic time the tick's data arrived; besides staleness it lets a forward
+        clock jump be told from a pause (after a pause, stamps and arrival times advance together).
         Malformed frames or stamps raise (ImageError / ModelError) before any state changes.
         """
         frames = (as_rgb_uint8(rgb, "rgb"), as_rgb_uint8(tactile_left, "tactile_left"),
@@ -151,9 +176,17 @@ class InferenceRuntime:
             newest = max(stamps)
             if is_backward_jump(self._last_stamp_ns, newest, self._jump_ns):
                 self.counters.clock_resets += 1
-                self._reset_locked(None)
+                self._reset_locked(None, EpisodeOrigin.CLOCK_JUMP)
+            elif now_s is not None and self._last_stamp_ns is not None and self._last_received_s is not None:
+                # Stamps ran ahead of arrival by more than the tolerance and by more than the arrival gap
+                # itself. The second condition keeps delivery jitter (a late set followed by a prompt
+                # one after a gap) and faster-than-real-time playback from counting as a jump.
+                ahead_ns = (newest - self._last_stamp_ns) - (now_s - self._last_received_s) * 1e9
+                if ahead_ns > max(self._jump_ns, (now_s - self._last_received_s) * 1e9):
+                    self.counters.clock_jumps_forward += 1
             result = self.estimator.step(*frames, stamps)
             self._last_stamp_ns = newest
+            self._last_received_s = now_s
             self.counters.ticks += 1
             self.counters.episode_ticks += 1
             if result.event is not None:
@@ -164,11 +197,17 @@ class InferenceRuntime:
             return result
 
     # ------------------------------------------------------------------------------ planner commands
-    def _reset_locked(self, start_skill: str | None) -> int:
+    def _new_episode_locked(self, origin: EpisodeOrigin) -> None:
+        self._last_stamp_ns = None
+        self._last_received_s = None
+        self.counters.episode_ticks = 0
+        self.episode += 1
+        self.episode_origin = origin
+
+    def _reset_locked(self, start_skill: str | None, origin: EpisodeOrigin) -> int:
         cleared = len(self.estimator.memory)
         self.estimator.reset(start_skill=start_skill)
-        self._last_stamp_ns = None
-        self.counters.episode_ticks = 0
+        self._new_episode_locked(origin)
         return cleared
 
     def reset(self, start_skill: str | None = None) -> int:
@@ -177,7 +216,7 @@ class InferenceRuntime:
             if start_skill:
                 self.task.index(start_skill)  # TaskError naming the task if unknown
             self.counters.resets += 1
-            return self._reset_locked(start_skill or None)
+            return self._reset_locked(start_skill or None, EpisodeOrigin.RESET)
 
     def set_task(self, name_or_path: str) -> TaskSpec:
         """Switch task (implies a reset). Raises TaskError / CheckpointError and keeps the old task."""
@@ -185,8 +224,7 @@ class InferenceRuntime:
         estimator = self._make_estimator(task)
         with self._lock:
             self.estimator = estimator
-            self._last_stamp_ns = None
-            self.counters.episode_ticks = 0
+            self._new_episode_locked(EpisodeOrigin.TASK_SWITCH)
             self.counters.resets += 1
         return task
 
@@ -210,8 +248,9 @@ class InferenceRuntime:
             lat = np.asarray(self._latencies[-500:], dtype=np.float64)
             tracker = self.estimator.tracker
             messages = tuple(f"{name} is {self.monitors[name].health(now_s).value}" for name in stale)
-            if self.counters.episode_ticks == 0:
-                messages += ("episode started with empty event memory",)
+            note = self.episode_note()
+            if note:
+                messages += (note,)
             return RuntimeStatus(
                 task=self.task.name,
                 healthy=not stale,
@@ -223,6 +262,24 @@ class InferenceRuntime:
                 counters=RuntimeCounters(**vars(self.counters)),
                 latency_ms_p50=float(np.percentile(lat, 50)) if lat.size else 0.0,
                 latency_ms_p99=float(np.percentile(lat, 99)) if lat.size else 0.0,
+                episode=self.episode,
+                episode_origin=self.episode_origin,
+                episode_note=note,
                 messages=messages,
             )
+
+    def episode_note(self) -> str:
+        """What a planner should know about the current episode's memory ("" when nothing).
+
+        Said while the memory is still empty: after a node (re)start, events of the episode that was
+        running before are unknown; after a reset or clock jump, a new episode began from nothing.
+        """
+        with self._lock:
+            if self.estimator.memory.capacity == 0 or len(self.estimator.memory) > 0:
+                return ""
+            if self.episode_origin is EpisodeOrigin.NODE_START:
+                return "event memory empty since node start (events before the start are unknown)"
+            if self.counters.episode_ticks == 0:
+                return f"new episode ({self.episode_origin.value}) with empty event memory"
+            return ""
 

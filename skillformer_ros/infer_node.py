@@ -37,7 +37,7 @@ from skillformer_core.errors import SkillformerError
 from skillformer_core.node_config import InferNodeConfig
 from skillformer_core.online import EventRecord, TickResult
 from skillformer_core.queues import DropOldestQueue
-from skillformer_core.runtime import InferenceRuntime
+from skillformer_core.runtime import EpisodeOrigin, InferenceRuntime
 from skillformer_msgs.msg import SkillEvent, SkillProgress, SyncedObservation
 from skillformer_msgs.srv import ResetEpisode, SetActiveSkill, SetTask
 
@@ -84,6 +84,8 @@ class InferNode(Node):
         self._last_e2e_ms = 0.0
         self._published = 0
         self._stale_reported: tuple[str, ...] = ()
+        self._episode_logged = 0
+        self._forward_jumps_logged = 0
 
         inputs = MutuallyExclusiveCallbackGroup()
         if cfg.input_mode == "synced":
@@ -115,7 +117,7 @@ class InferNode(Node):
         self.get_logger().info(
             f"task {task.name} ({task.num_skills} skills, K={self.runtime.estimator.memory.capacity}) from "
             f"{cfg.checkpoint}; input {cfg.input_mode}; publishing {cfg.progress_topic}, {cfg.events_topic}; "
-            "started with empty event memory"
+            "episode 0 began at node start with empty event memory (events before this start are unknown)"
         )
 
     # ---------------------------------------------------------------- callbacks: enqueue only
@@ -182,6 +184,7 @@ class InferNode(Node):
                   for i, (member, size) in enumerate(zip(obs.members, sizes))]
         # Freshness is judged when the set arrived: a complete set is supported even if it waited in the queue.
         result = self.runtime.process(frames[0], frames[1], frames[2], obs.stamps_ns, now_s=obs.received_s)
+        self._log_clock_events()
         if result is None:
             return  # an input is stale: publish nothing we cannot support
         self._last_spread_ms = obs.spread_ns / 1e6
@@ -190,6 +193,18 @@ class InferNode(Node):
             self._event_pub.publish(self._event_msg(result.event))
         self._published += 1
         self._last_e2e_ms = (time.monotonic() - obs.received_s) * 1e3
+
+    def _log_clock_events(self) -> None:
+        """Say in the log what the runtime did about the stamps (it is counted on /diagnostics too)."""
+        if self.runtime.episode != self._episode_logged:
+            self._episode_logged = self.runtime.episode
+            if self.runtime.episode_origin is EpisodeOrigin.CLOCK_JUMP:
+                self.get_logger().warning(
+                    f"stamps jumped backwards: new episode {self.runtime.episode} with empty event memory")
+        jumps = self.runtime.counters.clock_jumps_forward
+        if jumps != self._forward_jumps_logged:
+            self._forward_jumps_logged = jumps
+            self.get_logger().warning(f"stamps jumped forward ({jumps} so far); the episode continues")
 
     # ---------------------------------------------------------------- core results -> messages
     def _progress_msg(self, result: TickResult, obs: _Observation) -> SkillProgress:
@@ -282,6 +297,8 @@ class InferNode(Node):
                 f"{s.name} ({s.health.value})" for s in status.streams if s.name in stale)
         else:
             diag.level, diag.message = DiagnosticStatus.OK, "ok"
+        if status.episode_note:
+            diag.message += f"; {status.episode_note}"
         if tuple(stale) != self._stale_reported:
             # rclpy ties a severity to each call site, hence two calls rather than a chosen function.
             if stale:
@@ -297,7 +314,8 @@ class InferNode(Node):
             "memory": f"{status.memory_size}/{status.memory_capacity}",
             "ticks": c.ticks, "episode_ticks": c.episode_ticks, "published": self._published,
             "events": c.events, "bad_inputs": c.bad_inputs, "clock_resets": c.clock_resets,
-            "resets": c.resets, "stale_skipped": c.stale_skipped,
+            "clock_jumps_forward": c.clock_jumps_forward, "resets": c.resets, "stale_skipped": c.stale_skipped,
+            "episode": status.episode, "episode_origin": status.episode_origin.value,
             "observations_received": self._queue.total_put,
             "queue_drops": self._queue.dropped, "queue_len": len(self._queue),
             "latency_ms_p50": f"{status.latency_ms_p50:.2f}", "latency_ms_p99": f"{status.latency_ms_p99:.2f}",

@@ -131,6 +131,7 @@ class SyncNode(Node):
                 worst = DiagnosticStatus.WARN
             values += [KeyValue(key=f"{st.name}.health", value=st.health.value),
                        KeyValue(key=f"{st.name}.rate_hz", value=f"{st.rate_hz:.2f}"),
+                       KeyValue(key=f"{st.name}.received", value=str(st.received)),
                        KeyValue(key=f"{st.name}.rejected", value=str(st.rejected)),
                        KeyValue(key=f"{st.name}.sync_dropped", value=str(self._sync.dropped[stream])),
                        KeyValue(key=f"{st.name}.min_interval_violations",

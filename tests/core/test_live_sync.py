@@ -79,3 +79,22 @@ def test_bound_violations_are_counted_across_resets() -> None:
     assert sync.bound_violations == (1, 0, 0)
     sync.add(0, 10 * MS, None)  # a backward jump: the policy restarts, the count stays
     assert sync.clock_resets == 1 and sync.bound_violations == (1, 0, 0)
+
+
+def test_every_message_is_accounted_for_across_resets() -> None:
+    # Messages queued when the timeline restarts are dropped, and counted: before, they vanished, so
+    # a node's diagnostics under-reported what a clock jump cost.
+    sync = LiveSynchronizer(3, max_interval_ns=20 * MS)
+    fed = [0, 0, 0]
+    sets = 0
+    for t0, n in ((10_000 * MS, 20), (10_000 * MS, 20), (20_000 * MS, 5)):
+        for i in range(n):
+            t = t0 + i * 40 * MS
+            for stream, offset in ((0, 0), (1, 3 * MS), (2, 5 * MS)):
+                sets += len(sync.add(stream, t + offset, None))
+                fed[stream] += 1
+        sync.add(1, t0 + n * 40 * MS + 3 * MS, None)  # an extra left frame left queued at the jump
+        fed[1] += 1
+    assert sync.clock_resets == 1
+    for stream in range(3):
+        assert fed[stream] == sets + sync.dropped[stream] + sync.queued()[stream], stream

@@ -12,7 +12,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from factories import tiny_checkpoint  # noqa: E402
 
 from skillformer_core.errors import CheckpointError, ImageError, TaskError  # noqa: E402
-from skillformer_core.runtime import InferenceRuntime  # noqa: E402
+from skillformer_core.runtime import EpisodeOrigin, InferenceRuntime  # noqa: E402
 
 S = 1_000_000_000
 
@@ -100,3 +100,73 @@ def test_bad_frames_change_nothing(checkpoint) -> None:
 def test_missing_checkpoint_is_a_typed_error(tmp_path) -> None:
     with pytest.raises(CheckpointError):
         InferenceRuntime.load(tmp_path / "nothing", "lamp_replacement")
+
+
+def test_every_episode_says_why_it_began(checkpoint) -> None:
+    rt = InferenceRuntime.load(checkpoint, "lamp_replacement")
+    rng = np.random.default_rng(4)
+    # A node (re)started mid-episode: stamps far into a recording, memory empty, and the status says so.
+    status = rt.status(0.0)
+    assert (status.episode, status.episode_origin) == (0, EpisodeOrigin.NODE_START)
+    assert status.memory_size == 0 and "empty since node start" in status.episode_note
+    assert status.episode_note in status.messages
+    first = rt.process(*_frames(rng), (500 * S,) * 3)
+    assert first.tick == 0 and "empty since node start" in rt.status(0.0).episode_note  # still nothing in memory
+
+    assert rt.reset() == 0
+    status = rt.status(0.0)
+    assert (status.episode, status.episode_origin) == (1, EpisodeOrigin.RESET)
+    assert status.episode_note == "new episode (reset) with empty event memory"
+    rt.process(*_frames(rng), (501 * S,) * 3)
+    assert rt.status(0.0).episode_note == ""  # a running episode of its own: nothing to warn about
+
+    rt.process(*_frames(rng), (5 * S,) * 3)  # stamps jump backwards
+    status = rt.status(0.0)
+    assert (status.episode, status.episode_origin) == (2, EpisodeOrigin.CLOCK_JUMP)
+    assert status.counters.clock_resets == 1 and status.counters.episode_ticks == 1
+
+    rt.set_task("bottle_capping")
+    status = rt.status(0.0)
+    assert (status.episode, status.episode_origin) == (3, EpisodeOrigin.TASK_SWITCH)
+    assert status.episode_note == "new episode (task_switch) with empty event memory"
+
+
+def test_forward_clock_jump_is_reported_and_the_episode_goes_on(checkpoint) -> None:
+    rt = InferenceRuntime.load(checkpoint, "lamp_replacement")
+    rng = np.random.default_rng(5)
+    now, stamp = 10.0, 100 * S
+
+    def tick(stamp_ns: int, now_s: float):
+        _feed_fresh(rt, now_s)
+        return rt.process(*_frames(rng), (stamp_ns,) * 3, now_s=now_s)
+
+    for _ in range(3):
+        now, stamp = now + 0.04, stamp + 40_000_000
+        tick(stamp, now)
+    # A pause is not a jump: stamps and arrival times advance together (a driver restarted after 2 s).
+    now, stamp = now + 2.0, stamp + 2 * S
+    tick(stamp, now)
+    assert rt.status(now).counters.clock_jumps_forward == 0
+    # The host clock steps 60 s forward between two frames 40 ms apart.
+    now, stamp = now + 0.04, stamp + 60 * S
+    result = tick(stamp, now)
+    status = rt.status(now)
+    assert status.counters.clock_jumps_forward == 1 and status.counters.clock_resets == 0
+    assert result.tick == 4 and status.episode == 0  # same episode: the robot is still mid-task
+    now, stamp = now + 0.04, stamp + 40_000_000
+    assert tick(stamp, now).tick == 5 and rt.status(now).counters.clock_jumps_forward == 1
+
+
+def test_late_delivery_after_a_gap_is_not_a_forward_jump(checkpoint) -> None:
+    rt = InferenceRuntime.load(checkpoint, "lamp_replacement")
+    rng = np.random.default_rng(6)
+    _feed_fresh(rt, 10.6)
+    rt.process(*_frames(rng), (100 * S,) * 3, now_s=10.6)  # a set delivered 0.6 s late (machine busy)
+    # The next set is 1.2 s of stamps later (no sets in between: camera frames lost) but arrives promptly.
+    _feed_fresh(rt, 11.21)
+    rt.process(*_frames(rng), (100 * S + 1_200_000_000,) * 3, now_s=11.21)
+    # Playback at 4x: stamps advance 40 ms per 10 ms of arrival.
+    for k in range(1, 20):
+        _feed_fresh(rt, 11.21 + 0.01 * k)
+        rt.process(*_frames(rng), (100 * S + 1_200_000_000 + k * 40_000_000,) * 3, now_s=11.21 + 0.01 * k)
+    assert rt.status(12.0).counters.clock_jumps_forward == 0
