@@ -87,3 +87,10 @@ robustness: setup
 
 clean-venv:
 	rm -rf $(VENV) msg_schemas/build
+
+# Reliability soak (issue #6): skillformer-sync + skillformer-infer against fake UMI-Tac drivers
+# (30 / 25 / 25 Hz) for SOAK_MINUTES; artifacts/benchmarks/bench_soak.json; exits 1 if a criterion fails.
+.PHONY: soak
+SOAK_MINUTES ?= 10
+soak: setup
+	$(PY) benchmarks/bench_soak.py --minutes $(SOAK_MINUTES) --out artifacts/benchmarks/bench_soak.json

@@ -1,0 +1,58 @@
+"""The soak benchmark in its CI form: benchmarks/bench_soak.py's code for ~20 s, with loose limits.
+
+Real processes (fake drivers, skillformer-sync, skillformer-infer with the shipped lamp checkpoint),
+small frames so the run measures the pipeline rather than DDS fragmentation. The same criteria as the
+10-minute benchmark: nodes alive, every message well-formed, no tick lost inside the pipeline without
+being counted on /diagnostics, the planner gets every published tick, a bounded queue, no growing lag;
+memory growth only with a generous bound (20 s is mostly warm-up), and nothing about speed.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("rclpy")
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _bench():
+    spec = importlib.util.spec_from_file_location("bench_soak", ROOT / "benchmarks" / "bench_soak.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["bench_soak"] = module  # dataclasses resolve annotations through sys.modules
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_short_soak(tmp_path: Path) -> None:
+    bench = _bench()
+    checkpoint = ROOT / "checkpoints" / "cpu_lamp_replacement"
+    if not (checkpoint / "config.json").is_file():
+        pytest.skip("the shipped checkpoint is not present")
+    config = bench.SoakConfig(seconds=20.0, checkpoint=checkpoint, rgb_size=(128, 96), tactile_size=(64, 48),
+                              sample_period_s=1.0, warmup_s=5.0, window_s=5.0, drain_s=2.0,
+                              infer_overrides={"num_threads": 1})
+    result = bench.run_soak(config, tmp_path / "soak", log=lambda _: None)
+    limits = bench.SoakLimits(max_rss_slope_mb_per_min=200.0, max_rss_delta_mb=60.0, max_lag_growth_ms=1500.0,
+                              max_missed_ticks=5, max_missed_fraction=0.01, min_published_fraction=0.05)
+    criteria = bench.evaluate(result, limits)
+    failed = {name: c for name, c in criteria.items() if not c["ok"]}
+    logs = {p.name: p.read_text()[-2000:] for p in (tmp_path / "soak").glob("*.log")}
+    assert not failed, (failed, result["ticks"], result["messages"]["violations"], logs)
+
+    ticks, messages = result["ticks"], result["messages"]
+    assert ticks["expected"] > 100 and messages["progress"] > 20
+    assert messages["progress"] == ticks["received_by_planner"] == ticks["published_by_infer"]
+    assert messages["invalid"] == 0 and messages["violations"] == []
+    # The accounting closes: expected = received + counted drops + the measured stages of what is left.
+    assert ticks["expected"] == (ticks["received_by_planner"] + ticks["counted_total"]
+                                 + sum(ticks["breakdown"].values()))
+    for name in ("sync", "infer"):
+        assert len(result["memory"][name]["samples"]) >= 10
+    assert {row["t"] for row in result["queue"]["series"]} and result["nodes_died"] == []
