@@ -14,7 +14,7 @@ MSG_SOURCES := $(wildcard msg_schemas/msg/*.msg msg_schemas/srv/*.srv) msg_schem
 # Keep every ROS run of this tree on this machine (see tests/conftest.py for per-run domain ids).
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
-.PHONY: setup test test-fast demo bags data checkpoints results robustness report benchmarks clean-venv
+.PHONY: setup test test-fast demo bags data testset checkpoints results robustness report benchmarks clean-venv
 
 setup: $(PKG_STAMP)
 
@@ -62,6 +62,16 @@ data: setup
 	    $(PY) -m skillformer_ros.bag_cli export data/raw/$${t}_* --out data/export/$$t --workers 1 || exit 1; \
 	done
 
+# The held-out test set of the results table: 12 more episodes per task from another seed, all in the
+# test split (the ~10% split of data/export is only 3-4 episodes per task).
+testset: setup
+	$(PY) -m skillformer_ros.bag_cli synth --task all --episodes 12 --seed 5000 --out data/raw_test \
+	    --compressed-rgb --compressed-tactile --workers 2
+	for t in $(TASKS); do \
+	    $(PY) -m skillformer_ros.bag_cli export data/raw_test/$${t}_* --out data/export_test/$$t --workers 1 \
+	        --test-fraction 1.0 || exit 1; \
+	done
+
 # The shipped checkpoints (full model per task), trained one after another (~10 min each on 2 cores).
 SHIPPED := cpu_lamp_replacement cpu_bottle_capping cpu_blind_cube_search
 checkpoints: data
@@ -70,9 +80,10 @@ checkpoints: data
 # The results table: every ablation and baseline config trained and evaluated on the held-out split.
 ABLATIONS := $(foreach t,$(TASKS),cpu_$(t)_vision_only cpu_$(t)_no_events cpu_$(t)_film cpu_$(t)_h2 \
              cpu_$(t)_no_faf cpu_$(t)_no_tactile_no_events) cpu_blind_cube_search_k1
-results: checkpoints
-	scripts/train_and_ship.sh $(ABLATIONS)
-	$(PY) -m skillformer_ros.results --checkpoints checkpoints --data data/export --out artifacts/results
+BASELINES := $(foreach t,$(TASKS),rewind_$(t))
+results: checkpoints testset
+	scripts/train_and_ship.sh $(ABLATIONS) $(BASELINES)
+	$(PY) -m skillformer_ros.results --checkpoints checkpoints --data data/export_test --out artifacts/results
 
 # The paper's robustness suite (clean + 19 perturbation levels) for every cpu_<task>[_variant] checkpoint on
 # each task's held-out split: artifacts/robustness/<task>/ (robustness.json / .md, radar_<task>.png).
