@@ -448,6 +448,69 @@ def _online_benchmark(doc: Mapping[str, Any], name: str) -> list[Block]:
     ]
 
 
+def _ms_row(stats: Mapping[str, Any]) -> tuple[str, str, str]:
+    def f(key: str) -> str:
+        v = stats.get(key)
+        return "--" if not isinstance(v, (int, float)) else f"{v:.1f}"
+    return f("p50_ms"), f("p99_ms"), str(stats.get("n", "?"))
+
+
+def _pipeline_benchmark(doc: Mapping[str, Any], name: str) -> list[Block]:
+    rows = []
+    for task, r in doc.get("tasks", {}).items():
+        e2e, compute = r.get("end_to_end", {}), r.get("compute", {})
+        rows.append((task, str(r.get("progress_messages", "?")), *_ms_row(e2e)[:2], *_ms_row(compute)[:2]))
+    load = doc.get("load_before")
+    return [
+        Text(f"`{name}`: end-to-end latency while a sample recording plays at 1x through skillformer-sync and "
+             "skillformer-infer (arrival of the newest sensor message of a tick -> arrival of its progress, both "
+             "seen by one listener), and the node's compute per tick, p50 / p99 ms; load average before "
+             f"{', '.join(f'{x:.2f}' for x in load) if isinstance(load, list) else '?'}. Target: end-to-end p99 "
+             "<= 25 ms."),
+        Table(("task", "progress msgs", "e2e p50", "e2e p99", "compute p50", "compute p99"), tuple(rows)),
+    ]
+
+
+def _sync_wait_benchmark(doc: Mapping[str, Any], name: str) -> list[Block]:
+    rows = []
+    for setting, r in doc.get("settings", {}).items():
+        same = r.get("same_sets_as_exact")
+        rows.append((setting, str(r.get("sets", "?")), *(f"{r.get(k, float('nan')):.1f}" for k in
+                                                          ("p50_ms", "p90_ms", "p99_ms")),
+                     "--" if same is None else ("yes" if same else "no"), str(r.get("bound_violations", "?"))))
+    return [
+        Text(f"`{name}`: how long ApproximateTime holds a set back after its newest member arrived, replayed "
+             f"deterministically from {len(doc.get('bags', []))} recordings (ms)."),
+        Table(("setting", "sets", "p50", "p90", "p99", "same sets as exact", "bound violations"), tuple(rows)),
+    ]
+
+
+def _soak_benchmark(doc: Mapping[str, Any], name: str) -> list[Block]:
+    rows = []
+    for criterion, r in doc.get("criteria", {}).items():
+        if isinstance(r, Mapping):
+            value = r.get("value")
+            rows.append((criterion, "--" if value in (None, "") else (f"{value:.4g}" if isinstance(value, float)
+                                                                       else str(value)),
+                         "--" if r.get("limit") in (None, "") else str(r.get("limit")),
+                         "pass" if r.get("ok") else "FAIL"))
+    run_s = doc.get("run_s")
+    return [
+        Text(f"`{name}`: the nodes against fake drivers at 30 / 25 / 25 Hz for "
+             f"{'?' if not isinstance(run_s, (int, float)) else f'{run_s / 60:.1f}'} min; overall: "
+             f"{'pass' if doc.get('ok') else 'FAIL'}."),
+        Table(("criterion", "measured", "limit", "result"), tuple(rows)),
+    ]
+
+
+_BENCHMARK_RENDERERS = {
+    "online_estimator_tick_latency": _online_benchmark,
+    "bench_pipeline": _pipeline_benchmark,
+    "bench_sync_wait": _sync_wait_benchmark,
+    "bench_soak": _soak_benchmark,
+}
+
+
 def _leaves(value: Any, prefix: str = "") -> Iterable[tuple[str, str]]:
     if isinstance(value, Mapping):
         for key, item in value.items():
@@ -473,8 +536,9 @@ def benchmarks_section(benchmarks: Path | None, max_rows: int = 40) -> Section:
         return section
     for path in files:
         doc = _read_json(path)
-        if isinstance(doc, Mapping) and doc.get("benchmark") == "online_estimator_tick_latency":
-            section.blocks += _online_benchmark(doc, path.name)
+        renderer = _BENCHMARK_RENDERERS.get(doc.get("benchmark")) if isinstance(doc, Mapping) else None
+        if renderer is not None:
+            section.blocks += renderer(doc, path.name)
             continue
         leaves = list(_leaves(doc))
         shown = leaves[:max_rows]
