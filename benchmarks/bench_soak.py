@@ -12,8 +12,9 @@ the planner: it validates every ``/skill_progress`` and ``/skill_events`` messag
   newest sensor stamp of its tick) over time; a growing backlog anywhere shows up as growing lag;
 - ticks: sets the drivers made possible (the fewer tactile frames of the two fingers) against progress
   messages received, and every loss the nodes count on /diagnostics (synchronizer drops, output queue
-  drops, inference queue drops, stale skips, bad inputs); ``missed_beyond_counted`` is what is left
-  (transport loss before the synchronizer, sets still queued, in flight), broken down by stage;
+  drops, sets missing from the synchronizer's sequence, inference queue drops, stale skips, bad
+  inputs); ``missed_beyond_counted`` is what is left (transport loss before the synchronizer, which no
+  node can see, sets still queued, in flight), broken down by stage;
 - messages: every field of every message against its definition (msg_schemas/msg/*.msg).
 
 The exit status is 1 when a criterion fails. Run from the repository root (the other benchmarks'
@@ -320,6 +321,7 @@ def tick_accounting(drivers: dict[str, int], sync: dict[str, str], infer: dict[s
         "infer.queue_drops": num(infer, "queue_drops"),
         "infer.stale_skipped": num(infer, "stale_skipped"),
         "infer.bad_inputs": num(infer, "bad_inputs"),
+        "infer.synced_missing": num(infer, "synced_missing"),  # gaps in SyncedObservation.sequence
     }
     missed = expected - received - sum(counted.values())
     transport_lost = expected - num(sync, f"{limiting}.received")
@@ -344,7 +346,8 @@ def tick_accounting(drivers: dict[str, int], sync: dict[str, str], infer: dict[s
             "transport_lost_before_sync": transport_lost,
             "still_queued_in_sync": num(sync, f"{limiting}.received") - sets_formed
             - num(sync, f"{limiting}.sync_dropped"),
-            "lost_sync_to_infer": num(sync, "sets_published") - num(infer, "observations_received"),
+            "lost_sync_to_infer_uncounted": num(sync, "sets_published") - num(infer, "observations_received")
+            - num(infer, "synced_missing"),
             "in_infer_queue_or_worker": num(infer, "observations_received") - num(infer, "published")
             - num(infer, "queue_drops") - num(infer, "stale_skipped") - num(infer, "bad_inputs"),
             "lost_infer_to_planner": num(infer, "published") - received,

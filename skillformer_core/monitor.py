@@ -12,7 +12,7 @@ import collections
 import enum
 from dataclasses import dataclass
 
-__all__ = ["Health", "StreamStatus", "StreamMonitor", "is_backward_jump"]
+__all__ = ["Health", "StreamStatus", "StreamMonitor", "SequenceGaps", "is_backward_jump"]
 
 
 class Health(str, enum.Enum):
@@ -87,6 +87,29 @@ class StreamMonitor:
     def reset(self) -> None:
         self._times.clear()
         self._last = None
+
+
+class SequenceGaps:
+    """Messages missing from a numbered stream (a publisher's sequence counter, e.g.
+    ``SyncedObservation.sequence``): a jump forward counts the numbers skipped; the counter going back
+    (the publisher restarted) is counted as a restart, not as missing messages."""
+
+    def __init__(self) -> None:
+        self.missing = 0
+        self.restarts = 0
+        self._last: int | None = None
+
+    def observe(self, sequence: int) -> int:
+        """Record ``sequence``; returns how many numbers were skipped since the previous one."""
+        gap = 0
+        if self._last is not None:
+            if sequence > self._last:
+                gap = sequence - self._last - 1
+            elif sequence < self._last:
+                self.restarts += 1
+        self._last = sequence
+        self.missing += gap
+        return gap
 
 
 def is_backward_jump(previous_ns: int | None, stamp_ns: int, tolerance_ns: int = 500_000_000) -> bool:

@@ -36,6 +36,7 @@ from std_msgs.msg import String
 from skillformer_core.errors import SkillformerError
 from skillformer_core.node_config import InferNodeConfig
 from skillformer_core.online import EventRecord, TickResult
+from skillformer_core.monitor import SequenceGaps
 from skillformer_core.queues import DropOldestQueue
 from skillformer_core.runtime import EpisodeOrigin, InferenceRuntime
 from skillformer_msgs.msg import SkillEvent, SkillProgress, SyncedObservation
@@ -86,6 +87,7 @@ class InferNode(Node):
         self._stale_reported: tuple[str, ...] = ()
         self._episode_logged = 0
         self._forward_jumps_logged = 0
+        self._synced_sequence = SequenceGaps()  # sets lost on the way from skillformer-sync
 
         inputs = MutuallyExclusiveCallbackGroup()
         if cfg.input_mode == "synced":
@@ -123,6 +125,7 @@ class InferNode(Node):
     # ---------------------------------------------------------------- callbacks: enqueue only
     def _on_synced(self, msg: SyncedObservation) -> None:
         now = time.monotonic()
+        self._synced_sequence.observe(int(msg.sequence))
         try:
             members = synced_members(msg)
             for stream, member in enumerate(members):
@@ -317,6 +320,7 @@ class InferNode(Node):
             "clock_jumps_forward": c.clock_jumps_forward, "resets": c.resets, "stale_skipped": c.stale_skipped,
             "episode": status.episode, "episode_origin": status.episode_origin.value,
             "observations_received": self._queue.total_put,
+            "synced_missing": self._synced_sequence.missing,
             "queue_drops": self._queue.dropped, "queue_len": len(self._queue),
             "latency_ms_p50": f"{status.latency_ms_p50:.2f}", "latency_ms_p99": f"{status.latency_ms_p99:.2f}",
             "end_to_end_ms_last": f"{self._last_e2e_ms:.2f}", "sync_spread_ms_last": f"{self._last_spread_ms:.2f}",

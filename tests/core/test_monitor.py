@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from skillformer_core.monitor import Health, StreamMonitor
+from skillformer_core.monitor import Health, SequenceGaps, StreamMonitor
 
 
 def test_rate_staleness_and_recovery() -> None:
@@ -21,3 +21,11 @@ def test_rate_staleness_and_recovery() -> None:
     mon.reject()
     status = mon.status(5.01)
     assert (status.received, status.rejected) == (27, 1)
+
+
+def test_sequence_gaps_count_missing_messages_not_restarts() -> None:
+    gaps = SequenceGaps()
+    assert [gaps.observe(n) for n in (7, 8, 9, 12, 13)] == [0, 0, 0, 2, 0]
+    assert gaps.observe(0) == 0 and gaps.observe(1) == 0  # the publisher restarted its counter
+    assert gaps.observe(1) == 0  # a repeat is neither a gap nor a restart
+    assert (gaps.missing, gaps.restarts) == (2, 1)
