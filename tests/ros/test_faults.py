@@ -288,8 +288,9 @@ def test_restarted_inference_node_starts_empty_and_says_so(rig: Rig) -> None:
     rig.fresh_diagnostics()
     before = rig.values("inference")
     assert int(before["episode_ticks"]) > 50  # mid-episode
-    last_stamp = rig.stamps()[-1]
     rig.infer_stack.close()  # SIGINT: the node process ends; the sensors and skillformer-sync go on
+    rig.run(1.0)  # whatever the old process published before it ended is delivered now, not later
+    last_stamp = rig.stamps()[-1]
     rig.diagnostics["inference"].clear()
     since = len(rig.progress)
     rig.infer_stack = contextlib.ExitStack()
