@@ -60,6 +60,7 @@ __all__ = [
     "evaluate",
     "evaluate_many",
     "report_from_predictions",
+    "write_combined",
     "combined_markdown",
     "ResolvedModel",
     "resolve_model",
@@ -586,11 +587,16 @@ def evaluate_many(
             on_report(spec, report)
         reports.append(report)
     if out_dir is not None:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        _atomic_write_text(out / "results.md", combined_markdown(reports))
-        _atomic_write_text(out / "results.json", json.dumps(combined_dict(reports), indent=1, allow_nan=False) + "\n")
+        write_combined(reports, out_dir)
     return reports
+
+
+def write_combined(reports: Sequence[EvalReport], out_dir: str | Path) -> None:
+    """The combined ``results.md`` / ``results.json`` of ``reports`` under ``out_dir`` (atomically)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    _atomic_write_text(out / "results.md", combined_markdown(reports))
+    _atomic_write_text(out / "results.json", json.dumps(combined_dict(reports), indent=1, allow_nan=False) + "\n")
 
 
 def _safe_name(label: str) -> str:

@@ -17,7 +17,7 @@ from typing import Sequence
 
 from skillformer_core.dataset import open_dataset
 from skillformer_core.errors import SkillformerError
-from skillformer_core.evaluation import EvalSpec, evaluate_many
+from skillformer_core.evaluation import EvalReport, EvalSpec, _safe_name, evaluate, evaluate_many, write_combined
 from skillformer_core.tasks import builtin_task_names
 
 __all__ = ["VARIANT_LABELS", "KEY_SKILLS", "discover", "summary_table", "main"]
@@ -97,6 +97,32 @@ def summary_table(results: dict, costs: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _evaluate_one(job: tuple[str, str, str, str, str]) -> EvalReport:
+    """One (task, label, checkpoint) on ``data/task``'s split, in a worker process (one torch thread)."""
+    import torch
+
+    torch.set_num_threads(1)
+    task, label, checkpoint, data, split = job
+    return evaluate(checkpoint, open_dataset(Path(data) / task, split=split), task, label=label)
+
+
+def _evaluate_parallel(found: list[tuple[str, str, Path]], data: Path, split: str, out: Path, plots: int,
+                       workers: int) -> list[EvalReport]:
+    """Evaluate in ``workers`` spawned processes; write each report and the combined table here, in order."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    jobs = [(task, label, str(path), str(data), split) for task, label, path in found]
+    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        reports = []
+        for (task, label, _), report in zip(found, pool.map(_evaluate_one, jobs)):
+            report.write(out / report.task.name / _safe_name(label), plots=plots)
+            print(f"evaluated {label} on {task}", flush=True)
+            reports.append(report)
+    write_combined(reports, out)
+    return reports
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="skillformer-results", description=__doc__.splitlines()[0])
     parser.add_argument("--checkpoints", default="checkpoints", type=Path)
@@ -104,6 +130,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", default="artifacts/results", type=Path)
     parser.add_argument("--split", default="test")
     parser.add_argument("--plots", type=int, default=2)
+    parser.add_argument("--workers", type=int, default=1,
+                        help="evaluate in N processes of one torch thread each (default 1: in this process)")
     args = parser.parse_args(argv)
     try:
         found = discover(args.checkpoints)
@@ -118,8 +146,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             cost = path / "train_cost.json"
             if cost.is_file():
                 costs[f"{task}/{label}"] = json.loads(cost.read_text())
-        evaluate_many(specs, out_dir=args.out, plots=args.plots,
-                      on_report=lambda spec, rep: print(f"evaluated {spec.label} on {rep.task.name}", flush=True))
+        if args.workers > 1:
+            _evaluate_parallel(found, args.data, args.split, args.out, args.plots, args.workers)
+        else:
+            evaluate_many(specs, out_dir=args.out, plots=args.plots,
+                          on_report=lambda spec, rep: print(f"evaluated {spec.label} on {rep.task.name}", flush=True))
         lines = ["", "## Training cost (this 2-core CPU machine)", "", "| task | method | steps | train time |",
                  "| --- | --- | --- | --- |"]
         for key, cost in sorted(costs.items()):

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 
+import pytest
 import torch
 
 from skillformer_core.dataset import open_dataset
@@ -63,5 +64,15 @@ def test_results_table_covers_k1_and_rewind(tmp_path) -> None:
     mse = rows["SkillFormer (K=1)"]["aggregate"]["overall"]["mse"]["mean"]
     assert abs(mse - k1.aggregate.overall["mse"].mean) < 1e-9
     rewind = evaluate(ckpts / "rewind_blind_cube_search", episodes)
+    # Two worker processes give the same table.
+    parallel = tmp_path / "parallel"
+    assert results.main(["--checkpoints", str(ckpts), "--data", str(data), "--out", str(parallel), "--plots", "0",
+                         "--workers", "2"]) == 0
+    again = json.loads((parallel / "results.json").read_text())["tasks"]["blind_cube_search"]
+    assert set(again) == set(rows)
+    for label in rows:  # one torch thread in the workers: equal up to float summation order
+        for metric in ("mse", "mae", "delay_ticks"):
+            assert again[label]["aggregate"]["overall"][metric]["mean"] == pytest.approx(
+                rows[label]["aggregate"]["overall"][metric]["mean"], rel=1e-4, abs=1e-6)
     assert rewind.active_source == "none" and rewind.memory_capacity == 0
     assert abs(rows["ReWiND"]["aggregate"]["overall"]["mse"]["mean"] - rewind.aggregate.overall["mse"].mean) < 1e-9
