@@ -83,7 +83,7 @@ ABLATIONS := $(foreach t,$(TASKS),cpu_$(t)_vision_only cpu_$(t)_no_events cpu_$(
 BASELINES := $(foreach t,$(TASKS),rewind_$(t))
 results: checkpoints testset
 	scripts/train_and_ship.sh $(ABLATIONS) $(BASELINES)
-	$(PY) -m skillformer_ros.results --checkpoints checkpoints --data data/export_test --out artifacts/results
+	$(PY) -m skillformer_ros.results --checkpoints checkpoints --data data/export_test --out artifacts/results --workers 2
 
 # The paper's robustness suite (clean + 19 perturbation levels) for every cpu_<task>[_variant] checkpoint on
 # each task's held-out split: artifacts/robustness/<task>/ (robustness.json / .md, radar_<task>.png).
