@@ -89,9 +89,13 @@ class _SensorInputs:
     #: "raw" = sensor_msgs/Image; "compressed" = sensor_msgs/CompressedImage (topic names are used as given).
     rgb_transport: str = "raw"
     tactile_transport: str = "raw"
-    #: Subscription reliability. best_effort matches both reliable and best-effort publishers, so a QoS
-    #: mismatch can never silently stop the stream (a reliable subscriber does not match a best-effort driver).
-    input_reliability: str = "best_effort"
+    #: Subscription reliability per stream. "reliable" gets every frame of a reliable driver (realsense-ros
+    #: publishes reliable); a best-effort subscription of a reliable publisher loses most large raw frames
+    #: under load (measured: 51-77% of 921 KB 640x480 rgb8 frames on the 2-core machine; small frames
+    #: ~0.1%). "best_effort" also matches best-effort drivers, which a reliable subscriber never hears
+    #: (the node then reports the stream as waiting/stale on /diagnostics).
+    rgb_reliability: str = "reliable"
+    tactile_reliability: str = "best_effort"
     #: ApproximateTime: largest allowed spread of a set (max interval duration), milliseconds.
     slop_ms: float = 40.0
     #: ApproximateTime age penalty (>= 0): prefers emitting sets sooner over minimal spread.
@@ -110,7 +114,8 @@ class _SensorInputs:
             _check_topic(name, getattr(self, name))
         _check_choice("rgb_transport", self.rgb_transport, _TRANSPORTS)
         _check_choice("tactile_transport", self.tactile_transport, _TRANSPORTS)
-        _check_choice("input_reliability", self.input_reliability, _RELIABILITY)
+        _check_choice("rgb_reliability", self.rgb_reliability, _RELIABILITY)
+        _check_choice("tactile_reliability", self.tactile_reliability, _RELIABILITY)
         if len({self.rgb_topic, self.tactile_left_topic, self.tactile_right_topic}) != 3:
             raise ConfigError("rgb_topic, tactile_left_topic and tactile_right_topic must be three different topics")
         if not 0.0 < self.slop_ms <= 10_000.0:
@@ -120,6 +125,11 @@ class _SensorInputs:
         for name in ("rgb_min_interval_ms", "tactile_min_interval_ms"):
             if not 0.0 <= getattr(self, name) <= 1_000.0:
                 raise ConfigError(f"{name} must be in [0, 1000], got {getattr(self, name)}")
+
+    @property
+    def reliabilities(self) -> tuple[str, str, str]:
+        """Subscription reliability of the (rgb, left, right) streams."""
+        return (self.rgb_reliability, self.tactile_reliability, self.tactile_reliability)
 
     @property
     def slop_ns(self) -> int:

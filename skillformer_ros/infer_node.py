@@ -100,8 +100,8 @@ class InferNode(Node):
             self._topics = (sync_cfg.rgb_topic, sync_cfg.tactile_left_topic, sync_cfg.tactile_right_topic)
             self._sync = sync_cfg.make_synchronizer()
             transports = (cfg.rgb_transport, cfg.tactile_transport, cfg.tactile_transport)
-            qos = sensor_input_qos(cfg.input_reliability)
             for stream, (topic, transport) in enumerate(zip(self._topics, transports)):
+                qos = sensor_input_qos(sync_cfg.reliabilities[stream])
                 self.create_subscription(CompressedImage if transport == "compressed" else Image, topic,
                                          lambda msg, s=stream: self._on_member(s, msg), qos,
                                          callback_group=inputs)

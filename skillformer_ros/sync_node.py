@@ -54,12 +54,12 @@ class SyncNode(Node):
         self._out: DropOldestQueue[SyncedSet] = DropOldestQueue(cfg.output_queue_size)
         self._publisher = self.create_publisher(SyncedObservation, cfg.output_topic, synced_qos())
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", output_qos())
-        qos = sensor_input_qos(cfg.input_reliability, cfg.input_depth)
         topics = (cfg.rgb_topic, cfg.tactile_left_topic, cfg.tactile_right_topic)
         transports = (cfg.rgb_transport, cfg.tactile_transport, cfg.tactile_transport)
+        qos = [sensor_input_qos(r, cfg.input_depth) for r in cfg.reliabilities]
         self._subs = [
             self.create_subscription(CompressedImage if transport == "compressed" else Image, topic,
-                                     lambda msg, s=stream: self._on_image(s, msg), qos)
+                                     lambda msg, s=stream: self._on_image(s, msg), qos[stream])
             for stream, (topic, transport) in enumerate(zip(topics, transports))
         ]
         self._topics = topics

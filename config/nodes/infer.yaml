@@ -11,7 +11,8 @@ skillformer_infer:
     tactile_right_topic: /gsmini_right/image_raw
     rgb_transport: raw
     tactile_transport: raw
-    input_reliability: best_effort
+    rgb_reliability: reliable     # realsense-ros publishes reliable; best_effort for a best-effort driver
+    tactile_reliability: best_effort  # matches reliable and best-effort GelSight drivers alike
     slop_ms: 40.0
     rgb_min_interval_ms: 25.0     # in_process mode only; see config/nodes/sync.yaml
     tactile_min_interval_ms: 10.0

@@ -7,7 +7,8 @@ skillformer_sync:
     tactile_right_topic: /gsmini_right/image_raw
     rgb_transport: raw            # raw | compressed
     tactile_transport: raw
-    input_reliability: best_effort  # matches reliable and best-effort drivers alike
+    rgb_reliability: reliable     # realsense-ros publishes reliable; best_effort for a best-effort driver
+    tactile_reliability: best_effort  # matches reliable and best-effort GelSight drivers alike
     input_depth: 10
     slop_ms: 40.0                 # largest stamp spread of a synchronized set
     queue_size: 30

@@ -19,11 +19,14 @@ def test_shipped_params_files_load() -> None:
     assert infer.task == "lamp_replacement" and infer.input_mode == "synced"
     assert infer.sync_config().rgb_topic == infer.rgb_topic
     assert sync.min_interval_ns == (25_000_000, 10_000_000, 10_000_000)
+    assert sync.reliabilities == ("reliable", "best_effort", "best_effort")  # realsense-ros is reliable
 
 
 def test_in_process_synchronizer_gets_every_sync_setting() -> None:
-    infer = InferNodeConfig(slop_ms=30.0, age_penalty=0.5, rgb_min_interval_ms=20.0, tactile_min_interval_ms=0.0)
+    infer = InferNodeConfig(slop_ms=30.0, age_penalty=0.5, rgb_min_interval_ms=20.0, tactile_min_interval_ms=0.0,
+                            rgb_reliability="best_effort")
     sync = infer.sync_config()
+    assert sync.reliabilities == ("best_effort", "best_effort", "best_effort")
     assert (sync.slop_ms, sync.age_penalty, sync.min_interval_ns) == (30.0, 0.5, (20_000_000, 0, 0))
 
 
@@ -38,6 +41,7 @@ def test_in_process_synchronizer_gets_every_sync_setting() -> None:
         ({"slop_ms": "40"}, "must be float"),
         ({"colour": 1}, "unknown parameter"),
         ({"tactile_min_interval_ms": -5.0}, "tactile_min_interval_ms must be in"),
+        ({"rgb_reliability": "sometimes"}, "rgb_reliability must be one of"),
     ],
 )
 def test_sync_config_errors(values, message) -> None:
