@@ -864,10 +864,6 @@ class BagReader:
         return list(self._require().connections)
 
     @property
-    def message_count(self) -> int:
-        return int(self._require().message_count)
-
-    @property
     def start_time_ns(self) -> int:
         """Log time of the first message (any topic); 0 for an empty bag."""
         reader = self._require()
