@@ -88,7 +88,7 @@ def launch_document(bag: Path, checkpoint: Path, task: str, topics: dict[str, tu
              "params_file": str(ROOT / "config/nodes/infer.yaml"), "params": infer_params, "required": True},
             {"name": "player", "bag_play": {"bag": str(bag), "rate": 1.0, "wait_for_subscribers": 2,
                                             "wait_for_topics": {"/skillformer/synced_observation": 1},
-                                            "wait_timeout_s": 60.0, "delay_s": 1.0},
+                                            "wait_timeout_s": 60.0, "delay_s": 3.0},
              "exit_when_done": True},
         ],
     }

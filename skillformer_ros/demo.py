@@ -82,10 +82,11 @@ def demo_launch_spec(bag: Path, checkpoint: Path, task: str, summary: Path, rate
             {"name": "planner", "module": "skillformer_ros.planner_example",
              "args": ["--every", "25", "--summary", str(summary)]},
             # Start once the synchronizer listens to the sensors, the inference node to the synchronizer
-            # and the planner to the progress (model loading can take seconds on a loaded machine).
+            # and the planner to the progress (model loading can take seconds on a loaded machine), plus
+            # 3 s: a subscription visible in the graph is not yet matched by every publisher.
             {"name": "player", "bag_play": {"bag": str(bag), "rate": rate, "wait_for_subscribers": 1,
                                             "wait_for_topics": dict(READY_TOPICS),
-                                            "wait_timeout_s": 60.0, "delay_s": 1.0},
+                                            "wait_timeout_s": 60.0, "delay_s": 3.0},
              "exit_when_done": True},
         ],
     }

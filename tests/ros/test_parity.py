@@ -56,7 +56,7 @@ def test_played_recording_matches_offline_evaluation(tmp_path) -> None:
         entry: dict = {"name": proc.name}
         if proc.bag_play is not None:
             entry.update(bag_play={"bag": str(BAG), "wait_for_subscribers": 1, "wait_timeout_s": 60.0,
-                                   "wait_for_topics": dict(READY_TOPICS), "delay_s": 1.0},
+                                   "wait_for_topics": dict(READY_TOPICS), "delay_s": 3.0},
                          exit_when_done=True)
         else:
             entry.update(module=proc.module, args=list(proc.args), required=proc.required)
