@@ -276,10 +276,14 @@ def memory_summary(samples: list[tuple[float, float]], warmup_s: float, window_s
     after = t >= start
     slope = float(np.polyfit(t[after] / 60.0, mb[after], 1)[0]) if after.sum() >= 3 else None
     first, last = _windows(t, start, window_s)
+    # Reported, not a criterion: growth that is a warm-up (allocator / DDS buffers) stops; a leak does not.
+    second = t >= start + (t[-1] - start) / 2
+    late = float(np.polyfit(t[second] / 60.0, mb[second], 1)[0]) if second.sum() >= 3 else None
     return {
         "samples": [[round(a, 1), round(b, 2)] for a, b in samples],
         "warmup_s": start,
         "slope_mb_per_min": slope,
+        "second_half_slope_mb_per_min": late,
         "first_window_mb": float(mb[first].mean()),
         "last_window_mb": float(mb[last].mean()),
         "delta_mb": float(mb[last].mean() - mb[first].mean()),
