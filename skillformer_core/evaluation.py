@@ -341,7 +341,8 @@ def resolve_model(source: Any, skill_embeddings: Any = None, clip_models: bool =
     return ResolvedModel(model, embeddings, checkpoint, metadata)
 
 
-def _environment() -> dict[str, Any]:
+def run_environment() -> dict[str, Any]:
+    """Where a report was produced: versions, platform, CPU count and torch threads, and when."""
     return {
         "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "skillformer": __version__,
@@ -349,6 +350,7 @@ def _environment() -> dict[str, Any]:
         "torch": torch.__version__,
         "numpy": np.__version__,
         "platform": platform.platform(),
+        "cpus": os.cpu_count(),
         "torch_threads": torch.get_num_threads(),
     }
 
@@ -441,7 +443,7 @@ def evaluate(
         label=label,
         model_config=config.to_dict() if hasattr(config, "to_dict") else {},
         checkpoint_metadata=_jsonable(resolved.metadata),
-        environment=_environment(),
+        environment=run_environment(),
     )
 
 
@@ -533,7 +535,7 @@ def report_from_predictions(
     return EvalReport(
         task=task, episodes=results, aggregate=aggregate([r.metrics for r in results], task.skill_names),
         active_source="none", perturbation="clean", memory_capacity=0, checkpoint=checkpoint, label=label,
-        model_config=dict(model_config or {}), environment=_environment(),
+        model_config=dict(model_config or {}), environment=run_environment(),
     )
 
 

@@ -29,15 +29,12 @@ where it stopped.
 
 from __future__ import annotations
 
-import datetime as _dt
 import hashlib
 import io
 import json
 import math
 import os
-import platform
 import re
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -51,7 +48,7 @@ from .fsutil import atomic_write_bytes as _atomic_write_bytes
 from .fsutil import atomic_write_text as _atomic_write_text
 from .errors import ConfigError, DatasetError
 # _episode_id / _task_of: the suite keys its cache by the same episode ids and task evaluate() reports.
-from .evaluation import EpisodeEval, EvalReport, _episode_id, _task_of, evaluate, resolve_model
+from .evaluation import EpisodeEval, EvalReport, _episode_id, _task_of, evaluate, resolve_model, run_environment
 from .metrics import Summary
 from .perturbations import Perturbation, paper_suite, parse_perturbation
 from .tasks import TaskSpec
@@ -423,19 +420,6 @@ def resolve_perturbations(items: Sequence[str | Perturbation] | None) -> list[Pe
     return out
 
 
-def _environment() -> dict[str, Any]:
-    return {
-        "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-        "skillformer": __version__,
-        "python": sys.version.split()[0],
-        "torch": torch.__version__,
-        "numpy": np.__version__,
-        "platform": platform.platform(),
-        "cpus": os.cpu_count(),
-        "torch_threads": torch.get_num_threads(),
-    }
-
-
 def _checkpoint_digest(checkpoint: Any) -> str | None:
     """SHA-256 of a checkpoint directory's config.json (it lists the weights' SHA-256); None otherwise."""
     if not isinstance(checkpoint, (str, os.PathLike)):
@@ -529,7 +513,7 @@ def run_suite(
         task=task.name, skill_names=task.skill_names, models=tuple(labels),
         perturbations=tuple(CLEAN if p is None else p.label for p in chosen), cells=cells,
         checkpoints=checkpoints, active_source=active_source, episodes=episode_ids,
-        environment=_environment(), wall_s=time.perf_counter() - started,
+        environment=run_environment(), wall_s=time.perf_counter() - started,
     )
 
 
