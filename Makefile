@@ -85,15 +85,18 @@ results: checkpoints testset
 	scripts/train_and_ship.sh $(ABLATIONS) $(BASELINES)
 	$(PY) -m skillformer_ros.results --checkpoints checkpoints --data data/export_test --out artifacts/results --workers 2
 
-# The paper's robustness suite (clean + 19 perturbation levels) for every cpu_<task>[_variant] checkpoint on
-# each task's held-out split: artifacts/robustness/<task>/ (robustness.json / .md, radar_<task>.png).
+# The paper's robustness suite (clean + 19 perturbation levels) for every shipped checkpoint (cpu_<task>[_variant]
+# and the ReWiND baseline) on the first ROBUSTNESS_EPISODES held-out episodes of `make testset`:
+# artifacts/robustness/<task>/ (robustness.json / .md, radar_<task>.png). ~3 min per checkpoint at 4 episodes.
 # Finished cells are reused on a re-run (delete artifacts/robustness to recompute everything).
 # A quick look: make robustness ROBUSTNESS_ARGS="--max-episodes 1 --perturb blur:15 hflip memory_blackout"
+ROBUSTNESS_EPISODES ?= 4
 ROBUSTNESS_ARGS ?=
 robustness: setup
 	for t in $(TASKS); do \
-	    $(PY) -m skillformer_ros.bag_cli robustness --checkpoints-dir checkpoints --data data/export/$$t \
-	        --out artifacts/robustness/$$t --resume $(ROBUSTNESS_ARGS) || exit 1; \
+	    $(PY) -m skillformer_ros.bag_cli robustness --checkpoints-dir checkpoints --data data/export_test/$$t \
+	        --out artifacts/robustness/$$t --resume --max-episodes $(ROBUSTNESS_EPISODES) --threads 1 \
+	        $(ROBUSTNESS_ARGS) || exit 1; \
 	done
 
 clean-venv:

@@ -464,11 +464,10 @@ def _evaluate_rewind(
     on_episode: Callable[[EpisodeEval], None] | None,
 ) -> EvalReport:
     """The ReWiND baseline: causal clips of its frozen frame features (as it was trained), then the
-    same metrics as every other model. It has no windows, memory or tracker, so the perturbations
-    of the robustness suite (which act through the online estimator) are refused rather than faked."""
-    if perturbation is not None and perturbation.label != "clean":
-        raise ConfigError(f"perturbation {perturbation.label!r}: the ReWiND baseline is evaluated clean only "
-                          "(perturbations act on the online estimator's windows and memory)")
+    same metrics as every other model. A perturbation acts through the hooks a clip model has (see
+    :func:`~skillformer_core.training.rewind_trainer.rewind_predict_episode`): wrist-image appearance
+    and flips, sampling speed and frame reversal; it has no touch or event memory, so tactile
+    blackout, memory blackout and event jitter leave its predictions as they are."""
     from .training.rewind_trainer import rewind_predict_episode
 
     settings = dict(resolved.metadata.get("rewind") or {})
@@ -481,11 +480,12 @@ def _evaluate_rewind(
         _check_episode(episode, task, name)
         predictions[name] = rewind_predict_episode(
             model, episode, task, emb, frame_stride=int(settings.get("frame_stride", 4)),
-            clip_frames=settings.get("clip_frames"))
+            clip_frames=settings.get("clip_frames"), perturbation=perturbation)
     config = getattr(resolved.model, "config", None)
     report = report_from_predictions(
         predictions, episodes, task, label=label, checkpoint=resolved.checkpoint,
-        model_config=config.to_dict() if hasattr(config, "to_dict") else None)
+        model_config=config.to_dict() if hasattr(config, "to_dict") else None,
+        perturbation=(perturbation or Perturbation()).label)
     if on_episode is not None:
         for result in report.episodes:
             on_episode(result)
@@ -499,6 +499,7 @@ def report_from_predictions(
     label: str | None = None,
     checkpoint: str | None = None,
     model_config: Mapping[str, Any] | None = None,
+    perturbation: str = "clean",
 ) -> EvalReport:
     """Score precomputed progress curves ``{episode id: (T, S)}`` with the same metrics and tables.
 
@@ -534,7 +535,7 @@ def report_from_predictions(
         ))
     return EvalReport(
         task=task, episodes=results, aggregate=aggregate([r.metrics for r in results], task.skill_names),
-        active_source="none", perturbation="clean", memory_capacity=0, checkpoint=checkpoint, label=label,
+        active_source="none", perturbation=perturbation, memory_capacity=0, checkpoint=checkpoint, label=label,
         model_config=dict(model_config or {}), environment=run_environment(),
     )
 

@@ -494,7 +494,7 @@ def run_suite(
                     on_cell(cell, True)
                 continue
             if resolved is None:
-                resolved = resolve_model(model.checkpoint, model.skill_embeddings)
+                resolved = resolve_model(model.checkpoint, model.skill_embeddings, clip_models=True)
             cell_started = time.perf_counter()
             report = evaluate(
                 resolved, episodes, task, active_source, perturbation, device=device, dtype=dtype,

@@ -57,10 +57,18 @@ def causal_clip(t: int, clip_frames: int, frame_stride: int) -> np.ndarray:
 
 @torch.inference_mode()
 def episode_features(model: nn.Module, episode: Any, batch_frames: int = 64,
-                     device: torch.device | None = None) -> Tensor:
-    """Frozen features ``(T, F)`` of every RGB frame of ``episode`` (the encoder resizes the frames)."""
+                     device: torch.device | None = None, perturbation: Any = None) -> Tensor:
+    """Frozen features ``(T, F)`` of every RGB frame of ``episode`` (the encoder resizes the frames).
+
+    ``perturbation`` (a :class:`~skillformer_core.perturbations.Perturbation`): its ``frames`` hook is
+    applied to each tick's exported frames first -- the same pixels the window models see perturbed.
+    """
     device = device or next(model.parameters()).device
     frames = episode_stream(episode, "rgb")
+    if perturbation is not None:
+        left, right = episode_stream(episode, "tactile_left"), episode_stream(episode, "tactile_right")
+        frames = np.stack([perturbation.frames(np.asarray(frames[t]), np.asarray(left[t]), np.asarray(right[t]))[0]
+                           for t in range(int(episode.num_ticks))])  # (T, H, W, 3)
     parts = []
     for start in range(0, int(episode.num_ticks), batch_frames):
         batch = frames_to_tensor(np.asarray(frames[start : start + batch_frames]), device)  # (n, 3, H, W)
@@ -246,6 +254,7 @@ def rewind_predict_episode(
     clip_frames: int | None = None,
     features: Tensor | np.ndarray | None = None,
     batch_size: int = 256,
+    perturbation: Any = None,
 ) -> np.ndarray:
     """Causal ReWiND progress ``(T, S)`` float32 of every skill at every tick of ``episode``.
 
@@ -254,6 +263,12 @@ def rewind_predict_episode(
     embedding as the instruction. ``clip_frames`` defaults to the model's ``max_frames``;
     ``features (T, F)`` may be given when already computed (else :func:`episode_features`). Use the
     values a checkpoint records in ``metadata["rewind"]`` to evaluate it as it was trained.
+
+    ``perturbation`` (robustness suite) acts through the hooks that exist for a clip model: ``frames``
+    on the wrist images before the frozen encoder (tactile ones are not its input), ``stride`` on the
+    clip's frame spacing (sampling speed) and ``window`` on each clip's order (frame reversal; the value
+    is still read at the clip's last position). It has no event memory, so memory blackout and event
+    jitter leave it unchanged. Precomputed ``features`` cannot be combined with a frame perturbation.
     """
     if skill_embeddings.ndim != 2 or skill_embeddings.shape[0] != task.num_skills:
         raise ModelError(f"skill_embeddings must be ({task.num_skills}, E), got {tuple(skill_embeddings.shape)}")
@@ -264,8 +279,14 @@ def rewind_predict_episode(
     model.eval()
     try:
         device = next(model.parameters()).device
+        changes_frames = perturbation is not None and _changes_frames(perturbation)
         if features is None:
-            features = episode_features(model, episode, device=device)
+            features = episode_features(model, episode, device=device,
+                                        perturbation=perturbation if changes_frames else None)
+        elif changes_frames:
+            raise ModelError(f"perturbation {perturbation.label!r} changes the frames: pass features=None")
+        if perturbation is not None:
+            frame_stride = perturbation.stride(frame_stride)
         feats = torch.as_tensor(np.asarray(features) if not isinstance(features, Tensor) else features,
                                 dtype=torch.float32, device=device)
         num_ticks = int(episode.num_ticks)
@@ -275,6 +296,8 @@ def rewind_predict_episode(
         lengths = np.zeros(num_ticks, dtype=np.int64)
         for t in range(num_ticks):
             clip = causal_clip(t, clip_frames, frame_stride)
+            if perturbation is not None:
+                clip = perturbation.window(clip)
             index[t, : clip.size] = clip
             lengths[t] = clip.size
         embeddings = skill_embeddings.to(device=device, dtype=torch.float32)
@@ -293,3 +316,10 @@ def rewind_predict_episode(
         return out
     finally:
         model.train(was_training)
+
+
+def _changes_frames(perturbation: Any) -> bool:
+    """Whether ``perturbation`` overrides the identity ``frames`` hook."""
+    from ..perturbations import Perturbation
+
+    return type(perturbation).frames is not Perturbation.frames

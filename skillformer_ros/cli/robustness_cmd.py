@@ -9,7 +9,8 @@
 
 Every model is evaluated clean and under every perturbation (default: the paper's whole suite, 19
 perturbation levels; ``--perturb`` picks a subset) on the held-out split, through the same causal online
-estimator as ``skillformer-bag eval``. Writes ``robustness.json``, ``robustness.md`` (MSE x1e-3, rows =
+estimator as ``skillformer-bag eval`` (the ReWiND clip baseline through its own causal clips, with the
+perturbations that exist for it: see ``skillformer_core.evaluation``). Writes ``robustness.json``, ``robustness.md`` (MSE x1e-3, rows =
 perturbation:level, columns = models, per-skill detail) and ``radar_<task>.png`` under ``--out``, each
 atomically; finished cells are kept in ``--out/cells/`` so ``--resume`` continues an interrupted run.
 ``--data`` is an export root or bags, as for ``eval`` (bags are exported at the first model's input size).
@@ -66,10 +67,14 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 
 def default_label(checkpoint: Path, task: str | None) -> str:
-    """The paper's method name of a ``cpu_<task>[_variant]`` directory (see skillformer_ros.results), else its name."""
-    from skillformer_ros.results import VARIANT_LABELS
+    """The paper's method name of a ``cpu_<task>[_variant]`` or baseline directory (see
+    skillformer_ros.results), else its name."""
+    from skillformer_ros.results import BASELINE_LABELS, VARIANT_LABELS
 
     name = checkpoint.name
+    for prefix, label in BASELINE_LABELS.items():
+        if task and name == f"{prefix}_{task}":
+            return label
     if task and name.startswith(f"cpu_{task}"):
         variant = name.removeprefix(f"cpu_{task}").removeprefix("_")
         if variant in VARIANT_LABELS:
@@ -89,7 +94,7 @@ def _models(args: argparse.Namespace, task: str) -> list[Any]:
                zip(args.label or [default_label(Path(c), task) for c in args.checkpoint], args.checkpoint)]
     if args.checkpoints_dir is not None:
         found = [(label, path) for found_task, label, path in discover(Path(args.checkpoints_dir))
-                 if found_task == task and _is_window_model(label, path)]
+                 if found_task == task]
         if not found:
             raise ConfigError(f"--checkpoints-dir {args.checkpoints_dir}: no cpu_{task}[_variant] checkpoint")
         known = {p.resolve() for _, p in entries}
@@ -97,21 +102,6 @@ def _models(args: argparse.Namespace, task: str) -> list[Any]:
     if not entries:
         raise ConfigError("give at least one --checkpoint or a --checkpoints-dir")
     return [SuiteModel(label, str(path)) for label, path in entries]
-
-
-def _is_window_model(label: str, path: Path) -> bool:
-    """Whether a discovered checkpoint runs through the online estimator; the others (the ReWiND clip
-    baseline) are skipped with a note, since every perturbation acts on the estimator's windows and memory."""
-    from skillformer_core.errors import CheckpointError
-    from skillformer_core.evaluation import resolve_model
-
-    try:
-        resolve_model(str(path))
-    except CheckpointError:
-        print(f"robustness: skipping {label} ({path}): not a per-tick window model, evaluated clean only "
-              "by `skillformer-bag eval`", file=sys.stderr)
-        return False
-    return True
 
 
 def _data_task(data: Path, task: Any) -> str | None:

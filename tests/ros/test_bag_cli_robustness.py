@@ -34,7 +34,7 @@ def checkpoints_dir(tmp_path_factory):
     tiny_checkpoint(root / "cpu_lamp_replacement", seed=0)
     tiny_checkpoint(root / "cpu_lamp_replacement_vision_only", seed=1, use_tactile=False)
     tiny_checkpoint(root / "cpu_bottle_capping", seed=2)  # another task: not picked up
-    # The ReWiND clip baseline is evaluated clean only: discovery skips it with a note.
+    # The ReWiND clip baseline: discovered and perturbed through the hooks a clip model has.
     torch.manual_seed(0)
     config = RewindConfig(image_encoder=EncoderConfig(channels=(8, 16), norm_groups=4, freeze=True), d_model=32,
                           n_heads=2, n_layers=1, dropout=0.0, max_frames=4)
@@ -53,11 +53,14 @@ def test_suite_subset_of_discovered_checkpoints(checkpoints_dir, export_root, tm
     assert code == 0
     captured = capsys.readouterr()
     printed = captured.out
-    assert "skipping ReWiND" in captured.err and "evaluated clean only" in captured.err
-    assert "| perturbation | SkillFormer | Vision Only |" in printed and "radar_lamp_replacement.png" in printed
+    assert "| perturbation | SkillFormer | Vision Only | ReWiND |" in printed and "radar_lamp_replacement.png" in printed
     data = json.loads((out / "robustness.json").read_text())
     assert data["perturbations"] == ["clean", "blur:7", "tactile_blackout"]
-    assert [m["label"] for m in data["models"]] == ["SkillFormer", "Vision Only"]
+    assert [m["label"] for m in data["models"]] == ["SkillFormer", "Vision Only", "ReWiND"]
+    # ReWiND sees no touch: tactile blackout leaves it as it is; blurring its only input changes it.
+    rewind = data["cells"]["ReWiND"]
+    assert rewind["tactile_blackout"]["mse"] == rewind["clean"]["mse"]
+    assert rewind["blur:7"]["mse"] != rewind["clean"]["mse"]
     assert data["episodes"] == ["lamp_0", "lamp_1"]
     episodes = open_dataset(export_root, "test")[:2]
     plain = evaluate(str(checkpoints_dir / "cpu_lamp_replacement"), episodes).aggregate.overall["mse"]

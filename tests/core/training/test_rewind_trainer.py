@@ -128,3 +128,35 @@ def test_predict_episode_is_causal(lamp_export: Path, lamp_embeddings, lamp, tmp
         model.eval()
         expected = model(trainer.features[torch.from_numpy(clip)][None], table[k][None])[0, -1].item()
     assert progress[t, k] == pytest.approx(expected, abs=1e-6)
+
+
+def test_predict_episode_under_perturbations(lamp_export: Path, lamp_embeddings, lamp, tmp_path: Path) -> None:
+    from skillformer_core.perturbations import parse_perturbation
+
+    trainer = _trainer(lamp_export, tmp_path / "run", lamp_embeddings)
+    episode, model, table = trainer.episodes[0], trainer.model, lamp_embeddings.embeddings
+    features = trainer.features[: episode.num_ticks].clone()
+    clean = rewind_predict_episode(model, episode, lamp, table, frame_stride=2, clip_frames=8)
+
+    def run(name: str, **kw) -> np.ndarray:
+        return rewind_predict_episode(model, episode, lamp, table, frame_stride=2, clip_frames=8,
+                                      perturbation=parse_perturbation(name), **kw)
+
+    # No touch and no memory in ReWiND: these leave every value as it is.
+    for name in ("tactile_blackout", "memory_blackout", "event_jitter:5"):
+        np.testing.assert_allclose(run(name), clean, atol=1e-6)
+    # Sampling speed x2 is the clean model at twice the frame stride.
+    doubled = rewind_predict_episode(model, episode, lamp, table, frame_stride=4, clip_frames=8)
+    np.testing.assert_allclose(run("speed:2"), doubled, atol=1e-6)
+    # Reversal: tick t's value is read at the last position of the clip presented oldest-last.
+    t, k = 17, 1
+    clip = causal_clip(t, 8, 2)[::-1].copy()
+    with torch.no_grad():
+        model.eval()
+        expected = model(features[torch.from_numpy(clip)][None], table[k][None])[0, -1].item()
+    assert run("reverse")[t, k] == pytest.approx(expected, abs=1e-5)
+    # A frame perturbation re-encodes the perturbed wrist images (and refuses stale features).
+    blurred = run("blur:7")
+    assert blurred.shape == clean.shape and not np.allclose(blurred, clean)
+    with pytest.raises(Exception, match="changes the frames"):
+        run("blur:7", features=features)
