@@ -341,6 +341,10 @@ def tick_accounting(drivers: dict[str, int], sync: dict[str, str], infer: dict[s
         # Best-effort inputs lose samples in DDS before any node sees them (Image has no sequence number
         # to count them by); the rest of missed_beyond_counted happened inside the pipeline.
         "transport_lost_before_sync": transport_lost,
+        # ... which the synchronizer estimates from the stamp gaps of each stream (/diagnostics
+        # <stream>.missing_estimated): what a user sees of it without the drivers' own counts.
+        "transport_lost_reported_by_sync": num(sync, f"{limiting}.missing_estimated"),
+        "rgb_transport_lost_reported_by_sync": num(sync, "rgb.missing_estimated"),
         "missed_in_pipeline_uncounted": missed - transport_lost,
         # Camera frames lost before the synchronizer are not ticks lost by themselves (the set waits for
         # the next frame), but they cost ticks the synchronizer then counts as tactile drops.
@@ -537,6 +541,12 @@ def evaluate(result: dict[str, Any], limits: SoakLimits) -> dict[str, dict[str, 
         "missed_in_pipeline_uncounted": {"value": ticks["missed_in_pipeline_uncounted"],
                                          "limit": round(allowed_missed, 1),
                                          "ok": abs(ticks["missed_in_pipeline_uncounted"]) <= allowed_missed},
+        # Every tick lost before the synchronizer is reported on /diagnostics (from stamp gaps).
+        "transport_loss_unreported": {
+            "value": ticks["transport_lost_before_sync"] - ticks["transport_lost_reported_by_sync"],
+            "limit": round(allowed_missed, 1),
+            "ok": abs(ticks["transport_lost_before_sync"] - ticks["transport_lost_reported_by_sync"])
+            <= allowed_missed},
         "published_fraction": {"value": round(ticks["published_fraction"], 4), "limit": limits.min_published_fraction,
                                "ok": ticks["published_fraction"] >= limits.min_published_fraction},
         "planner_received_every_published_tick": {
@@ -574,8 +584,11 @@ def format_table(result: dict[str, Any]) -> str:
                          f"| {m['slope_mb_per_min']:+.3f} | {m['max_mb']:.1f} |")
     lines += ["", f"ticks: expected {t['expected']} ({t['limiting_stream']}), received {t['received_by_planner']} "
               f"({100 * t['published_fraction']:.1f}%), counted drops {t['counted_drops']}, "
-              f"missed beyond counted {t['missed_beyond_counted']} = {t['breakdown']}; camera frames lost "
-              f"before the synchronizer {t['rgb_transport_lost']} ({100 * (1 - t['rgb_received_fraction']):.1f}%)",
+              f"missed beyond counted {t['missed_beyond_counted']} = {t['breakdown']}; {t['limiting_stream']} "
+              f"frames lost before the synchronizer {t['transport_lost_before_sync']}, reported by it (stamp gaps) "
+              f"{t['transport_lost_reported_by_sync']}; camera frames lost before the synchronizer "
+              f"{t['rgb_transport_lost']} ({100 * (1 - t['rgb_received_fraction']):.1f}%), reported "
+              f"{t['rgb_transport_lost_reported_by_sync']}",
               f"lag: {q['lag']}", f"queue_len max {q['queue_len_max']} / {q['queue_size']}",
               f"messages: {msgs['progress']} progress, {msgs['events']} events, {msgs['invalid']} invalid"
               + (f": {msgs['violations'][:3]}" if msgs["violations"] else "")]

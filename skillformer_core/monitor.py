@@ -1,9 +1,14 @@
-"""Per-stream health: message rate, staleness and counts, from receive times only.
+"""Per-stream health: message rate, staleness and counts, from receive times (and stamps).
 
 The inference node keeps one :class:`StreamMonitor` per sensor (and one for synchronized sets). A
 stream is *stale* when nothing arrived for ``stale_after_s``: the node then reports it on
 /diagnostics and stops publishing progress it cannot support, and resumes when data returns. Time is
 passed in explicitly (``now_s``), so the logic is testable without clocks or ROS.
+
+Frames lost before a node sees them (a best-effort subscription dropping samples in DDS, a USB camera
+skipping frames) leave no trace in the messages a node receives -- ``sensor_msgs/Image`` has no
+sequence number -- except a gap in the header stamps of a periodic stream. :class:`StampGaps` counts
+those, and a monitor given the stamps reports them as ``missing_estimated``.
 """
 
 from __future__ import annotations
@@ -12,7 +17,7 @@ import collections
 import enum
 from dataclasses import dataclass
 
-__all__ = ["Health", "StreamStatus", "StreamMonitor", "SequenceGaps", "is_backward_jump"]
+__all__ = ["Health", "StreamStatus", "StreamMonitor", "SequenceGaps", "StampGaps", "is_backward_jump"]
 
 
 class Health(str, enum.Enum):
@@ -29,6 +34,8 @@ class StreamStatus:
     received: int
     rejected: int
     age_s: float | None  # seconds since the last message; None if never received
+    missing_estimated: int = 0  # frames missing from the stamp sequence (StampGaps); 0 without stamps
+    period_ms: float | None = None  # the stream's nominal stamp period as estimated; None until known
 
 
 class StreamMonitor:
@@ -46,10 +53,13 @@ class StreamMonitor:
         self._received = 0
         self._rejected = 0
         self._last: float | None = None
+        self.gaps = StampGaps()
 
-    def record(self, now_s: float) -> None:
-        """A valid message arrived at ``now_s`` (monotonic seconds)."""
+    def record(self, now_s: float, stamp_ns: int | None = None) -> None:
+        """A valid message arrived at ``now_s`` (monotonic seconds), stamped ``stamp_ns`` if given."""
         self._received += 1
+        if stamp_ns is not None:
+            self.gaps.observe(stamp_ns)
         self._last = now_s
         self._times.append(now_s)
         self._trim(now_s)
@@ -82,11 +92,14 @@ class StreamMonitor:
             received=self._received,
             rejected=self._rejected,
             age_s=None if self._last is None else now_s - self._last,
+            missing_estimated=self.gaps.missing,
+            period_ms=None if self.gaps.period_ns is None else self.gaps.period_ns / 1e6,
         )
 
     def reset(self) -> None:
         self._times.clear()
         self._last = None
+        self.gaps.restart()
 
 
 class SequenceGaps:
@@ -110,6 +123,64 @@ class SequenceGaps:
         self._last = sequence
         self.missing += gap
         return gap
+
+
+class StampGaps:
+    """Frames missing from a periodic stream, estimated from its header stamps.
+
+    The nominal period is the median of the last ``history`` stamp intervals (robust to jitter and to
+    the gaps themselves). An interval longer than ``factor`` periods and at most ``max_gap_s`` counts
+    ``round(interval / period) - 1`` missing frames; a longer one is a stall (the staleness monitor's
+    business), counted in ``stalls``, not as missing frames. A stamp going backwards (a restarted
+    driver, a looping bag) starts the sequence over without counting anything; the period is kept.
+    Nothing is counted before ``min_intervals`` intervals have fixed the period.
+    """
+
+    def __init__(self, history: int = 64, factor: float = 1.5, max_gap_s: float = 1.0,
+                 min_intervals: int = 8) -> None:
+        if history < 1 or min_intervals < 1 or min_intervals > history:
+            raise ValueError(f"StampGaps: need 1 <= min_intervals <= history, got {min_intervals}, {history}")
+        if factor <= 1.0 or max_gap_s <= 0:
+            raise ValueError(f"StampGaps: factor must be > 1 and max_gap_s > 0, got {factor}, {max_gap_s}")
+        self.factor = factor
+        self.max_gap_ns = int(max_gap_s * 1e9)
+        self.min_intervals = min_intervals
+        self._intervals: collections.deque[int] = collections.deque(maxlen=history)
+        self._last: int | None = None
+        self.period_ns: float | None = None
+        self.missing = 0
+        self.stalls = 0
+
+    def observe(self, stamp_ns: int) -> int:
+        """Record the next stamp; returns how many frames are missing right before it."""
+        stamp_ns = int(stamp_ns)
+        last, self._last = self._last, stamp_ns
+        if last is None:
+            return 0
+        interval = stamp_ns - last
+        if interval <= 0:
+            if interval < 0:
+                self._last = stamp_ns  # a new timeline: measure from here
+            else:
+                self._last = last  # a duplicate stamp: nothing new
+            return 0
+        period = self.period_ns
+        if period is not None and interval > self.factor * period:
+            if interval > self.max_gap_ns:
+                self.stalls += 1
+                return 0
+            gap = max(0, round(interval / period) - 1)
+            self.missing += gap
+            return gap
+        self._intervals.append(interval)
+        if len(self._intervals) >= self.min_intervals:
+            ordered = sorted(self._intervals)
+            self.period_ns = float(ordered[len(ordered) // 2])
+        return 0
+
+    def restart(self) -> None:
+        """Forget the last stamp (a new timeline); counts and the period estimate are kept."""
+        self._last = None
 
 
 def is_backward_jump(previous_ns: int | None, stamp_ns: int, tolerance_ns: int = 500_000_000) -> bool:

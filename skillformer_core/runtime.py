@@ -142,9 +142,10 @@ class InferenceRuntime:
         return self.estimator.task
 
     # ------------------------------------------------------------------------------ sensor health
-    def record(self, stream: str, now_s: float) -> None:
+    def record(self, stream: str, now_s: float, stamp_ns: int | None = None) -> None:
+        """A valid ``stream`` message arrived at ``now_s``; with its ``stamp_ns``, stamp gaps are counted."""
         with self._lock:
-            self.monitors[stream].record(now_s)
+            self.monitors[stream].record(now_s, stamp_ns)
 
     def reject(self, stream: str) -> None:
         with self._lock:

@@ -147,10 +147,11 @@ class InferNode(Node):
             self.runtime.reject(_STREAMS[stream])
             self.get_logger().warning(f"dropping bad message: {exc}", throttle_duration_sec=2.0)
             return
-        self.runtime.record(_STREAMS[stream], now)
+        stamp_ns = stamp_to_ns(msg.header.stamp)
+        self.runtime.record(_STREAMS[stream], now, stamp_ns)
         assert self._sync is not None
         # A backward stamp jump restarts the synchronizer here and the episode in the runtime.
-        for synced in self._sync.add(stream, stamp_to_ns(msg.header.stamp), msg):
+        for synced in self._sync.add(stream, stamp_ns, msg):
             self._queue.put(_Observation(tuple(synced.payloads), tuple(synced.stamps_ns),  # type: ignore[arg-type]
                                          int(synced.spread_ns), now))
 
@@ -329,7 +330,9 @@ class InferNode(Node):
             values[f"{s.name}.health"] = s.health.value
             values[f"{s.name}.rate_hz"] = f"{s.rate_hz:.2f}"
             values[f"{s.name}.rejected"] = s.rejected
-        if self._sync is not None:
+        if self._sync is not None:  # in_process: this node sees every sensor frame
+            for s in status.streams:
+                values[f"{s.name}.missing_estimated"] = s.missing_estimated
             for name, dropped in zip(_STREAMS, self._sync.dropped):
                 values[f"{name}.sync_dropped"] = dropped
         diag.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]

@@ -83,9 +83,10 @@ class SyncNode(Node):
             self._monitors[stream].reject()
             self.get_logger().warning(f"dropping bad message: {exc}", throttle_duration_sec=2.0)
             return
-        self._monitors[stream].record(time.monotonic())
+        stamp_ns = stamp_to_ns(msg.header.stamp)
+        self._monitors[stream].record(time.monotonic(), stamp_ns)
         resets = self._sync.clock_resets
-        for synced in self._sync.add(stream, stamp_to_ns(msg.header.stamp), msg):
+        for synced in self._sync.add(stream, stamp_ns, msg):
             self._out.put(synced)
         if self._sync.clock_resets != resets:
             self.get_logger().warning(f"{where}: stamp jumped backwards; synchronizer restarted")
@@ -133,6 +134,8 @@ class SyncNode(Node):
                        KeyValue(key=f"{st.name}.rate_hz", value=f"{st.rate_hz:.2f}"),
                        KeyValue(key=f"{st.name}.received", value=str(st.received)),
                        KeyValue(key=f"{st.name}.rejected", value=str(st.rejected)),
+                       # frames lost before this node (stamp gaps of the periodic stream; an estimate)
+                       KeyValue(key=f"{st.name}.missing_estimated", value=str(st.missing_estimated)),
                        KeyValue(key=f"{st.name}.sync_dropped", value=str(self._sync.dropped[stream])),
                        KeyValue(key=f"{st.name}.min_interval_violations",
                                 value=str(self._sync.bound_violations[stream]))]

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
-from skillformer_core.monitor import Health, SequenceGaps, StreamMonitor
+from skillformer_core.monitor import Health, SequenceGaps, StreamMonitor, StampGaps
 
 
 def test_rate_staleness_and_recovery() -> None:
@@ -29,3 +30,51 @@ def test_sequence_gaps_count_missing_messages_not_restarts() -> None:
     assert gaps.observe(0) == 0 and gaps.observe(1) == 0  # the publisher restarted its counter
     assert gaps.observe(1) == 0  # a repeat is neither a gap nor a restart
     assert (gaps.missing, gaps.restarts) == (2, 1)
+
+
+def _stamps(period_ms: float, n: int, jitter_ms: float = 0.0, seed: int = 0, start_ns: int = 10**12) -> list[int]:
+    rng = np.random.default_rng(seed)
+    return [start_ns + int((i * period_ms + rng.uniform(-jitter_ms, jitter_ms)) * 1e6) for i in range(n)]
+
+
+def test_stamp_gaps_count_frames_lost_before_the_node() -> None:
+    stamps = _stamps(40.0, 400, jitter_ms=4.0)  # a 25 Hz GelSight with +-4 ms stamp jitter
+    lost = {50, 51, 120, 300, 301, 302}  # six frames dropped in DDS, in gaps of 2, 1 and 3
+    gaps = StampGaps()
+    seen = [gaps.observe(s) for i, s in enumerate(stamps) if i not in lost]
+    assert gaps.missing == 6 and sum(seen) == 6 and gaps.stalls == 0
+    assert 39.0 <= gaps.period_ns / 1e6 <= 41.0
+    # Jitter alone never counts, nor a duplicate stamp.
+    clean = StampGaps()
+    for s in stamps:
+        clean.observe(s)
+    clean.observe(stamps[-1])
+    assert clean.missing == 0
+
+
+def test_stamp_gaps_stalls_and_restarts_are_not_missing_frames() -> None:
+    gaps = StampGaps(max_gap_s=1.0)
+    stamps = _stamps(33.3, 50)
+    for s in stamps:
+        gaps.observe(s)
+    gaps.observe(stamps[-1] + 3 * 10**9)  # the camera stalled for 3 s
+    assert gaps.missing == 0 and gaps.stalls == 1
+    for s in _stamps(33.3, 20, start_ns=5 * 10**11):  # restarted driver: stamps go back, then periodic
+        gaps.observe(s)
+    assert gaps.missing == 0
+    # Nothing counts before the period is known.
+    early = StampGaps(min_intervals=8)
+    for s in _stamps(40.0, 6)[::2]:
+        early.observe(s)
+    assert early.missing == 0 and early.period_ns is None
+
+
+def test_monitor_reports_missing_frames_from_stamps() -> None:
+    mon = StreamMonitor("tactile_left")
+    for i, s in enumerate(_stamps(40.0, 100)):
+        if i not in (60, 61):
+            mon.record(i * 0.04, s)
+    status = mon.status(4.0)
+    assert status.missing_estimated == 2 and status.received == 98
+    assert status.period_ms == pytest.approx(40.0, abs=0.5)
+    assert StreamMonitor("rgb").status(0.0).missing_estimated == 0  # no stamps given: nothing estimated
