@@ -20,6 +20,10 @@ and the load average (the machines are shared: compare tasks and runs only withi
 
     .venv/bin/python benchmarks/bench_pipeline.py                      # all three sample bags, 2 loops
     .venv/bin/python benchmarks/bench_pipeline.py --tasks lamp_replacement --loops 5 --out e2e.json
+    .venv/bin/python benchmarks/bench_pipeline.py --settings approximate/fp32 latest/bf16   # side by side
+
+``--settings`` compares node settings (skillformer-sync's ``sync_policy`` / skillformer-infer's
+``precision``) in one run, alternating loop by loop so load changes hit every setting alike.
 
 Target (issue #5): end-to-end p99 <= 25 ms at the 25-30 Hz sensor rates.
 """
@@ -66,10 +70,11 @@ def sensor_topics(bag: Path) -> dict[str, tuple[str, str]]:
 
 
 def launch_document(bag: Path, checkpoint: Path, task: str, topics: dict[str, tuple[str, str]],
-                    num_threads: int | None) -> dict[str, Any]:
+                    num_threads: int | None, sync_policy: str = "approximate",
+                    precision: str = "fp32") -> dict[str, Any]:
     by_role = {role: (topic, "compressed" if t.endswith("CompressedImage") else "raw")
                for topic, (role, t) in topics.items()}
-    infer_params: dict[str, Any] = {"checkpoint": str(checkpoint), "task": task}
+    infer_params: dict[str, Any] = {"checkpoint": str(checkpoint), "task": task, "precision": precision}
     if num_threads is not None:
         infer_params["num_threads"] = num_threads
     return {
@@ -82,7 +87,7 @@ def launch_document(bag: Path, checkpoint: Path, task: str, topics: dict[str, tu
              "params": {"rgb_topic": by_role["rgb"][0], "rgb_transport": by_role["rgb"][1],
                         "tactile_left_topic": by_role["tactile_left"][0],
                         "tactile_right_topic": by_role["tactile_right"][0],
-                        "tactile_transport": by_role["tactile_left"][1]},
+                        "tactile_transport": by_role["tactile_left"][1], "sync_policy": sync_policy},
              "required": True},
             {"name": "infer", "module": "skillformer_ros.infer_node",
              "params_file": str(ROOT / "config/nodes/infer.yaml"), "params": infer_params, "required": True},
@@ -155,7 +160,8 @@ def _stats(values: list[float]) -> dict[str, float]:
 
 
 def run_task(task: str, bag: Path, checkpoint: Path, loops: int, num_threads: int | None,
-             verbose: bool) -> dict[str, Any]:
+             verbose: bool, sync_policy: str = "approximate", precision: str = "fp32",
+             keep_samples: bool = False) -> dict[str, Any]:
     topics = sensor_topics(bag)
     e2e: list[float] = []
     compute: list[float] = []
@@ -168,7 +174,8 @@ def run_task(task: str, bag: Path, checkpoint: Path, loops: int, num_threads: in
         spinner.start()
         with tempfile.TemporaryDirectory() as tmp:
             spec = Path(tmp) / "launch.yaml"
-            spec.write_text(yaml.safe_dump(launch_document(bag, checkpoint, task, topics, num_threads)))
+            spec.write_text(yaml.safe_dump(launch_document(bag, checkpoint, task, topics, num_threads,
+                                                           sync_policy, precision)))
             out = None if verbose else subprocess.DEVNULL
             code = subprocess.run([sys.executable, "-m", "skillformer_ros.launch", str(spec)],
                                   cwd=ROOT, stdout=out, stderr=out).returncode
@@ -186,16 +193,33 @@ def run_task(task: str, bag: Path, checkpoint: Path, loops: int, num_threads: in
             e2e.append((arrival - sent) * 1e3)
             compute.append(latency)
         received += len(listener.progress)
-        print(f"  {task} loop {loop + 1}/{loops}: {len(listener.progress)} progress messages", flush=True)
-    return {
+        print(f"  {task} [{sync_policy}/{precision}] loop {loop + 1}/{loops}: {len(listener.progress)} "
+              "progress messages", flush=True)
+    result = {
         "bag": str(bag.relative_to(ROOT) if bag.is_relative_to(ROOT) else bag),
         "checkpoint": str(checkpoint.relative_to(ROOT) if checkpoint.is_relative_to(ROOT) else checkpoint),
         "loops": loops,
         "progress_messages": received,
         "unmatched_stamps": unmatched,
+        "sync_policy": sync_policy,
+        "precision": precision,
         "end_to_end": _stats(e2e),
         "compute": _stats(compute),
     }
+    if keep_samples:
+        result["samples"] = {"end_to_end": e2e, "compute": compute}
+    return result
+
+
+def _merge(parts: list[dict[str, Any]]) -> dict[str, Any]:
+    """One setting's loops (each a run_task result with samples) as one result."""
+    e2e = [x for p in parts for x in p["samples"]["end_to_end"]]
+    compute = [x for p in parts for x in p["samples"]["compute"]]
+    merged = {k: v for k, v in parts[0].items() if k != "samples"}
+    merged.update(loops=len(parts), progress_messages=sum(p["progress_messages"] for p in parts),
+                  unmatched_stamps=sum(p["unmatched_stamps"] for p in parts),
+                  end_to_end=_stats(e2e), compute=_stats(compute))
+    return merged
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -204,15 +228,30 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--bag", type=Path, default=None, help="recording to play (default: bags/<task>_0000)")
     parser.add_argument("--loops", type=int, default=2, help="times the recording is played per task")
     parser.add_argument("--threads", type=int, default=None, help="inference node torch threads (default: infer.yaml)")
+    parser.add_argument("--settings", nargs="+", default=["approximate/fp32"], metavar="POLICY/PRECISION",
+                        help="node settings to compare side by side, each sync_policy/precision "
+                             "(default approximate/fp32), e.g. approximate/fp32 latest/bf16")
     parser.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     parser.add_argument("--verbose", action="store_true", help="show the nodes' output")
     args = parser.parse_args(argv)
+    settings = []
+    for text in args.settings:
+        policy, _, precision = text.partition("/")
+        if policy not in ("approximate", "latest") or precision not in ("fp32", "bf16", "mixed"):
+            raise SystemExit(f"--settings {text!r}: expected approximate|latest / fp32|bf16|mixed")
+        settings.append((text, policy, precision))
     load_before = os.getloadavg()
     results: dict[str, Any] = {}
     for task in args.tasks:
         bag = args.bag if args.bag is not None else ROOT / "bags" / f"{task}_0000"
         checkpoint = ROOT / "checkpoints" / f"cpu_{task}"
-        results[task] = run_task(task, bag, checkpoint, args.loops, args.threads, args.verbose)
+        # Settings alternate loop by loop, so a change of machine load hits all of them alike.
+        runs: dict[str, list[dict[str, Any]]] = {name: [] for name, _, _ in settings}
+        for _ in range(args.loops):
+            for name, policy, precision in settings:
+                runs[name].append(run_task(task, bag, checkpoint, 1, args.threads, args.verbose, policy, precision,
+                                           keep_samples=True))
+        results[task] = {name: _merge(parts) for name, parts in runs.items()}
     doc = {
         "benchmark": "bench_pipeline",
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version()},

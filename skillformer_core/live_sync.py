@@ -13,7 +13,7 @@ from __future__ import annotations
 from typing import Any
 
 from .monitor import is_backward_jump
-from .sync import ApproximateTimeSynchronizer, SyncedSet
+from .sync import SyncConfig, SyncedSet
 
 __all__ = ["LiveSynchronizer"]
 
@@ -23,9 +23,11 @@ class LiveSynchronizer:
 
     def __init__(self, num_streams: int = 3, queue_size: int = 30, max_interval_ns: int | None = None,
                  age_penalty: float = 0.0, jump_tolerance_ns: int = 500_000_000,
-                 min_interval_ns: tuple[int, ...] | None = None) -> None:
-        self._sync = ApproximateTimeSynchronizer(num_streams, queue_size=queue_size, max_interval_ns=max_interval_ns,
-                                                 age_penalty=age_penalty, min_interval_ns=min_interval_ns)
+                 min_interval_ns: tuple[int, ...] | None = None, policy: str = "approximate") -> None:
+        config = SyncConfig(queue_size=queue_size, max_interval_ns=max_interval_ns, age_penalty=age_penalty,
+                            min_interval_ns=min_interval_ns, policy=policy)
+        self.policy = policy
+        self._sync = config.make(num_streams)
         self._jump_tolerance_ns = jump_tolerance_ns
         self._last: list[int | None] = [None] * num_streams
         self._dropped_before = [0] * num_streams

@@ -16,6 +16,7 @@ from typing import Any, Mapping, TypeVar
 import yaml
 
 from .errors import ConfigError
+from .sync import SYNC_POLICIES
 
 __all__ = [
     "DEFAULT_RGB_TOPIC",
@@ -108,6 +109,11 @@ class _SensorInputs:
     #: publish-stamped GelSight frames at 25 Hz jitter down to ~13 ms on the synthetic recordings.
     rgb_min_interval_ms: float = 25.0
     tactile_min_interval_ms: float = 10.0
+    #: "approximate" (ApproximateTime, the sets the shipped models were exported with; offline export
+    #: reproduces them exactly) or "latest" (a set goes out as soon as every stream has a fresh frame:
+    #: no policy wait, but up to one frame period of spread, and sets depend on arrival order; see
+    #: skillformer_core.sync.LatestTimeSynchronizer and benchmarks/bench_sync_wait.py).
+    sync_policy: str = "approximate"
 
     def _check_inputs(self) -> None:
         for name in ("rgb_topic", "tactile_left_topic", "tactile_right_topic"):
@@ -116,6 +122,7 @@ class _SensorInputs:
         _check_choice("tactile_transport", self.tactile_transport, _TRANSPORTS)
         _check_choice("rgb_reliability", self.rgb_reliability, _RELIABILITY)
         _check_choice("tactile_reliability", self.tactile_reliability, _RELIABILITY)
+        _check_choice("sync_policy", self.sync_policy, SYNC_POLICIES)
         if len({self.rgb_topic, self.tactile_left_topic, self.tactile_right_topic}) != 3:
             raise ConfigError("rgb_topic, tactile_left_topic and tactile_right_topic must be three different topics")
         if not 0.0 < self.slop_ms <= 10_000.0:
@@ -169,7 +176,8 @@ class SyncNodeConfig(_SensorInputs, _NodeConfig):
         from .live_sync import LiveSynchronizer
 
         return LiveSynchronizer(num_streams=3, queue_size=self.queue_size, max_interval_ns=self.slop_ns,
-                                age_penalty=self.age_penalty, min_interval_ns=self.min_interval_ns)
+                                age_penalty=self.age_penalty, min_interval_ns=self.min_interval_ns,
+                                policy=self.sync_policy)
 
 
 @dataclass(frozen=True)

@@ -457,9 +457,15 @@ def _ms_row(stats: Mapping[str, Any]) -> tuple[str, str, str]:
 
 def _pipeline_benchmark(doc: Mapping[str, Any], name: str) -> list[Block]:
     rows = []
-    for task, r in doc.get("tasks", {}).items():
-        e2e, compute = r.get("end_to_end", {}), r.get("compute", {})
-        rows.append((task, str(r.get("progress_messages", "?")), *_ms_row(e2e)[:2], *_ms_row(compute)[:2]))
+    for task, value in doc.get("tasks", {}).items():
+        # {task: result} (one setting) or {task: {"policy/precision": result}} (--settings side by side)
+        per_setting = {"approximate/fp32": value} if "end_to_end" in value else value
+        for setting, r in per_setting.items():
+            if not isinstance(r, Mapping):
+                continue
+            e2e, compute = r.get("end_to_end", {}), r.get("compute", {})
+            rows.append((task, setting, str(r.get("progress_messages", "?")), *_ms_row(e2e)[:2],
+                         *_ms_row(compute)[:2]))
     load = doc.get("load_before")
     return [
         Text(f"`{name}`: end-to-end latency while a sample recording plays at 1x through skillformer-sync and "
@@ -467,7 +473,8 @@ def _pipeline_benchmark(doc: Mapping[str, Any], name: str) -> list[Block]:
              "seen by one listener), and the node's compute per tick, p50 / p99 ms; load average before "
              f"{', '.join(f'{x:.2f}' for x in load) if isinstance(load, list) else '?'}. Target: end-to-end p99 "
              "<= 25 ms."),
-        Table(("task", "progress msgs", "e2e p50", "e2e p99", "compute p50", "compute p99"), tuple(rows)),
+        Table(("task", "sync policy / precision", "progress msgs", "e2e p50", "e2e p99", "compute p50",
+               "compute p99"), tuple(rows)),
     ]
 
 
@@ -476,12 +483,14 @@ def _sync_wait_benchmark(doc: Mapping[str, Any], name: str) -> list[Block]:
     for setting, r in doc.get("settings", {}).items():
         same = r.get("same_sets_as_exact")
         rows.append((setting, str(r.get("sets", "?")), *(f"{r.get(k, float('nan')):.1f}" for k in
-                                                          ("p50_ms", "p90_ms", "p99_ms")),
+                                                          ("p50_ms", "p90_ms", "p99_ms", "spread_p50_ms",
+                                                           "spread_p99_ms")),
                      "--" if same is None else ("yes" if same else "no"), str(r.get("bound_violations", "?"))))
     return [
-        Text(f"`{name}`: how long ApproximateTime holds a set back after its newest member arrived, replayed "
-             f"deterministically from {len(doc.get('bags', []))} recordings (ms)."),
-        Table(("setting", "sets", "p50", "p90", "p99", "same sets as exact", "bound violations"), tuple(rows)),
+        Text(f"`{name}`: how long the synchronizer holds a set back after its newest member arrived, and the "
+             f"sets' stamp spread, replayed deterministically from {len(doc.get('bags', []))} recordings (ms)."),
+        Table(("setting", "sets", "wait p50", "wait p90", "wait p99", "spread p50", "spread p99",
+               "same sets as exact", "bound violations"), tuple(rows)),
     ]
 
 

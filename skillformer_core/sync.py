@@ -46,7 +46,11 @@ from typing import Any, Callable, Sequence
 
 from .errors import SyncError
 
-__all__ = ["SyncedSet", "SyncConfig", "ApproximateTimeSynchronizer"]
+__all__ = ["SyncedSet", "SyncConfig", "SYNC_POLICIES", "ApproximateTimeSynchronizer", "LatestTimeSynchronizer"]
+
+#: "approximate": ApproximateTime (the default; the sets training was exported with); "latest":
+#: :class:`LatestTimeSynchronizer` (no waiting, larger spread, depends on arrival order).
+SYNC_POLICIES = ("approximate", "latest")
 
 DropCallback = Callable[[int, int, Any], None]
 
@@ -87,8 +91,12 @@ class SyncConfig:
     age_penalty: float = 0.0
     #: per stream, a lower bound on the stamp gap between consecutive messages (None: 0 for all)
     min_interval_ns: tuple[int, ...] | None = None
+    #: one of SYNC_POLICIES
+    policy: str = "approximate"
 
     def __post_init__(self) -> None:
+        if self.policy not in SYNC_POLICIES:
+            raise SyncError(f"policy must be one of {', '.join(SYNC_POLICIES)}, got {self.policy!r}")
         object.__setattr__(self, "queue_size", _check_int("queue_size", self.queue_size, 1))
         if self.max_interval_ns is not None:
             object.__setattr__(self, "max_interval_ns", _check_int("max_interval_ns", self.max_interval_ns, 0))
@@ -103,7 +111,10 @@ class SyncConfig:
             bounds = tuple(_check_int(f"min_interval_ns[{i}]", b, 0) for i, b in enumerate(self.min_interval_ns))
             object.__setattr__(self, "min_interval_ns", bounds)
 
-    def make(self, num_streams: int, on_drop: DropCallback | None = None) -> "ApproximateTimeSynchronizer":
+    def make(self, num_streams: int, on_drop: DropCallback | None = None) -> "ApproximateTimeSynchronizer | LatestTimeSynchronizer":
+        if self.policy == "latest":
+            return LatestTimeSynchronizer(num_streams, max_interval_ns=self.max_interval_ns,
+                                          min_interval_ns=self.min_interval_ns, on_drop=on_drop)
         return ApproximateTimeSynchronizer(
             num_streams,
             queue_size=self.queue_size,
@@ -385,3 +396,128 @@ class ApproximateTimeSynchronizer:
         self._overflowed[stream] = True
         if had_candidate:
             self._process()
+
+
+class LatestTimeSynchronizer:
+    """The "latest" policy: a set goes out the moment every stream has a fresh message, never later.
+
+    ApproximateTime (:class:`ApproximateTimeSynchronizer`) holds a set back until later messages prove
+    it optimal -- 20-50 ms at 25-30 Hz sensors. This policy keeps only the newest unused message of each
+    stream; when a message completes a full row (every stream has one) the row is emitted at once, if
+    its spread fits ``max_interval_ns``; otherwise the oldest member, which no future set within the
+    slop can contain, is dropped. Each message is used at most once (a slower stream's frame is never
+    repeated in two sets), so the set rate is the slowest stream's and per stream the members only
+    move forward, as with ApproximateTime. The cost: members are not matched by stamp, so the spread
+    is up to one period of the faster streams (ApproximateTime minimises it), and the sets depend on
+    the order in which streams interleave on arrival -- an offline export reproduces a live run only
+    as far as the recording's log order equals the node's arrival order.
+
+    Same interface and counters as :class:`ApproximateTimeSynchronizer` (``min_interval_ns`` is only
+    used to count ``bound_violations``, for the same diagnostics).
+    """
+
+    def __init__(
+        self,
+        num_streams: int,
+        max_interval_ns: int | None = None,
+        min_interval_ns: Sequence[int] | None = None,
+        on_drop: DropCallback | None = None,
+    ) -> None:
+        num_streams = _check_int("num_streams", num_streams, 2)
+        self.config = SyncConfig(queue_size=1, max_interval_ns=max_interval_ns, policy="latest",
+                                 min_interval_ns=None if min_interval_ns is None else tuple(min_interval_ns))
+        if self.config.min_interval_ns is not None and len(self.config.min_interval_ns) != num_streams:
+            raise SyncError(f"min_interval_ns has {len(self.config.min_interval_ns)} entries for {num_streams} streams")
+        self.num_streams = num_streams
+        self._max_interval = self.config.max_interval_ns
+        self._lower_bounds = list(self.config.min_interval_ns or (0,) * num_streams)
+        self._on_drop = on_drop
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the held messages and zero the counters (held messages are not reported)."""
+        n = self.num_streams
+        self._held: list[tuple[int, Any] | None] = [None] * n
+        self._last_ns: list[int | None] = [None] * n
+        self._dropped = [0] * n
+        self._out_of_order = [0] * n
+        self._bound_violations = [0] * n
+        self._received = [0] * n
+        self._emitted = 0
+
+    def add(self, stream: int, stamp_ns: int, payload: Any) -> list[SyncedSet]:
+        """Feed one message; returns the set it completed, if any."""
+        if isinstance(stream, bool) or not isinstance(stream, numbers.Integral) or not 0 <= stream < self.num_streams:
+            raise SyncError(f"stream must be an integer in [0, {self.num_streams}), got {stream!r}")
+        if isinstance(stamp_ns, bool) or not isinstance(stamp_ns, numbers.Integral):
+            raise SyncError(f"stamp_ns must be an integer (nanoseconds), got {stamp_ns!r}")
+        stream, stamp_ns = int(stream), int(stamp_ns)
+        self._received[stream] += 1
+        drops: list[tuple[int, int, Any]] = []
+        out: list[SyncedSet] = []
+        last = self._last_ns[stream]
+        if last is not None and stamp_ns <= last:
+            self._out_of_order[stream] += 1
+            drops.append((stream, stamp_ns, payload))
+        else:
+            if last is not None and stamp_ns - last < self._lower_bounds[stream]:
+                self._bound_violations[stream] += 1
+            self._last_ns[stream] = stamp_ns
+            superseded = self._held[stream]
+            if superseded is not None:
+                drops.append((stream, *superseded))
+            self._held[stream] = (stamp_ns, payload)
+            self._try_emit(out, drops)
+        for drop in drops:
+            self._dropped[drop[0]] += 1
+        if self._on_drop is not None:
+            for drop in drops:
+                self._on_drop(*drop)
+        return out
+
+    def _try_emit(self, out: list[SyncedSet], drops: list[tuple[int, int, Any]]) -> None:
+        while all(h is not None for h in self._held):
+            held = [h for h in self._held if h is not None]
+            stamps = [h[0] for h in held]
+            if self._max_interval is not None and max(stamps) - min(stamps) > self._max_interval:
+                oldest = stamps.index(min(stamps))
+                drops.append((oldest, *held[oldest]))
+                self._held[oldest] = None
+                continue
+            out.append(SyncedSet(tuple(stamps), tuple(h[1] for h in held)))
+            self._emitted += 1
+            self._held = [None] * self.num_streams
+            return
+
+    def flush(self) -> list[SyncedSet]:
+        """End of input: the held messages can no longer complete a set; they are dropped."""
+        drops = [(i, *h) for i, h in enumerate(self._held) if h is not None]
+        self._held = [None] * self.num_streams
+        for drop in drops:
+            self._dropped[drop[0]] += 1
+        if self._on_drop is not None:
+            for drop in drops:
+                self._on_drop(*drop)
+        return []
+
+    @property
+    def dropped(self) -> tuple[int, ...]:
+        return tuple(self._dropped)
+
+    @property
+    def emitted(self) -> int:
+        return self._emitted
+
+    def queued(self) -> tuple[int, ...]:
+        return tuple(int(h is not None) for h in self._held)
+
+    def stats(self) -> dict[str, Any]:
+        return {
+            "emitted": self._emitted,
+            "received": list(self._received),
+            "dropped": list(self._dropped),
+            "out_of_order": list(self._out_of_order),
+            "queue_overflow": [0] * self.num_streams,
+            "bound_violations": list(self._bound_violations),
+            "queued": list(self.queued()),
+        }

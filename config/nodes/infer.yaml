@@ -16,6 +16,7 @@ skillformer_infer:
     slop_ms: 40.0
     rgb_min_interval_ms: 25.0     # in_process mode only; see config/nodes/sync.yaml
     tactile_min_interval_ms: 10.0
+    sync_policy: approximate      # approximate (ApproximateTime) | latest (no policy wait, larger spread)
     queue_size: 2                 # observations waiting for the model; older ones are dropped and counted
     progress_topic: /skill_progress
     events_topic: /skill_events

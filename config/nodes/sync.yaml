@@ -15,5 +15,6 @@ skillformer_sync:
     age_penalty: 0.0
     rgb_min_interval_ms: 25.0     # stamp-gap lower bounds: sets go out sooner (0 = none); see SyncNodeConfig
     tactile_min_interval_ms: 10.0
+    sync_policy: approximate      # approximate (ApproximateTime) | latest (no policy wait, larger spread)
     output_topic: /skillformer/synced_observation
     output_queue_size: 4

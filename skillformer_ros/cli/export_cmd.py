@@ -17,7 +17,7 @@ from typing import Any
 
 from skillformer_core.export import DEFAULT_EXPORT_SYNC, ExportConfig, export_bags
 from skillformer_core.node_config import DEFAULT_RGB_TOPIC, DEFAULT_TACTILE_LEFT_TOPIC, DEFAULT_TACTILE_RIGHT_TOPIC
-from skillformer_core.sync import SyncConfig
+from skillformer_core.sync import SYNC_POLICIES, SyncConfig
 
 __all__ = ["add_parser", "run", "config_from_args", "parse_size"]
 
@@ -52,6 +52,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="synchronizer queue per stream (default %(default)d)")
     p.add_argument("--age-penalty", type=float, default=DEFAULT_EXPORT_SYNC.age_penalty, metavar="P",
                    help="ApproximateTime age penalty (default %(default)g)")
+    p.add_argument("--sync-policy", choices=SYNC_POLICIES, default=DEFAULT_EXPORT_SYNC.policy,
+                   help="approximate (ApproximateTime, default) or latest (sets in the recording's arrival "
+                        "order, as the nodes' sync_policy: latest forms them)")
     p.add_argument("--rgb-topic", default=DEFAULT_RGB_TOPIC,
                    help="camera topic; '<topic>/compressed' is used when only that was recorded")
     p.add_argument("--tactile-left-topic", default=DEFAULT_TACTILE_LEFT_TOPIC)
@@ -75,6 +78,7 @@ def config_from_args(args: argparse.Namespace) -> ExportConfig:
             queue_size=args.queue_size,
             max_interval_ns=None if args.slop_ms is None else int(round(args.slop_ms * 1e6)),
             age_penalty=args.age_penalty,
+            policy=args.sync_policy,
         ),
         test_fraction=args.test_fraction,
     )

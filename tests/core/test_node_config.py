@@ -24,10 +24,11 @@ def test_shipped_params_files_load() -> None:
 
 def test_in_process_synchronizer_gets_every_sync_setting() -> None:
     infer = InferNodeConfig(slop_ms=30.0, age_penalty=0.5, rgb_min_interval_ms=20.0, tactile_min_interval_ms=0.0,
-                            rgb_reliability="best_effort")
+                            rgb_reliability="best_effort", sync_policy="latest")
     sync = infer.sync_config()
     assert sync.reliabilities == ("best_effort", "best_effort", "best_effort")
     assert (sync.slop_ms, sync.age_penalty, sync.min_interval_ns) == (30.0, 0.5, (20_000_000, 0, 0))
+    assert sync.make_synchronizer().policy == "latest" and SyncNodeConfig().make_synchronizer().policy == "approximate"
 
 
 @pytest.mark.parametrize(
@@ -42,6 +43,7 @@ def test_in_process_synchronizer_gets_every_sync_setting() -> None:
         ({"colour": 1}, "unknown parameter"),
         ({"tactile_min_interval_ms": -5.0}, "tactile_min_interval_ms must be in"),
         ({"rgb_reliability": "sometimes"}, "rgb_reliability must be one of"),
+        ({"sync_policy": "exact"}, "sync_policy must be one of"),
     ],
 )
 def test_sync_config_errors(values, message) -> None:

@@ -175,7 +175,10 @@ def test_pipeline_sync_wait_and_soak_benchmarks_get_their_own_tables(tmp_path) -
         "benchmark": "bench_pipeline", "load_before": [0.5, 0.4, 0.3],
         "tasks": {"lamp_replacement": {"progress_messages": 170,
                                        "end_to_end": {"n": 170, "p50_ms": 21.04, "p99_ms": 48.5},
-                                       "compute": {"n": 170, "p50_ms": 8.1, "p99_ms": 11.26}}}}))
+                                       "compute": {"n": 170, "p50_ms": 8.1, "p99_ms": 11.26}},
+                  "bottle_capping": {"latest/bf16": {"progress_messages": 90,
+                                                     "end_to_end": {"n": 90, "p50_ms": 12.0, "p99_ms": 20.5},
+                                                     "compute": {"n": 90, "p50_ms": 7.0, "p99_ms": 9.0}}}}}))
     (bench / "bench_soak.json").write_text(json.dumps({
         "benchmark": "bench_soak", "ok": False, "run_s": 600.0,
         "criteria": {"invalid_messages": {"value": 0, "limit": 0, "ok": True},
@@ -183,11 +186,13 @@ def test_pipeline_sync_wait_and_soak_benchmarks_get_their_own_tables(tmp_path) -
     (bench / "bench_sync_wait.json").write_text(json.dumps({
         "benchmark": "bench_sync_wait", "bags": ["a", "b"],
         "settings": {"exact (no bounds)": {"sets": 10, "p50_ms": 24.71, "p90_ms": 34.6, "p99_ms": 48.1,
+                                           "spread_p50_ms": 14.8, "spread_p99_ms": 25.1,
                                            "same_sets_as_exact": True, "bound_violations": 0}}}))
     section = benchmarks_section(bench)
     tables = [b for b in section.blocks if isinstance(b, Table)]
-    assert tables[0].rows == (("lamp_replacement", "170", "21.0", "48.5", "8.1", "11.3"),)
+    assert tables[0].rows == (("lamp_replacement", "approximate/fp32", "170", "21.0", "48.5", "8.1", "11.3"),
+                              ("bottle_capping", "latest/bf16", "90", "12.0", "20.5", "7.0", "9.0"))
     assert tables[1].rows == (("invalid_messages", "0", "0", "pass"), ("infer.rss_slope_mb_per_min", "1.5", "1.0", "FAIL"))
-    assert tables[2].rows == (("exact (no bounds)", "10", "24.7", "34.6", "48.1", "yes", "0"),)
+    assert tables[2].rows == (("exact (no bounds)", "10", "24.7", "34.6", "48.1", "14.8", "25.1", "yes", "0"),)
     texts = [b.text for b in section.blocks if isinstance(b, Text)]
     assert "10.0 min; overall: FAIL" in texts[1] and "2 recordings" in texts[2]

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from skillformer_core.errors import SyncError
-from skillformer_core.sync import ApproximateTimeSynchronizer, SyncConfig, SyncedSet
+from skillformer_core.sync import ApproximateTimeSynchronizer, LatestTimeSynchronizer, SyncConfig, SyncedSet
 
 MS = 1_000_000
 
@@ -335,3 +335,70 @@ def test_overflowed_stream_cannot_be_pivot_until_cleared() -> None:
     # A0 overflowed; B1 and B9 are dropped because A (overflowed) would be the pivot; B19 pivots.
     assert [s.payloads for s in out] == [(20, 19)]
     assert sync.dropped == (2, 2)
+
+
+# ----------------------------------------------------------------------------- the "latest" policy
+
+
+def test_latest_emits_when_the_last_stream_arrives_with_the_newest_frames() -> None:
+    sync = LatestTimeSynchronizer(3, max_interval_ns=40 * MS)
+    assert sync.add(0, 100 * MS, "rgb0") == []
+    assert sync.add(0, 133 * MS, "rgb1") == []  # supersedes rgb0 (dropped)
+    assert sync.add(1, 110 * MS, "l0") == []
+    (out,) = sync.add(2, 120 * MS, "r0")  # the row is complete: out at once, no later message needed
+    assert out.stamps_ns == (133 * MS, 110 * MS, 120 * MS) and out.payloads == ("rgb1", "l0", "r0")
+    assert sync.dropped == (1, 0, 0) and sync.queued() == (0, 0, 0) and sync.emitted == 1
+    # Nothing is reused: the next set needs a new frame on every stream.
+    assert sync.add(0, 166 * MS, "rgb2") == [] and sync.add(1, 150 * MS, "l1") == []
+    assert [s.payloads for s in sync.add(2, 160 * MS, "r1")] == [("rgb2", "l1", "r1")]
+
+
+def test_latest_slop_drops_the_member_no_future_set_can_use() -> None:
+    sync = LatestTimeSynchronizer(3, max_interval_ns=40 * MS)
+    sync.add(1, 100 * MS, "l0")
+    sync.add(2, 110 * MS, "r0")
+    assert sync.add(0, 150 * MS, "rgb0") == []  # spread 50 > 40: l0 is hopeless and dropped
+    assert sync.dropped == (0, 1, 0) and sync.queued() == (1, 0, 1)
+    (out,) = sync.add(1, 140 * MS, "l1")
+    assert out.payloads == ("rgb0", "l1", "r0") and out.spread_ns == 40 * MS
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_latest_structure_and_no_waiting_for_any_interleaving(seed: int) -> None:
+    rng = random.Random(seed)
+    streams = make_streams(rng)
+    events = arrival_order(rng, streams)
+    sync = LatestTimeSynchronizer(3, max_interval_ns=60 * MS)
+    sets, complete_at = [], []
+    for k, (i, t) in enumerate(events):
+        out = sync.add(i, t, (i, t))
+        sets += out
+        complete_at += [k] * len(out)
+    sets += sync.flush()
+    check_structure(sets, sum(len(s) for s in streams), sync, max_interval_ns=60 * MS)
+    for s, k in zip(sets, complete_at):
+        # Released by the arrival of one of its own members (zero policy wait) ...
+        assert events[k] in [(j, t) for j, t in enumerate(s.stamps_ns)]
+        # ... and every member was the newest of its stream when the set went out.
+        for j, t in enumerate(s.stamps_ns):
+            assert not any(jj == j and tt > t for jj, tt in events[:k + 1])
+    assert len(sets) >= 0.8 * min(len(x) for x in streams)
+
+
+def test_latest_counts_out_of_order_and_bound_violations() -> None:
+    sync = LatestTimeSynchronizer(2, min_interval_ns=(30 * MS, 0), on_drop=lambda *a: dropped.append(a))
+    dropped: list = []
+    sync.add(0, 100 * MS, "a")
+    sync.add(0, 90 * MS, "late")  # older than the last accepted on its stream: dropped
+    sync.add(0, 110 * MS, "b")  # 10 ms after "a": a bound violation (kept); "a" is superseded
+    stats = sync.stats()
+    assert stats["out_of_order"] == [1, 0] and stats["bound_violations"] == [1, 0]
+    assert sorted(d[2] for d in dropped) == ["a", "late"]
+    assert sync.flush() == [] and sync.dropped == (3, 0)
+
+
+def test_config_selects_the_policy() -> None:
+    assert isinstance(SyncConfig(policy="latest").make(3), LatestTimeSynchronizer)
+    assert isinstance(SyncConfig().make(3), ApproximateTimeSynchronizer)
+    with pytest.raises(SyncError, match="policy must be one of"):
+        SyncConfig(policy="nearest")
