@@ -461,7 +461,8 @@ def run_soak(cfg: SoakConfig, workdir: Path, log: Callable[[str], None] = print)
         procs["drivers"] = subprocess.Popen(
             [sys.executable, "-m", "skillformer_ros.fake_drivers", "--seconds", str(cfg.seconds),
              "--rgb-size", "x".join(map(str, cfg.rgb_size)), "--tactile-size", "x".join(map(str, cfg.tactile_size)),
-             "--rates", *map(str, cfg.rates_hz), "--topics", *topics, "--stats", str(stats_path)],
+             "--rates", *map(str, cfg.rates_hz), "--topics", *topics, "--stats", str(stats_path),
+             "--wait-for-subscribers", "30"],
             stdout=logs["drivers"], stderr=subprocess.STDOUT, cwd=ROOT)
         t0[0] = time.monotonic()
         next_sample = t0[0]

@@ -103,6 +103,10 @@ class FakeUmiTacDrivers:
         self.published[stream] += 1
         return stamp
 
+    def subscription_counts(self) -> list[int]:
+        """Matched subscriptions per stream (rgb, left, right)."""
+        return [p.get_subscription_count() for p in self._publishers]
+
     def restart(self, stream: int) -> None:
         """Destroy and recreate the stream's publisher (what a restarted driver process looks like)."""
         self.node.destroy_publisher(self._publishers[stream])
@@ -153,10 +157,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--topics", nargs=3, default=(DEFAULT_RGB_TOPIC, DEFAULT_TACTILE_LEFT_TOPIC,
                                                       DEFAULT_TACTILE_RIGHT_TOPIC), metavar=("RGB", "LEFT", "RIGHT"))
     parser.add_argument("--stats", type=Path, help="write {published, seconds} JSON here, every second and at the end")
+    parser.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="SECONDS",
+                        help="before publishing, wait up to this long until every stream has a matched subscriber "
+                             "(so a benchmark's count starts when the pipeline is connected; default: do not wait)")
     args = parser.parse_args(argv)
     rclpy.init()
     node = Node("fake_umi_tac_drivers")
     drivers = FakeUmiTacDrivers(node, args.topics, args.rgb_size, args.tactile_size, rates_hz=args.rates)
+    if args.wait_for_subscribers > 0:
+        deadline = time.monotonic() + args.wait_for_subscribers
+        while min(drivers.subscription_counts()) == 0 and time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        time.sleep(0.5)  # the subscribers' side of the match settles too
     start = time.monotonic()
 
     def write_stats(final: bool) -> None:

@@ -304,6 +304,12 @@ def test_restarted_inference_node_starts_empty_and_says_so(rig: Rig) -> None:
     assert values["memory"] == "0/1"
     assert "event memory empty since node start (events before the start are unknown)" in first.message
     assert rig.wait_progress(10, since, after_ns=last_stamp), rig.log("infer2")
-    resumed = rig.progress[since]
+    # On a loaded machine the old process's last messages can still be in flight (reliable QoS); they
+    # continue its tick count (> episode_ticks above), the new process counts from 0.
+    old_ticks = int(before["episode_ticks"])
+    new = [m for m in rig.progress[since:] if m.tick < old_ticks]
+    assert new, [m.tick for m in rig.progress[since:]]
+    resumed = new[0]
     assert resumed.tick == 0 and resumed.memory_size == 0  # mid-stream, but a new episode from nothing
+    assert [m.tick for m in new[:5]] == list(range(min(5, len(new))))
     assert "episode 0 began at node start with empty event memory" in rig.log("infer2")
