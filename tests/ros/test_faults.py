@@ -135,6 +135,9 @@ def rig(tmp_path_factory):
         rig.checkpoint = checkpoint
         stack.callback(lambda: rig.infer_stack.close())
         assert rig.wait_progress(10, 0, timeout_s=60.0), rig.log("infer")
+        # Both nodes' diagnostics are heard before any test reads them (discovery can lag on a loaded machine).
+        assert wait_for(lambda: all(rig.diagnostics[k] for k in ("synchronizer", "inference")), 30.0, spin=rig.spin), \
+            {k: len(v) for k, v in rig.diagnostics.items()}
         yield rig
     node.destroy_node()
     rclpy.try_shutdown()
