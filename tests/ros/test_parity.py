@@ -65,6 +65,10 @@ def test_played_recording_matches_offline_evaluation(tmp_path) -> None:
             params = dict(proc.params)
             if proc.name == "infer":
                 params["queue_size"] = 10_000
+            if proc.name == "sync":
+                # Parity needs every frame: nothing may be dropped on the way on a slow or loaded machine
+                # (the deployed defaults trade that for bounded latency, and count every drop).
+                params.update(tactile_reliability="reliable", input_depth=500, output_queue_size=10_000)
             entry["params"] = params
         if proc.name == "planner":
             entry["args"] = ["--json", "--summary", str(summary)]
