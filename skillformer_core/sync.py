@@ -125,7 +125,52 @@ class SyncConfig:
         )
 
 
-class ApproximateTimeSynchronizer:
+class _SyncCounters:
+    """The per-stream counters and their read-outs shared by both policies (diagnostics, export record)."""
+
+    num_streams: int
+    _dropped: list[int]
+    _out_of_order: list[int]
+    _overflow_drops: list[int]
+    _bound_violations: list[int]
+    _received: list[int]
+    _emitted: int
+
+    def _zero_counters(self) -> None:
+        n = self.num_streams
+        self._dropped = [0] * n
+        self._out_of_order = [0] * n
+        self._overflow_drops = [0] * n
+        self._bound_violations = [0] * n
+        self._received = [0] * n
+        self._emitted = 0
+
+    @property
+    def dropped(self) -> tuple[int, ...]:
+        """Per stream, messages never used in a set (every cause)."""
+        return tuple(self._dropped)
+
+    @property
+    def emitted(self) -> int:
+        return self._emitted
+
+    def queued(self) -> tuple[int, ...]:  # pragma: no cover - each policy defines it
+        raise NotImplementedError
+
+    def stats(self) -> dict[str, Any]:
+        """Counters for logs, diagnostics and the exported episode's ``sync`` record."""
+        return {
+            "emitted": self._emitted,
+            "received": list(self._received),
+            "dropped": list(self._dropped),
+            "out_of_order": list(self._out_of_order),
+            "queue_overflow": list(self._overflow_drops),
+            "bound_violations": list(self._bound_violations),
+            "queued": list(self.queued()),
+        }
+
+
+class ApproximateTimeSynchronizer(_SyncCounters):
     """Pure approximate-time synchronizer; see the module docstring for the policy."""
 
     def __init__(
@@ -173,12 +218,7 @@ class ApproximateTimeSynchronizer:
         # After a queue overflow, a stream may not provide the pivot until a set forms without it.
         self._overflowed = [False] * n
         self._last_ns: list[int | None] = [None] * n
-        self._dropped = [0] * n
-        self._out_of_order = [0] * n
-        self._overflow_drops = [0] * n
-        self._bound_violations = [0] * n
-        self._received = [0] * n
-        self._emitted = 0
+        self._zero_counters()
         self._pending_drops: list[tuple[int, int, Any]] = []
         self._out: list[SyncedSet] = []
 
@@ -234,30 +274,9 @@ class ApproximateTimeSynchronizer:
             break
         return self._finish()
 
-    @property
-    def dropped(self) -> tuple[int, ...]:
-        """Per stream, messages never used in a set (every cause)."""
-        return tuple(self._dropped)
-
-    @property
-    def emitted(self) -> int:
-        return self._emitted
-
     def queued(self) -> tuple[int, ...]:
         """Per stream, messages held and not yet decided."""
         return tuple(len(q) for q in self._queues)
-
-    def stats(self) -> dict[str, Any]:
-        """Counters for logs, diagnostics and the exported episode's ``sync`` record."""
-        return {
-            "emitted": self._emitted,
-            "received": list(self._received),
-            "dropped": list(self._dropped),
-            "out_of_order": list(self._out_of_order),
-            "queue_overflow": list(self._overflow_drops),
-            "bound_violations": list(self._bound_violations),
-            "queued": list(self.queued()),
-        }
 
     # -- internals ---------------------------------------------------------------------------------
     def _drop(self, stream: int, stamp_ns: int, payload: Any) -> None:
@@ -398,7 +417,7 @@ class ApproximateTimeSynchronizer:
             self._process()
 
 
-class LatestTimeSynchronizer:
+class LatestTimeSynchronizer(_SyncCounters):
     """The "latest" policy: a set goes out the moment every stream has a fresh message, never later.
 
     ApproximateTime (:class:`ApproximateTimeSynchronizer`) holds a set back until later messages prove
@@ -439,11 +458,7 @@ class LatestTimeSynchronizer:
         n = self.num_streams
         self._held: list[tuple[int, Any] | None] = [None] * n
         self._last_ns: list[int | None] = [None] * n
-        self._dropped = [0] * n
-        self._out_of_order = [0] * n
-        self._bound_violations = [0] * n
-        self._received = [0] * n
-        self._emitted = 0
+        self._zero_counters()
 
     def add(self, stream: int, stamp_ns: int, payload: Any) -> list[SyncedSet]:
         """Feed one message; returns the set it completed, if any."""
@@ -468,12 +483,16 @@ class LatestTimeSynchronizer:
                 drops.append((stream, *superseded))
             self._held[stream] = (stamp_ns, payload)
             self._try_emit(out, drops)
+        self._report(drops)
+        return out
+
+    def _report(self, drops: list[tuple[int, int, Any]]) -> None:
+        """Count ``drops`` and hand them to ``on_drop``, once the state is consistent."""
         for drop in drops:
             self._dropped[drop[0]] += 1
         if self._on_drop is not None:
             for drop in drops:
                 self._on_drop(*drop)
-        return out
 
     def _try_emit(self, out: list[SyncedSet], drops: list[tuple[int, int, Any]]) -> None:
         while all(h is not None for h in self._held):
@@ -493,31 +512,9 @@ class LatestTimeSynchronizer:
         """End of input: the held messages can no longer complete a set; they are dropped."""
         drops = [(i, *h) for i, h in enumerate(self._held) if h is not None]
         self._held = [None] * self.num_streams
-        for drop in drops:
-            self._dropped[drop[0]] += 1
-        if self._on_drop is not None:
-            for drop in drops:
-                self._on_drop(*drop)
+        self._report(drops)
         return []
 
-    @property
-    def dropped(self) -> tuple[int, ...]:
-        return tuple(self._dropped)
-
-    @property
-    def emitted(self) -> int:
-        return self._emitted
-
     def queued(self) -> tuple[int, ...]:
+        """Per stream, messages held (0 or 1) and not yet used."""
         return tuple(int(h is not None) for h in self._held)
-
-    def stats(self) -> dict[str, Any]:
-        return {
-            "emitted": self._emitted,
-            "received": list(self._received),
-            "dropped": list(self._dropped),
-            "out_of_order": list(self._out_of_order),
-            "queue_overflow": [0] * self.num_streams,
-            "bound_violations": list(self._bound_violations),
-            "queued": list(self.queued()),
-        }
