@@ -159,11 +159,7 @@ class StampGaps:
             return 0
         interval = stamp_ns - last
         if interval <= 0:
-            if interval < 0:
-                self._last = stamp_ns  # a new timeline: measure from here
-            else:
-                self._last = last  # a duplicate stamp: nothing new
-            return 0
+            return 0  # a duplicate stamp, or a new timeline (measured from this stamp on)
         period = self.period_ns
         if period is not None and interval > self.factor * period:
             if interval > self.max_gap_ns:
