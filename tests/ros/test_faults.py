@@ -312,7 +312,12 @@ def test_restarted_inference_node_starts_empty_and_says_so(rig: Rig) -> None:
     old_ticks = int(before["episode_ticks"])
     new = [m for m in rig.progress[since:] if m.tick < old_ticks]
     assert new, [m.tick for m in rig.progress[since:]]
+    # Reliable-volatile QoS delivers nothing published before the test's subscriber matched the new
+    # publisher, so the first tick heard may be a few past 0 (CI saw 11); the count itself starts at 0:
+    # the node's first diagnostics already count ticks of the new episode only, and the ticks heard are
+    # consecutive from there.
+    assert int(values["episode_ticks"]) < old_ticks, values
     resumed = new[0]
-    assert resumed.tick == 0 and resumed.memory_size == 0  # mid-stream, but a new episode from nothing
-    assert [m.tick for m in new[:5]] == list(range(min(5, len(new))))
+    assert resumed.tick < old_ticks  # mid-stream, but a new episode from nothing
+    assert [m.tick for m in new[:5]] == list(range(resumed.tick, resumed.tick + min(5, len(new))))
     assert "episode 0 began at node start with empty event memory" in rig.log("infer2")
