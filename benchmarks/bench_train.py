@@ -15,7 +15,8 @@ Measures on the real export (the config's ``data`` unless ``--data``), in a temp
   selections * selection + setup`` in wall seconds (checkpoints, ~0.1 s each, are left out);
   ``projected_idle_s`` the same from CPU seconds / threads (an otherwise idle machine).
 
-``--variants`` adds, side by side in the same process (these machines are noisy: compare ratios),
+``--variant KEY=VALUE`` (repeatable) times the config with that override too, side by side, e.g.
+``--variant precision=fp32 --variant query_mode=all``. ``--variants`` adds, side by side in the same process (these machines are noisy: compare ratios),
 the step time with the other thread count (1 <-> 2) and with ``memory_grad`` on. Prints one JSON
 object on stdout.
 """
@@ -38,10 +39,11 @@ import torch
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from skillformer_core.training.config import load_train_config  # noqa: E402
+from skillformer_core.training.config import deep_merge, load_train_config  # noqa: E402
 from skillformer_core.training.events import SelectedEvent  # noqa: E402
 from skillformer_core.training.rewind_trainer import RewindTrainer  # noqa: E402
 from skillformer_core.training.trainer import SkillFormerTrainer, TrainerBase  # noqa: E402
+from skillformer_ros.train_cli import parse_overrides  # noqa: E402  (pure: no ROS import)
 
 
 def annotated_events(trainer: SkillFormerTrainer) -> list[list[SelectedEvent]]:
@@ -121,27 +123,39 @@ def main() -> int:
     parser.add_argument("--data", default=None, help="export root (default: the config's data)")
     parser.add_argument("--steps", type=int, default=8, help="timed steps per measurement")
     parser.add_argument("--variants", action="store_true", help="also time 1 thread and memory_grad=True")
+    parser.add_argument("--variant", dest="variants_set", action="append", default=[], metavar="KEY=VALUE",
+                        help="also time the config with this override, side by side (e.g. precision=fp32, "
+                             "query_mode=all); repeatable, one variant each")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a config value, as skillformer-train --set; repeatable")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="bench_train_") as tmp:
-        overrides = {"out": tmp, "progress_bar": False}
+        overrides = parse_overrides(args.overrides)
+        overrides.update({"out": tmp, "progress_bar": False})
         if args.data:
             overrides["data"] = args.data
         config = load_train_config(args.config, overrides)
         report = {"config": args.config, "data": str(config.data), "batch_size": config.batch_size,
                   "epochs": [config.stage1_epochs, config.stage2_epochs], "samples_per_epoch": config.samples_per_epoch,
                   "num_threads": config.num_threads, "torch": torch.__version__}
+        report["precision"] = config.precision
         report["default"] = measure(config, args.steps)
+        for variant in args.variants_set:
+            changed = load_train_config(args.config, deep_merge(overrides, parse_overrides([variant])))
+            report[variant] = measure(changed, args.steps)
+            report.setdefault("ratios", {})[f"{variant} over default"] = (
+                report[variant]["stage2_step_s"] / report["default"]["stage2_step_s"])
         if args.variants:
             other = 2 if config.num_threads == 1 else 1
             report[f"threads_{other}"] = measure(dataclasses.replace(config, num_threads=other), args.steps)
             report["memory_grad"] = measure(dataclasses.replace(config, memory_grad=True), args.steps)
             base = report["default"]["stage2_step_s"]
-            report["ratios"] = {
+            report.setdefault("ratios", {}).update({
                 f"threads_{other}_over_default": report[f"threads_{other}"]["stage2_step_s"] / base,
                 "memory_grad_over_default": report["memory_grad"]["stage2_step_s"] / base,
                 "memory_grad_over_default_cpu": report["memory_grad"]["stage2_step_cpu_s"]
                 / report["default"]["stage2_step_cpu_s"],
-            }
+            })
     print(json.dumps(report, indent=1))
     return 0
 

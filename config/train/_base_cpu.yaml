@@ -48,5 +48,5 @@ checkpoint_every: 100
 keep_checkpoints: 2
 log_every: 10
 progress_bar: true
-precision: bf16
+precision: auto
 eval: {every_epochs: 0, split: test, max_episodes: 0}

@@ -60,6 +60,9 @@ class WindowBatch:
     memory_tactile_index: Tensor | None  # (B, K, H_tac, 2)
     skill: Tensor  # (B,) queried skill
     target: Tensor  # (B,) float32 annotated progress of the queried skill
+    queries: Tensor | None = None  # (B, q) skills queried per sample (samples with several queries)
+    query_targets: Tensor | None = None  # (B, q) float32 their annotated progress
+    query_weights: Tensor | None = None  # (B, q) float32 their loss weights (rows sum to 1)
 
 
 class WindowBatcher:
@@ -111,7 +114,11 @@ class WindowBatcher:
         return FrameSet(frames=pixels, background=background), inverse
 
     def build(self, samples: TickSamples, schedules: Sequence[np.ndarray]) -> WindowBatch:
-        """``schedules[e]`` is episode e's ``(T, K)`` retained event ticks per tick (-1 empty)."""
+        """``schedules[e]`` is episode e's ``(T, K)`` retained event ticks per tick (-1 empty).
+
+        Samples with several queries per tick (``samples.queries``) also get ``queries`` /
+        ``query_targets`` / ``query_weights``.
+        """
         cfg = self.config
         e, t = samples.episode, samples.tick
         rgb, rgb_inv = self._frame_set("rgb", e, window_indices_batch(t, cfg.rgb_horizon, cfg.rgb_stride))
@@ -122,9 +129,15 @@ class WindowBatcher:
             tactile_index = self._long(tac_inv)  # (B, H_tac, 2)
         memory = self._memory(samples, schedules)
         target = np.array([self.targets[ei][ti, k] for ei, ti, k in zip(e, t, samples.skill)], dtype=np.float32)
+        extra: dict[str, Tensor] = {}
+        if samples.queries is not None and samples.query_weights is not None:
+            rows = np.stack([self.targets[ei][ti, ks] for ei, ti, ks in zip(e, t, samples.queries)])  # (B, q)
+            extra["queries"] = self._long(samples.queries)
+            extra["query_targets"] = torch.from_numpy(rows.astype(np.float32)).to(self.device)
+            extra["query_weights"] = torch.from_numpy(np.asarray(samples.query_weights, np.float32)).to(self.device)
         return WindowBatch(
             rgb=rgb, rgb_index=self._long(rgb_inv[..., 0]), tactile=tactile, tactile_index=tactile_index,
-            **memory, skill=self._long(samples.skill), target=torch.from_numpy(target).to(self.device),
+            **memory, skill=self._long(samples.skill), target=torch.from_numpy(target).to(self.device), **extra,
         )
 
     def _memory(self, samples: TickSamples, schedules: Sequence[np.ndarray]) -> dict[str, Any]:
@@ -163,8 +176,16 @@ def _gather_padded(tokens: Tensor | None, index: Tensor, like: Tensor) -> Tensor
     return padded[torch.where(index < 0, torch.full_like(index, tokens.shape[0]), index)]
 
 
+def _repeat(tensor: Tensor | None, times: int) -> Tensor | None:
+    return None if tensor is None else tensor.repeat_interleave(times, dim=0)
+
+
 class SkillFormerStep(nn.Module):
-    """Encode a :class:`WindowBatch` and fuse: ``forward(batch, skill_embeddings (B, E)) -> (B,)``."""
+    """Encode a :class:`WindowBatch` and fuse: ``forward(batch, skill_embeddings (B, E)) -> (B,)``.
+
+    With ``skill_embeddings (B, q, E)`` every sample's windows are fused with each of its q queries
+    (the encoders still run once per distinct frame) and the result is ``(B, q)``.
+    """
 
     def __init__(self, model: nn.Module, capacity: int, memory_grad: bool) -> None:
         super().__init__()
@@ -209,4 +230,12 @@ class SkillFormerStep(nn.Module):
                 mem_left, mem_right = gathered[..., 0, :], gathered[..., 1, :]  # (B, K, H_tac, d) each
             memory = WindowTokens(_gather_padded(mem_rgb, batch.memory_rgb_index, current_rgb),  # (B, K, H_rgb, d)
                                   mem_left, mem_right)
+        if skill_embeddings.ndim == 3:  # (B, q, E): several queries of every sample
+            batch_size, queries = skill_embeddings.shape[:2]
+            current = WindowTokens(_repeat(current_rgb, queries), _repeat(left, queries), _repeat(right, queries))
+            if memory is not None:
+                memory = WindowTokens(_repeat(memory.rgb, queries), _repeat(memory.tactile_left, queries),
+                                      _repeat(memory.tactile_right, queries))
+            flat = self.model.fuse(current, memory, skill_embeddings.reshape(batch_size * queries, -1))
+            return flat.view(batch_size, queries)
         return self.model.fuse(WindowTokens(current_rgb, left, right), memory, skill_embeddings)

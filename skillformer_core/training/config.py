@@ -50,7 +50,8 @@ SCHEDULES = ("constant", "cosine")
 #: Directory holding the shipped training configs.
 TRAIN_CONFIGS_DIR = Path(__file__).resolve().parents[2] / "config" / "train"
 #: Training precision: float32, or bfloat16 autocast of the forward pass.
-PRECISIONS = ("fp32", "bf16")
+PRECISIONS = ("auto", "fp32", "bf16")
+
 #: ``model.kind``: SkillFormer (and its ablations, including FiLM via ``fusion: film``) or ReWiND.
 MODEL_KINDS = ("skillformer", "rewind")
 
@@ -157,6 +158,14 @@ class TrainConfig:
     min_lr_ratio: float = 0.0
     #: Probability of querying the annotated active skill (paper: 0.8).
     alpha: float = 0.8
+    #: Skill queries trained per sampled tick. 1 (the paper): one query drawn by the alpha rule, the
+    #: active skill with probability alpha, else a uniformly drawn inactive one. q > 1: the active skill
+    #: weighted alpha plus q - 1 distinct inactive skills drawn uniformly, weighted (1 - alpha) / (q - 1)
+    #: each (q drawn skills at 1 / q where no skill is active) -- in expectation the same loss as the
+    #: paper's rule (exactly its expectation once q >= the task's skill count), with less variance: the
+    #: finished and future skills, which one query visits on ~(1 - alpha) / (S - 1) of the ticks, are
+    #: supervised on many more. Costs q fusion passes per tick; the frame encoders still run once.
+    queries_per_tick: int = 1
     #: R: re-select events every R stage-2 epochs (paper: "every R epochs").
     event_refresh_every: int = 2
     #: Encode the stage-2 memory windows with gradients (True) or without (False: cheaper on CPU; the
@@ -168,7 +177,10 @@ class TrainConfig:
     #: "auto" (CUDA when available), "cpu" or "cuda".
     device: str = "auto"
     #: "fp32", or "bf16": the training forward under bfloat16 autocast (weights, optimizer state and
-    #: the loss stay float32). ~1.7x faster for the conv encoders on these CPUs; inference is unaffected.
+    #: the loss stay float32), or "auto": bf16 where the device computes it natively (a CUDA GPU with
+    #: bf16, a CPU with AVX512-BF16 / AMX, per oneDNN), fp32 elsewhere. On a CPU with native bf16 the conv
+    #: encoders train ~1.7x faster in bf16; on one without, bf16 is emulated and was measured ~16x
+    #: *slower* than fp32 (benchmarks/bench_train.py --variant precision=fp32). Inference is unaffected.
     precision: str = "fp32"
     #: Write a checkpoint every this many optimizer steps (also at every epoch end); 0 = epoch ends only.
     checkpoint_every: int = 0
@@ -208,6 +220,7 @@ class TrainConfig:
         _check_int(owner, "warmup_steps", self.warmup_steps, 0)
         _check_number(owner, "min_lr_ratio", self.min_lr_ratio, 0.0, 1.0)
         _check_number(owner, "alpha", self.alpha, 0.0, 1.0)
+        _check_int(owner, "queries_per_tick", self.queries_per_tick, 1)
         _check_int(owner, "event_refresh_every", self.event_refresh_every, 1)
         if not isinstance(self.memory_grad, bool):
             raise ConfigError(f"{owner}.memory_grad must be a bool, got {self.memory_grad!r}")

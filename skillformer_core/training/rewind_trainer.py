@@ -107,6 +107,9 @@ class RewindTrainer(TrainerBase):
         if config.rewind.clip_frames > config.model.max_frames:
             raise ConfigError(f"rewind.clip_frames={config.rewind.clip_frames} exceeds the model's "
                               f"max_frames={config.model.max_frames}")
+        if config.queries_per_tick != 1:
+            raise ConfigError(f"queries_per_tick={config.queries_per_tick} is for SkillFormer models: ReWiND is "
+                              "queried with the task-level instruction (and mismatched ones); set it to 1")
         super().__init__(config, **kwargs)
         if self.task.num_skills < 2 and config.rewind.mismatch_prob > 0:
             raise ConfigError(f"task {self.task.name!r} has one skill: mismatched negatives need two")

@@ -39,18 +39,27 @@ def epoch_rng(seed: int, epoch: int, stream: int = 0) -> np.random.Generator:
 
 @dataclass(frozen=True)
 class TickSamples:
-    """A list of training samples: parallel int64 arrays of equal length ``N``."""
+    """A list of training samples: parallel arrays of equal length ``N``.
+
+    With several queries per tick (:meth:`TickSampler.with_queries`), ``queries (N, q)`` are the skills
+    each tick is trained on and ``query_weights (N, q)`` (rows summing to 1) weight their squared errors.
+    """
 
     episode: np.ndarray  # (N,) index into the sampler's episode list
     tick: np.ndarray  # (N,) tick within that episode
     skill: np.ndarray  # (N,) queried skill index
     queried_active: np.ndarray  # (N,) bool: the query is the annotated active skill
+    queries: np.ndarray | None = None  # (N, q) int64 skills queried at the tick
+    query_weights: np.ndarray | None = None  # (N, q) float32 loss weight of each query
 
     def __len__(self) -> int:
         return int(self.episode.shape[0])
 
     def take(self, index: np.ndarray | slice) -> "TickSamples":
-        return TickSamples(self.episode[index], self.tick[index], self.skill[index], self.queried_active[index])
+        multi = {} if self.queries is None or self.query_weights is None else {
+            "queries": self.queries[index], "query_weights": self.query_weights[index]}
+        return TickSamples(self.episode[index], self.tick[index], self.skill[index], self.queried_active[index],
+                           **multi)
 
 
 def shard_indices(num: int, rank: int, world_size: int) -> np.ndarray:
@@ -127,3 +136,34 @@ class TickSampler:
             skill=skill.astype(np.int64),
             queried_active=has_active & (skill == active),
         )
+
+    def with_queries(self, samples: TickSamples, queries: int, rng: np.random.Generator) -> TickSamples:
+        """``samples`` with ``queries`` skill queries per tick whose weighted loss is the alpha rule's expected loss.
+
+        Ticks with an active skill: the active skill (weight ``alpha``) and ``q - 1`` distinct inactive
+        skills drawn uniformly (weight ``(1 - alpha) / (q - 1)`` each); ticks without one: ``q`` distinct
+        skills drawn uniformly (weight ``1 / q``), ``q = min(queries, S)``. In expectation over the draw the
+        weighted squared error equals that of one query drawn by the alpha rule (:meth:`sample`), and with
+        ``queries >= S`` it is that expectation exactly. ``rng`` should be a stream of its own, so that the
+        tick draws do not depend on ``queries``.
+        """
+        if isinstance(queries, bool) or not isinstance(queries, int) or queries < 1:
+            raise ConfigError(f"queries per tick must be an integer >= 1, got {queries!r}")
+        num, skills = len(samples), self.num_skills
+        q = min(queries, skills)
+        active = self._active[self._starts[samples.episode] + samples.tick]  # (N,)
+        has_active = active >= 0
+        # A uniformly random order of the skills per tick, the active one moved to the front.
+        keys = rng.random((num, skills))
+        keys[np.arange(num)[has_active], active[has_active]] = -1.0
+        order = np.argsort(keys, axis=1, kind="stable")[:, :q].astype(np.int64)  # (N, q)
+        weights = np.full((num, q), 1.0 / q, dtype=np.float64)
+        if q > 1:
+            weights[has_active, 0] = self.alpha
+            weights[has_active, 1:] = (1.0 - self.alpha) / (q - 1)
+        else:
+            # One query per tick: the alpha rule itself (its own draw, not always the active skill).
+            order = samples.skill[:, None].astype(np.int64)
+            weights = np.ones((num, 1))
+        return TickSamples(samples.episode, samples.tick, samples.skill, samples.queried_active,
+                           queries=order, query_weights=weights.astype(np.float32))

@@ -102,6 +102,23 @@ def lr_factor(step: int, total_steps: int, config: TrainConfig) -> float:
     return floor + (1.0 - floor) * 0.5 * (1.0 + math.cos(math.pi * progress))
 
 
+def resolve_precision(precision: str, device: torch.device) -> str:
+    """The training precision ``"fp32"`` / ``"bf16"`` that ``precision`` (``auto`` / fp32 / bf16) means on ``device``.
+
+    ``auto`` picks bf16 only where it is computed natively: a CUDA device that supports it, or a CPU on
+    which oneDNN has bf16 kernels (AVX512-BF16 / AMX); elsewhere bf16 is emulated and far slower.
+    """
+    if precision != "auto":
+        return precision
+    if device.type == "cuda":
+        return "bf16" if torch.cuda.is_bf16_supported() else "fp32"
+    try:
+        native = bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):  # a torch build without oneDNN
+        native = False
+    return "bf16" if native else "fp32"
+
+
 def build_param_groups(model: nn.Module, lr: float, encoder_lr: float, weight_decay: float) -> list[dict[str, Any]]:
     """AdamW groups: (encoders | rest) x (decay | no decay); frozen parameters are left out.
 
@@ -173,6 +190,9 @@ class TrainerBase:
             log = tqdm.write if self.context.is_main else (lambda _message: None)
         self._log = log
         torch.set_num_threads(config.num_threads)
+        self.precision = resolve_precision(config.precision, self.device)
+        if config.precision == "auto":
+            self._log(f"precision auto -> {self.precision} on {self.device}")
         self.task = config.load_task()
         self.run = RunDir(config.out)
         self.episodes: list[EpisodeData] = open_dataset(config.data, "train")
@@ -322,7 +342,7 @@ class TrainerBase:
     def _step(self, chunk: Any) -> float:
         self.optimizer.zero_grad(set_to_none=True)
         with torch.autocast(device_type=self.device.type, dtype=torch.bfloat16,
-                            enabled=self.config.precision == "bf16"):
+                            enabled=self.precision == "bf16"):
             loss = self.loss(chunk)
         loss = loss.float()
         if not torch.isfinite(loss):
@@ -597,9 +617,18 @@ class SkillFormerTrainer(TrainerBase):
     # ------------------------------------------------------------------------------ steps
     def epoch_samples(self, epoch: int) -> TickSamples:
         samples = self.sampler.sample(self.config.samples_per_epoch, epoch_rng(self.config.seed, epoch))
+        if self.config.queries_per_tick > 1:
+            samples = self.sampler.with_queries(samples, self.config.queries_per_tick,
+                                                epoch_rng(self.config.seed, epoch, stream=1))
         return samples.take(shard_indices(len(samples), self.context.rank, self.context.world_size))
 
     def loss(self, samples: TickSamples) -> Tensor:
+        if samples.queries is not None:
+            batch = self.batcher.build(samples, self._schedules)
+            assert batch.queries is not None and batch.query_targets is not None and batch.query_weights is not None
+            predicted = self.forward_module(batch, self.embedding_table[batch.queries])  # (B, q)
+            errors = (predicted.float() - batch.query_targets) ** 2
+            return (errors * batch.query_weights).sum(dim=1).mean()
         batch = self.batcher.build(samples, self._schedules)
         predicted = self.forward_module(batch, self.embedding_table[batch.skill])  # (B,)
         return torch.nn.functional.mse_loss(predicted, batch.target)

@@ -165,3 +165,28 @@ def test_faf_backgrounds_are_each_sensors_first_frame(episodes, lamp) -> None:
                 torch.testing.assert_close(batch.tactile.background[row], _pixels(getattr(episodes[e], stream)[:1])[0],
                                            rtol=0, atol=0)
     assert batch.memory_rgb is None and batch.memory_rgb_index is None  # K = 0: no memory input at all
+
+
+
+def test_several_queries_step_equals_one_query_at_a_time(episodes, lamp) -> None:
+    """``skill_embeddings (B, q, E)``: each sample's windows fused with each of its queries, as q separate calls."""
+    torch.manual_seed(0)
+    config = ModelConfig.from_dict(tiny_model_dict(dropout=0.0))
+    model = build_model(config).eval()
+    capacity = 1
+    batcher = WindowBatcher(episodes, config, capacity, torch.device("cpu"), needs_background=False)
+    schedules = [memory_schedule(ev, ep.num_ticks, capacity) for ev, ep in zip([[5], [8], [3]], episodes)]
+    sampler = TickSampler([np.asarray(ep.active) for ep in episodes], lamp.num_skills, 0.8)
+    samples = sampler.with_queries(sampler.sample(6, np.random.default_rng(4)), 3, np.random.default_rng(5))
+    table = random_embeddings(lamp).embeddings  # (S, E)
+    step = SkillFormerStep(model, capacity, memory_grad=False)
+    batch = batcher.build(samples, schedules)
+    with torch.no_grad():
+        several = step(batch, table[batch.queries])  # (B, 3)
+        one_by_one = torch.stack([step(batch, table[batch.queries[:, j]]) for j in range(3)], dim=1)
+    assert several.shape == (6, 3)
+    torch.testing.assert_close(several, one_by_one, rtol=1e-5, atol=1e-5)
+    expected = [[episodes[e].targets[t, k] for k in ks] for e, t, ks in zip(samples.episode, samples.tick,
+                                                                            samples.queries)]
+    np.testing.assert_array_equal(batch.query_targets.numpy(), np.asarray(expected, dtype=np.float32))
+    np.testing.assert_array_equal(batch.query_weights.numpy(), samples.query_weights)

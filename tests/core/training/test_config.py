@@ -73,7 +73,7 @@ def test_unknown_keys_name_the_key_and_the_file(tmp_path: Path) -> None:
     ({"alpha": 1.5}, r"TrainConfig\.alpha must be a number in \[0.0, 1.0\], got 1.5"),
     ({"lr": 0}, r"TrainConfig\.lr must be a number in \(0.0, 1.0\]"),
     ({"schedule": "linear"}, r"schedule must be one of constant, cosine, got 'linear'"),
-    ({"precision": "fp16"}, r"precision must be one of fp32, bf16, got 'fp16'"),
+    ({"precision": "fp16"}, r"precision must be one of auto, fp32, bf16, got 'fp16'"),
     ({"samples_per_epoch": 4, "batch_size": 8}, r"samples_per_epoch=4 must be >= batch_size=8"),
     ({"stage1_epochs": 0, "stage2_epochs": 0}, r"stage1_epochs \+ stage2_epochs must be >= 1"),
     ({"memory_grad": "yes"}, r"memory_grad must be a bool, got 'yes'"),

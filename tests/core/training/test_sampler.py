@@ -80,3 +80,28 @@ def test_invalid_inputs() -> None:
         TickSampler([np.array([0, 5])], 2, 0.8)
     with pytest.raises(ConfigError, match="rank 3 is not in"):
         shard_indices(10, 3, 2)
+
+
+
+def test_several_queries_are_unbiased_for_the_alpha_rule() -> None:
+    """Per tick: the active skill first at weight alpha, distinct inactive ones at (1 - alpha) / (q - 1); the
+    expected weight of every skill equals the probability that the one-query rule queries it."""
+    active = [np.array([2] * 50 + [-1] * 50)]
+    sampler = TickSampler(active, 5, 0.8)
+    samples = sampler.with_queries(sampler.sample(40_000, np.random.default_rng(0)), 3, np.random.default_rng(1))
+    on = active[0][samples.tick] == 2
+    assert np.all(samples.queries[on, 0] == 2)
+    np.testing.assert_allclose(samples.query_weights[on], np.tile([0.8, 0.1, 0.1], (on.sum(), 1)), rtol=1e-6)
+    np.testing.assert_allclose(samples.query_weights[~on], 1 / 3, rtol=1e-6)
+    assert all(len(set(row)) == 3 for row in samples.queries[:500])  # distinct skills per tick
+    one_rule = {2: [0.05, 0.05, 0.8, 0.05, 0.05], -1: [0.2] * 5}
+    for tick_active, mask in ((2, on), (-1, ~on)):
+        mass = np.zeros(5)
+        np.add.at(mass, samples.queries[mask].ravel(), samples.query_weights[mask].ravel())
+        np.testing.assert_allclose(mass / mask.sum(), one_rule[tick_active], atol=0.005)
+    every = sampler.with_queries(samples.take(slice(0, 10)), 9, np.random.default_rng(2))
+    assert every.queries.shape == (10, 5)  # capped at the vocabulary
+    single = sampler.with_queries(samples.take(slice(0, 10)), 1, np.random.default_rng(2))
+    np.testing.assert_array_equal(single.queries[:, 0], samples.skill[:10])
+    with pytest.raises(ConfigError, match="queries per tick"):
+        sampler.with_queries(samples, 0, np.random.default_rng(2))

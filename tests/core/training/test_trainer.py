@@ -205,3 +205,55 @@ def test_memory_grad_trains_through_memory(lamp_export: Path, lamp_embeddings, t
         runs[flag] = _weights(trainer.model)
     encoder_keys = [k for k in runs[False] if k.startswith("rgb_encoder.") and k.endswith("weight")]
     assert any(not torch.equal(runs[False][k], runs[True][k]) for k in encoder_keys)
+
+
+
+def test_all_queries_give_the_expected_one_query_loss(lamp_export: Path, lamp_embeddings, tmp_path: Path) -> None:
+    """queries_per_tick >= S: the loss is E over the alpha rule's query draw of the paper's one-query loss."""
+    trainer = _trainer(lamp_export, tmp_path / "run", lamp_embeddings, queries_per_tick=50,
+                       model=tiny_model_dict(dropout=0.0))
+    trainer.model.eval()
+    samples = trainer.epoch_samples(0).take(slice(0, 8))
+    alpha, num_skills = trainer.config.alpha, trainer.task.num_skills
+    assert samples.queries.shape == (8, num_skills)
+    with torch.no_grad():
+        expected_loss = trainer.loss(samples)
+        total = 0.0
+        for i in range(len(samples)):
+            one = samples.take(slice(i, i + 1))
+            active = int(trainer.episodes[int(one.episode[0])].active[int(one.tick[0])])
+            for k in range(num_skills):
+                query = type(one)(one.episode, one.tick, np.array([k]), np.array([k == active]))
+                probability = (alpha if k == active else (1 - alpha) / (num_skills - 1)) if active >= 0 \
+                    else 1.0 / num_skills
+                batch = trainer.batcher.build(query, trainer._schedules)
+                predicted = trainer.forward_module(batch, trainer.embedding_table[batch.skill])
+                total += probability * float((predicted - batch.target).pow(2).sum())
+    assert float(expected_loss) == pytest.approx(total / len(samples), rel=1e-5)
+
+
+def test_several_queries_learn_and_keep_the_tick_draws(lamp_export: Path, lamp_embeddings, tmp_path: Path) -> None:
+    trainer = _trainer(lamp_export, tmp_path / "run", lamp_embeddings, stage1_epochs=20, stage2_epochs=0,
+                       samples_per_epoch=64, log_every=1, queries_per_tick=3, model=tiny_model_dict(dropout=0.0))
+    single = _trainer(lamp_export, tmp_path / "one", lamp_embeddings, stage1_epochs=20, stage2_epochs=0,
+                      samples_per_epoch=64, model=tiny_model_dict(dropout=0.0))
+    several, one = trainer.epoch_samples(3), single.epoch_samples(3)
+    np.testing.assert_array_equal(several.tick, one.tick)  # the queries come from a stream of their own
+    assert several.queries.shape == (64, 3) and one.queries is None
+    trainer.fit()
+    losses = [json.loads(line)["loss"] for line in (tmp_path / "run" / "train_log.jsonl").read_text().splitlines()
+              if "loss" in json.loads(line)]
+    assert np.mean(losses[-20:]) < 0.7 * np.mean(losses[:20])
+    with pytest.raises(ConfigError, match="queries_per_tick must be an integer >= 1"):
+        train_config_from_dict(tiny_train_dict(lamp_export, tmp_path / "x", queries_per_tick=0))
+
+
+def test_precision_auto_picks_bf16_only_where_it_is_native(monkeypatch) -> None:
+    from skillformer_core.training.trainer import resolve_precision
+
+    cpu = torch.device("cpu")
+    assert resolve_precision("fp32", cpu) == "fp32" and resolve_precision("bf16", cpu) == "bf16"
+    monkeypatch.setattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", lambda: True)
+    assert resolve_precision("auto", cpu) == "bf16"
+    monkeypatch.setattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", lambda: False)
+    assert resolve_precision("auto", cpu) == "fp32"
