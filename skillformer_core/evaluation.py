@@ -147,6 +147,31 @@ class EvalReport:
         """All (episode, skill) pairs, for across-task aggregation."""
         return [e.metrics[name] for e in self.episodes for name in self.skill_names]
 
+    def error_by_phase(self) -> dict[str, Any]:
+        """Pooled squared error split by phase (:func:`~skillformer_core.metrics.error_by_phase`).
+
+        ``per_skill[skill][phase]`` is that phase's contribution to the pooled MSE (summed squared error
+        over all episodes / all ticks x skills), so all cells add up to ``pooled_mse``; ``share`` is each
+        phase's fraction of it over all skills. (The table's overall MSE is the mean over (episode, skill)
+        pairs, equal to the pooled one when all episodes have the same length.)
+        """
+        from .metrics import PHASES, error_by_phase
+
+        total = np.zeros((len(self.skill_names), len(PHASES)))
+        cells = 0
+        for ep in self.episodes:
+            total += error_by_phase(ep.run.progress, ep.targets, ep.annotated_active)
+            cells += ep.num_ticks * len(self.skill_names)
+        pooled = total / max(cells, 1)
+        overall = float(pooled.sum())
+        return {
+            "phases": list(PHASES),
+            "pooled_mse": overall,
+            "per_skill": {name: dict(zip(PHASES, map(float, pooled[i]))) for i, name in enumerate(self.skill_names)},
+            "share": {phase: (float(pooled[:, j].sum()) / overall if overall > 0 else 0.0)
+                      for j, phase in enumerate(PHASES)},
+        }
+
     @property
     def latency(self) -> dict[str, float | None]:
         if not self.episodes:
@@ -169,6 +194,7 @@ class EvalReport:
             "num_episodes": len(self.episodes),
             "aggregate": self.aggregate.to_dict(),
             "latency": self.latency,
+            "error_by_phase": self.error_by_phase(),
             "episodes": [e.to_dict() for e in self.episodes],
         }
 
@@ -187,6 +213,8 @@ class EvalReport:
         lines += _metric_table(self.skill_names, [(None, self.aggregate)])
         lines += ["", "## Detection", ""]
         lines += _detection_table(self)
+        lines += ["", "## Where the error is", ""]
+        lines += _phase_table(self.error_by_phase())
         latency = self.latency
         if latency["ticks"]:
             lines += ["", f"Per-tick latency (encode + fuse, this machine): p50 {latency['p50_ms']:.2f} ms, "
@@ -241,6 +269,19 @@ def _metric_table(
             cells.append(agg.overall[metric].format(scale, digits))
             prefix = ([label if i == 0 else ""] if with_method else [])
             lines.append("| " + " | ".join(prefix + [name] + cells) + " |")
+    return lines
+
+
+def _phase_table(phases: dict[str, Any]) -> list[str]:
+    """Markdown: each skill's contribution to the pooled MSE (x1e-3) before / while / after it is active."""
+    names = phases["phases"]
+    lines = ["Contribution to the pooled MSE (x1e-3; all cells add up to "
+             f"{phases['pooled_mse'] * 1e3:.1f}) by phase of the queried skill: before its annotated instance, "
+             "while it is active, after it ended, or in episodes that never execute it.", "",
+             "| skill | " + " | ".join(names) + " |", "|" + "---|" * (len(names) + 1)]
+    for skill, cells in phases["per_skill"].items():
+        lines.append(f"| {skill} | " + " | ".join(f"{cells[n] * 1e3:.1f}" for n in names) + " |")
+    lines.append("| **share** | " + " | ".join(f"{phases['share'][n] * 100:.0f}%" for n in names) + " |")
     return lines
 
 

@@ -39,6 +39,8 @@ import numpy as np
 from .errors import ConfigError
 
 __all__ = [
+    "PHASES",
+    "error_by_phase",
     "DELAY_THRESHOLD",
     "METRIC_NAMES",
     "SkillMetrics",
@@ -300,3 +302,39 @@ def aggregate(
         censored=censored,
         overall_censored=overall_censored,
     )
+
+
+#: Phases of a skill within an episode, relative to its annotated instance: before it starts, while it
+#: is the annotated active skill, after it ended; a skill the episode never executes is all "unexecuted".
+PHASES = ("before", "active", "after", "unexecuted")
+
+
+def error_by_phase(progress: np.ndarray, targets: np.ndarray, annotated_active: np.ndarray) -> np.ndarray:
+    """Summed squared error ``(S, 4)`` of each skill in each of :data:`PHASES` over one episode.
+
+    ``progress`` / ``targets`` are ``(T, S)``, ``annotated_active (T,)`` the annotated active skill per
+    tick (-1 none). A tick between the skill's first and last active tick that belongs to no other
+    phase counts as "active". Summing over episodes and dividing by the total ``T * S`` gives each
+    phase's share of the pooled MSE: where a model's error is (a finished skill not held at its
+    outcome, a late end, a premature rise) rather than how large it is.
+    """
+    p_hat = np.asarray(progress, dtype=np.float64)
+    p = np.asarray(targets, dtype=np.float64)
+    active = np.asarray(annotated_active)
+    if p_hat.ndim != 2 or p_hat.shape != p.shape:
+        raise ConfigError(f"progress shape {p_hat.shape} and targets shape {p.shape} must be equal (T, S)")
+    if active.shape != (p.shape[0],):
+        raise ConfigError(f"annotated_active shape {active.shape} must be ({p.shape[0]},)")
+    squared = (p_hat - p) ** 2
+    out = np.zeros((p.shape[1], len(PHASES)), dtype=np.float64)
+    ticks = np.arange(p.shape[0])
+    for s in range(p.shape[1]):
+        on = np.nonzero(active == s)[0]
+        if on.size == 0:
+            out[s, 3] = squared[:, s].sum()
+            continue
+        first, last = on[0], on[-1]
+        out[s, 0] = squared[ticks < first, s].sum()
+        out[s, 1] = squared[(ticks >= first) & (ticks <= last), s].sum()
+        out[s, 2] = squared[ticks > last, s].sum()
+    return out

@@ -153,7 +153,16 @@ def test_report_files_and_consistency_with_predictions(dataset, tmp_path) -> Non
     overall = data["aggregate"]["overall"]["mse"]
     pair_mse = [ep["metrics"][n]["mse"] for ep in data["episodes"] for n in LAMP.skill_names]
     assert overall["mean"] == pytest.approx(np.mean(pair_mse)) and overall["count"] == 10
+    # The phase split adds up to the pooled MSE of the saved curves (summed squared error / ticks x skills).
+    phases = data["error_by_phase"]
+    squared = sum(float(((np.load(tmp_path / "out" / "predictions" / f"{ep['episode']}.npz")["progress"]
+                          .astype(np.float64) - np.load(tmp_path / "out" / "predictions" / f"{ep['episode']}.npz")
+                          ["targets"]) ** 2).sum()) for ep in data["episodes"])
+    assert phases["pooled_mse"] == pytest.approx(squared / (88 * 5), rel=1e-9)
+    assert sum(sum(cells.values()) for cells in phases["per_skill"].values()) == pytest.approx(phases["pooled_mse"])
+    assert sum(phases["share"].values()) == pytest.approx(1.0)
     md = (tmp_path / "out" / "report.md").read_text()
+    assert "## Where the error is" in md and "| **share** |" in md
     assert "| Metric | reach bulb | grasp bulb | reach lamp socket | align bulb | twist bulb | **Overall** |" in md
     assert "Delay@0.9 (ticks)" in md and "MSE (×10⁻³)" in md and "Pearson r" in md and " ± " in md
     png = written["plots"][0].read_bytes()

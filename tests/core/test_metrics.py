@@ -133,3 +133,21 @@ def test_aggregate_per_skill_and_overall() -> None:
     assert summaries["delay_ticks"].count == 2 and fdr == 1.0 and censored == 1
     d = agg.to_dict()
     assert d["false_detection_rate"]["a"] is None and d["per_skill"]["a"]["delay_ticks"]["mean"] == 1.5
+
+
+def test_error_by_phase_splits_each_skills_squared_error() -> None:
+    from skillformer_core.metrics import PHASES, error_by_phase
+
+    # 8 ticks, 3 skills: skill 0 active at ticks 0-2, skill 1 at 3-5, skill 2 never executed.
+    active = np.array([0, 0, 0, 1, 1, 1, -1, -1])
+    targets = np.zeros((8, 3))
+    progress = np.zeros((8, 3))
+    progress[:, 0] = [0, 0, 0, 0.5, 0.5, 0, 0, 0]  # skill 0: error 0.25 twice, after it ended
+    progress[:, 1] = [0.1, 0, 0, 0, 0.2, 0, 0, 0.3]  # before 0.01, active 0.04, after 0.09
+    progress[:, 2] = 0.1  # unexecuted: 8 x 0.01
+    out = error_by_phase(progress, targets, active)
+    assert PHASES == ("before", "active", "after", "unexecuted")
+    np.testing.assert_allclose(out, [[0, 0, 0.5, 0], [0.01, 0.04, 0.09, 0], [0, 0, 0, 0.08]], atol=1e-12)
+    np.testing.assert_allclose(out.sum(), ((progress - targets) ** 2).sum())
+    with pytest.raises(ConfigError, match="annotated_active shape"):
+        error_by_phase(progress, targets, active[:5])
