@@ -51,6 +51,7 @@ SCHEDULES = ("constant", "cosine")
 TRAIN_CONFIGS_DIR = Path(__file__).resolve().parents[2] / "config" / "train"
 #: Training precision: float32, or bfloat16 autocast of the forward pass.
 PRECISIONS = ("auto", "fp32", "bf16")
+STAGE2_EVENTS = ("selected", "annotated")
 
 #: ``model.kind``: SkillFormer (and its ablations, including FiLM via ``fusion: film``) or ReWiND.
 MODEL_KINDS = ("skillformer", "rewind")
@@ -166,6 +167,11 @@ class TrainConfig:
     #: finished and future skills, which one query visits on ~(1 - alpha) / (S - 1) of the ticks, are
     #: supervised on many more. Costs q fusion passes per tick; the frame encoders still run once.
     queries_per_tick: int = 1
+    #: Where the stage-2 memory comes from. "selected" (the paper): the windows the current predictor
+    #: itself retains, re-selected every R epochs. "annotated": the windows the event rule would retain
+    #: on the annotated targets (teacher forcing; the model learns to read memory even while its own
+    #: events are still unreliable; at inference the memory is the model's own events either way).
+    stage2_events: str = "selected"
     #: R: re-select events every R stage-2 epochs (paper: "every R epochs").
     event_refresh_every: int = 2
     #: Encode the stage-2 memory windows with gradients (True) or without (False: cheaper on CPU; the
@@ -221,6 +227,9 @@ class TrainConfig:
         _check_number(owner, "min_lr_ratio", self.min_lr_ratio, 0.0, 1.0)
         _check_number(owner, "alpha", self.alpha, 0.0, 1.0)
         _check_int(owner, "queries_per_tick", self.queries_per_tick, 1)
+        if self.stage2_events not in STAGE2_EVENTS:
+            raise ConfigError(f"{owner}.stage2_events must be one of {', '.join(STAGE2_EVENTS)}, "
+                              f"got {self.stage2_events!r}")
         _check_int(owner, "event_refresh_every", self.event_refresh_every, 1)
         if not isinstance(self.memory_grad, bool):
             raise ConfigError(f"{owner}.memory_grad must be a bool, got {self.memory_grad!r}")

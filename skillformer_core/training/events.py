@@ -37,7 +37,8 @@ from ..tasks import ProgressType, TaskSpec
 from ..windows import window_indices_batch
 from .frames import episode_stream, frames_to_tensor, prepare_frames
 
-__all__ = ["SelectedEvent", "EpisodeTokens", "encode_episode", "select_episode_events", "select_events"]
+__all__ = ["SelectedEvent", "EpisodeTokens", "encode_episode", "select_episode_events", "select_events",
+           "annotated_events"]
 
 
 @dataclass(frozen=True)
@@ -221,3 +222,31 @@ def select_events(
         return out
     finally:
         model.train(was_training)
+
+
+def annotated_events(task: TaskSpec, episode: Any) -> list[SelectedEvent]:
+    """The events a perfect predictor would give: the paper's rule applied to the annotated targets.
+
+    For every run of the annotated active skill ``a``, the first tick with ``|p_t^a| >= tau_a`` of the
+    *target* curve (continuous: 95% of the way; discrete / conditional: the ramp's first tick at or above
+    0.25) -- what stage 2 trains with under ``stage2_events: annotated`` (teacher forcing of the memory).
+    """
+    active = np.asarray(episode.active, dtype=np.int64)
+    targets = np.asarray(episode.targets, dtype=np.float64)
+    thresholds = np.asarray(task.thresholds(), dtype=np.float64)
+    conditional = np.array([s.progress_type is ProgressType.CONDITIONAL for s in task.skills])
+    events: list[SelectedEvent] = []
+    change = np.flatnonzero(np.diff(active)) + 1
+    starts = np.concatenate([[0], change]).astype(np.int64)
+    ends = np.concatenate([change, [active.size]]).astype(np.int64)
+    for start, end in zip(starts, ends):
+        skill = int(active[start])
+        if skill < 0:
+            continue
+        values = targets[start:end, skill]
+        fired = np.flatnonzero(np.abs(values) >= thresholds[skill])
+        if fired.size:
+            value = float(values[fired[0]])
+            outcome = -1 if (conditional[skill] and value < 0) else 1
+            events.append(SelectedEvent(int(start + fired[0]), skill, outcome, value))
+    return events

@@ -48,7 +48,7 @@ from ..tasks import TaskSpec
 from .config import TrainConfig
 from .batches import SkillFormerStep, WindowBatcher
 from .distributed import ProcessContext
-from .events import SelectedEvent, select_events
+from .events import SelectedEvent, annotated_events, select_events
 from .feature_cache import FrozenFeatures
 from .optim_state import load_optimizer_state, restore_rng_state, rng_state_tensors, save_optimizer_state
 from .run_dir import RunDir, atomic_write_text
@@ -562,8 +562,11 @@ class SkillFormerTrainer(TrainerBase):
     def select_events(self) -> list[list[SelectedEvent]]:
         """Run the current predictor over every training episode (oracle active skill) and return the events."""
         started = time.perf_counter()
-        events = select_events(self.model, self.task, self.episodes, self.embedding_table, self.capacity,
-                               features=[self._episode_features(e) for e in range(len(self.episodes))])
+        if self.config.stage2_events == "annotated":
+            events = [annotated_events(self.task, ep) for ep in self.episodes]
+        else:
+            events = select_events(self.model, self.task, self.episodes, self.embedding_table, self.capacity,
+                                   features=[self._episode_features(e) for e in range(len(self.episodes))])
         if self.context.distributed:
             # Rank 0's selection on every rank: flatten to (episode, tick, skill, outcome, progress * 1e9).
             flat: list[int] = []
@@ -577,7 +580,7 @@ class SkillFormerTrainer(TrainerBase):
                 events[e].append(SelectedEvent(tick, skill, outcome, progress / 1e9))
         total = sum(len(x) for x in events)
         annotated = sum(len(ep.meta["annotation"]["skills"]) for ep in self.episodes)
-        self._log(f"event selection: {total} events in {len(self.episodes)} episodes "
+        self._log(f"event selection ({self.config.stage2_events}): {total} events in {len(self.episodes)} episodes "
                   f"({annotated} annotated skill instances) in {time.perf_counter() - started:.1f} s")
         return events
 

@@ -85,3 +85,33 @@ def test_select_events_restores_training_mode_and_schedule(setup) -> None:
         usable = [x for x in ticks if x < t][-2:]  # stored at x, usable from x + 1, LastK
         assert list(schedule[t][: len(usable)]) == usable
         assert (schedule[t][len(usable):] == -1).all()
+
+
+def test_annotated_events_apply_the_rule_to_the_targets() -> None:
+    from types import SimpleNamespace
+
+    from skillformer_core.tasks import builtin_task
+    from skillformer_core.training.events import annotated_events
+
+    task = builtin_task("blind_cube_search")
+    reach, inspect, withdraw = (task.index(n) for n in ("reach box 1", "inspect box 1", "withdraw box 1"))
+    active = np.array([reach] * 20 + [inspect] * 10 + [withdraw] * 10 + [-1] * 2)
+    targets = np.zeros((42, task.num_skills))
+    targets[:20, reach] = np.arange(20) / 19  # crosses 0.95 at tick 19 (18/19 = 0.947 does not)
+    targets[20:, reach] = 1
+    targets[25:30, inspect] = [-0.2, -0.4, -0.6, -0.8, -1.0]  # a failed inspection: |p| >= 0.25 at tick 26
+    targets[30:, inspect] = -1
+    targets[30:40, withdraw] = np.arange(10) / 20  # never reaches 0.95: no event
+    events = annotated_events(task, SimpleNamespace(active=active, targets=targets))
+    assert [(e.tick, e.skill_index, e.outcome) for e in events] == [(19, reach, 1), (26, inspect, -1)]
+    assert events[1].progress == pytest.approx(-0.4)
+
+
+def test_stage2_events_config_is_validated(tmp_path) -> None:
+    from skillformer_core.errors import ConfigError
+    from skillformer_core.training.config import train_config_from_dict
+
+    from .conftest import tiny_train_dict
+
+    with pytest.raises(ConfigError, match="stage2_events must be one of selected, annotated"):
+        train_config_from_dict(tiny_train_dict(tmp_path, tmp_path / "x", stage2_events="oracle"))

@@ -257,3 +257,15 @@ def test_precision_auto_picks_bf16_only_where_it_is_native(monkeypatch) -> None:
     assert resolve_precision("auto", cpu) == "bf16"
     monkeypatch.setattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", lambda: False)
     assert resolve_precision("auto", cpu) == "fp32"
+
+
+def test_stage2_events_annotated_fill_memory_from_the_targets(lamp_export: Path, lamp_embeddings,
+                                                              tmp_path: Path) -> None:
+    from skillformer_core.training.events import annotated_events
+
+    trainer = _trainer(lamp_export, tmp_path / "run", lamp_embeddings, stage2_events="annotated")
+    trainer.on_epoch_start(trainer.config.stage1_epochs)
+    expected = [annotated_events(trainer.task, ep) for ep in trainer.episodes]
+    assert trainer.events == expected and sum(map(len, expected)) > 0
+    first = expected[0][0].tick
+    assert trainer._schedules[0][first, 0] == -1 and trainer._schedules[0][first + 1, 0] == first  # usable from t+1
