@@ -23,11 +23,11 @@ Times are ROS stamps in integer nanoseconds on the same clock as the sensor mess
 
 Targets at tick stamps ``t``: before an instance starts (and for skills never executed) 0; during it,
 continuous = ``(t - start) / (end - start)``, discrete = 0 then a linear ramp to 1 over the last
-``ramp_frames`` ticks up to the end, conditional = the same ramp to its ``outcome`` (+1 success, -1
-failure; the paper's conditional skills are discrete skills that can also fail); after its end the target
-stays at ``outcome`` (a completed skill stays completed). The ramp gives the few ticks before the end a
-graded target: with a single terminal tick at +-1 (an earlier version) the outcome was supervised on one
-tick per instance and the model learnt to hedge.
+``ramp_frames`` ticks up to the end, conditional = 0 then ``outcome`` (+1 success, -1 failure) at the
+terminal tick (the paper's "three-valued targets"), or with ``conditional_ramp`` the discrete ramp to its
+outcome (the paper also calls conditional skills "discrete skills that can terminate in success or
+failure"; an option, measured no better on the synthetic blind search); after its end the target stays at
+``outcome`` (a completed skill stays completed).
 """
 
 from __future__ import annotations
@@ -203,6 +203,7 @@ def progress_targets(
     task: TaskSpec,
     stamps_ns: Sequence[int] | np.ndarray,
     ramp_frames: int = 5,
+    conditional_ramp: bool = False,
 ) -> np.ndarray:
     """Progress targets ``(T, num_skills)`` float32 in [-1, 1] at the given tick stamps."""
     if ramp_frames < 1:
@@ -222,11 +223,13 @@ def progress_targets(
         if inst.progress_type is ProgressType.CONTINUOUS:
             span = max(inst.end_ns - inst.start_ns, 1)
             targets[inside, col] = (stamps[inside] - inst.start_ns) / span
-        else:
-            # Discrete, and conditional (the paper: "discrete skills that can terminate in success or
-            # failure"): 0 during execution, then a sharp ramp over the last ticks to the outcome, +1 or -1.
+        elif inst.progress_type is ProgressType.DISCRETE or conditional_ramp:
+            # 0 during execution, then a sharp ramp over the last ticks to the outcome (+1, or -1 for a
+            # failed conditional skill).
             ramp = inside[-ramp_frames:]
             targets[ramp, col] = inst.outcome * np.arange(1, ramp.size + 1, dtype=np.float32) / ramp.size
+        else:  # conditional: the outcome at the terminal tick
+            targets[inside[-1], col] = inst.outcome
     return targets
 
 

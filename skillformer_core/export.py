@@ -75,6 +75,9 @@ class ExportConfig:
     tactile_size: tuple[int, int] = (64, 48)
     #: ticks of the linear ramp of discrete skills (annotations.progress_targets)
     ramp_frames: int = 5
+    #: conditional skills' targets: "terminal" (the outcome at the terminal tick) or "ramp" (the
+    #: discrete ramp to the outcome), see annotations.progress_targets
+    conditional_targets: str = "terminal"
     #: synchronizer options (slop, queue, age penalty, lower bounds)
     sync: SyncConfig = field(default_factory=lambda: DEFAULT_EXPORT_SYNC)
     #: fraction of episodes assigned to the test split (deterministic from the episode id)
@@ -91,6 +94,8 @@ class ExportConfig:
         object.__setattr__(self, "tactile_size", _check_size("tactile_size", self.tactile_size))
         if isinstance(self.ramp_frames, bool) or not isinstance(self.ramp_frames, int) or self.ramp_frames < 1:
             raise ConfigError(f"ramp_frames must be an integer >= 1, got {self.ramp_frames!r}")
+        if self.conditional_targets not in ("terminal", "ramp"):
+            raise ConfigError(f"conditional_targets must be terminal or ramp, got {self.conditional_targets!r}")
         if not isinstance(self.sync, SyncConfig):
             raise ConfigError(f"sync must be a SyncConfig, got {type(self.sync).__name__}")
         if self.sync.min_interval_ns is not None and len(self.sync.min_interval_ns) != 3:
@@ -112,6 +117,7 @@ class ExportConfig:
             "rgb_size": list(self.rgb_size),
             "tactile_size": list(self.tactile_size),
             "ramp_frames": self.ramp_frames,
+            "conditional_targets": self.conditional_targets,
             "sync": sync,
         }
 
@@ -218,7 +224,8 @@ def _export_one(bag_dir: Path, out_root: Path, task: TaskSpec | str | None, conf
     with BagReader(bag_dir) as bag:
         (rgb, left, right), stamps, sync_record = _synchronize(bag, config)
     ticks = stamps.max(axis=1)  # (T,) the set stamp: newest member
-    targets = progress_targets(annotation, task_spec, ticks, config.ramp_frames)
+    targets = progress_targets(annotation, task_spec, ticks, config.ramp_frames,
+                               conditional_ramp=config.conditional_targets == "ramp")
     active = active_skill_indices(annotation, task_spec, ticks)
     num_ticks = int(ticks.shape[0])
     span_s = (ticks[-1] - ticks[0]) / _NS_PER_S if num_ticks > 1 else 0.0

@@ -46,6 +46,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--test-fraction", type=float, default=0.1, metavar="F",
                    help="fraction of episodes in the test split, chosen from the episode id (default 0.1)")
     p.add_argument("--ramp-frames", type=int, default=5, metavar="N", help="discrete-skill target ramp (default 5)")
+    p.add_argument("--conditional-targets", choices=("terminal", "ramp"), default="terminal",
+                   help="conditional skills' targets: the outcome at the terminal tick (default, the paper's "
+                        "three-valued targets) or the discrete ramp to the outcome")
     p.add_argument("--slop-ms", type=float, default=DEFAULT_EXPORT_SYNC.max_interval_ns / 1e6, metavar="MS",
                    help="largest stamp spread of a synchronized set (default %(default)g, as skillformer-sync)")
     p.add_argument("--queue-size", type=int, default=DEFAULT_EXPORT_SYNC.queue_size, metavar="N",
@@ -74,6 +77,7 @@ def config_from_args(args: argparse.Namespace) -> ExportConfig:
         rgb_size=args.rgb_size,
         tactile_size=args.tactile_size,
         ramp_frames=args.ramp_frames,
+        conditional_targets=args.conditional_targets,
         sync=SyncConfig(
             queue_size=args.queue_size,
             max_interval_ns=None if args.slop_ms is None else int(round(args.slop_ms * 1e6)),

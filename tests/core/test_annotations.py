@@ -76,11 +76,17 @@ def test_conditional_targets_and_unexecuted_skills() -> None:
     )
     validate_annotation(ann, task)
     stamps = np.arange(0, 13 * S, S, dtype=np.int64)
-    targets = progress_targets(ann, task, stamps, ramp_frames=2)
-    inspect1 = targets[:, task.index("inspect box 1")]  # ticks 2, 3, 4 inside; a failure: ramp down to -1
+    targets = progress_targets(ann, task, stamps)
+    inspect1 = targets[:, task.index("inspect box 1")]
+    np.testing.assert_array_equal(inspect1[:4], [0, 0, 0, 0])
+    assert inspect1[4] == -1 and np.all(inspect1[5:] == -1)
+    inspect2 = targets[:, task.index("inspect box 2")]
+    assert inspect2[8] == 0 and inspect2[9] == 1 and inspect2[12] == 1
+    ramped = progress_targets(ann, task, stamps, ramp_frames=2, conditional_ramp=True)
+    inspect1 = ramped[:, task.index("inspect box 1")]  # ticks 2, 3, 4 inside; a failure: ramp down to -1
     np.testing.assert_array_equal(inspect1[:5], [0, 0, 0, -0.5, -1])
     assert np.all(inspect1[5:] == -1)
-    inspect2 = targets[:, task.index("inspect box 2")]  # ticks 7, 8, 9 inside; a success: ramp up to +1
+    inspect2 = ramped[:, task.index("inspect box 2")]  # ticks 7, 8, 9 inside; a success: ramp up to +1
     np.testing.assert_array_equal(inspect2[6:10], [0, 0, 0.5, 1])
     assert np.all(inspect2[10:] == 1)
     # Box 3 was never visited: its skills stay at zero for the whole episode.

@@ -233,6 +233,7 @@ def test_task_override_must_match_annotation(tmp_path: Path) -> None:
         ({"rgb_size": (0, 48)}, "rgb_size"),
         ({"tactile_size": (64,)}, "tactile_size"),
         ({"ramp_frames": 0}, "ramp_frames"),
+        ({"conditional_targets": "soft"}, "conditional_targets must be terminal or ramp"),
         ({"rgb_topic": "camera"}, "rgb_topic"),
         ({"tactile_left_topic": "/same", "tactile_right_topic": "/same"}, "three different topics"),
         ({"test_fraction": 2.0}, "test_fraction"),
