@@ -59,6 +59,15 @@ class SelectedEvent:
         return cls(int(data["tick"]), int(data["skill_index"]), int(data["outcome"]), float(data["progress"]))
 
 
+def _active_runs(active: np.ndarray) -> list[tuple[int, int, int]]:
+    """``(start, end, skill)`` of each maximal stretch of ticks with the same annotated active skill
+    (online's "_oracle_run"), in order; stretches with no active skill (-1) are left out."""
+    change = np.flatnonzero(np.diff(active)) + 1
+    starts = np.concatenate([[0], change]).astype(np.int64)
+    ends = np.concatenate([change, [active.size]]).astype(np.int64)
+    return [(int(a), int(b), int(active[a])) for a, b in zip(starts, ends) if active.size and active[a] >= 0]
+
+
 @dataclass(frozen=True)
 class EpisodeTokens:
     """Per-frame tokens of a whole episode: ``(T, d)`` per stream (tactile ``None`` without touch)."""
@@ -165,16 +174,9 @@ def select_episode_events(
     conditional = np.array([s.progress_type is ProgressType.CONDITIONAL for s in task.skills])
     memory = EventMemory(capacity)
     events: list[SelectedEvent] = []
-    # Runs: maximal stretches of ticks with the same annotated active index (online's "_oracle_run").
-    change = np.flatnonzero(np.diff(active)) + 1
-    starts = np.concatenate([[0], change]).astype(np.int64)
-    ends = np.concatenate([change, [num_ticks]]).astype(np.int64)
-    for start, end in zip(starts, ends):
-        skill = int(active[start])
-        if skill < 0:
-            continue
-        for lo in range(int(start), int(end), chunk):
-            ticks = np.arange(lo, min(lo + chunk, int(end)), dtype=np.int64)
+    for start, end, skill in _active_runs(active):
+        for lo in range(start, end, chunk):
+            ticks = np.arange(lo, min(lo + chunk, end), dtype=np.int64)
             current = _window(tokens, ticks, config)
             memory_tokens = memory.tokens(like=_window(tokens, ticks[:1], config)) if capacity > 0 else None
             query = embeddings[skill].unsqueeze(0).expand(len(ticks), -1)  # (n, E)
@@ -236,13 +238,7 @@ def annotated_events(task: TaskSpec, episode: Any) -> list[SelectedEvent]:
     thresholds = np.asarray(task.thresholds(), dtype=np.float64)
     conditional = np.array([s.progress_type is ProgressType.CONDITIONAL for s in task.skills])
     events: list[SelectedEvent] = []
-    change = np.flatnonzero(np.diff(active)) + 1
-    starts = np.concatenate([[0], change]).astype(np.int64)
-    ends = np.concatenate([change, [active.size]]).astype(np.int64)
-    for start, end in zip(starts, ends):
-        skill = int(active[start])
-        if skill < 0:
-            continue
+    for start, end, skill in _active_runs(active):
         values = targets[start:end, skill]
         fired = np.flatnonzero(np.abs(values) >= thresholds[skill])
         if fired.size:

@@ -151,6 +151,10 @@ class TickSampler:
             raise ConfigError(f"queries per tick must be an integer >= 1, got {queries!r}")
         num, skills = len(samples), self.num_skills
         q = min(queries, skills)
+        if q == 1:  # one query per tick: the alpha rule's own draw (not always the active skill)
+            return TickSamples(samples.episode, samples.tick, samples.skill, samples.queried_active,
+                               queries=samples.skill[:, None].astype(np.int64),
+                               query_weights=np.ones((num, 1), dtype=np.float32))
         active = self._active[self._starts[samples.episode] + samples.tick]  # (N,)
         has_active = active >= 0
         # A uniformly random order of the skills per tick, the active one moved to the front.
@@ -158,12 +162,7 @@ class TickSampler:
         keys[np.arange(num)[has_active], active[has_active]] = -1.0
         order = np.argsort(keys, axis=1, kind="stable")[:, :q].astype(np.int64)  # (N, q)
         weights = np.full((num, q), 1.0 / q, dtype=np.float64)
-        if q > 1:
-            weights[has_active, 0] = self.alpha
-            weights[has_active, 1:] = (1.0 - self.alpha) / (q - 1)
-        else:
-            # One query per tick: the alpha rule itself (its own draw, not always the active skill).
-            order = samples.skill[:, None].astype(np.int64)
-            weights = np.ones((num, 1))
+        weights[has_active, 0] = self.alpha
+        weights[has_active, 1:] = (1.0 - self.alpha) / (q - 1)
         return TickSamples(samples.episode, samples.tick, samples.skill, samples.queried_active,
                            queries=order, query_weights=weights.astype(np.float32))
