@@ -148,8 +148,14 @@ def test_infer_pipeline_progress_staleness_and_bad_input(ros_node, tmp_path) -> 
         assert ticks == sorted(ticks)
 
         # Every synchronized observation is accounted for: published, or counted as a queue drop or a
-        # stale skip on /diagnostics (no silent loss, whatever the machine's load).
-        _spin_for(ros_node, 2.0, drivers)
+        # stale skip on /diagnostics (no silent loss, whatever the machine's load). Drive until at least
+        # 40 observations reached the node (a fixed 2 s gave only 30 on a loaded CI machine).
+        def received_enough() -> bool:
+            return any("inference" in st.name for a in diagnostics for st in a.status) and \
+                int(_latest_values(diagnostics)["observations_received"]) >= 40
+
+        assert wait_for(received_enough, 30.0, spin=lambda: _spin_for(ros_node, 0.2, drivers)), logs()
+        _spin_for(ros_node, 0.5, drivers)  # a fresh diagnostics message after the last publish
         values = _latest_values(diagnostics)
         received = int(values["observations_received"])
         accounted = (int(values["published"]) + int(values["queue_drops"]) + int(values["stale_skipped"])
