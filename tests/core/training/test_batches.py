@@ -84,15 +84,20 @@ def test_batch_windows_memory_and_targets(episodes, lamp) -> None:
     assert batch.rgb.size == len(distinct) < batch.rgb_index.numel()
 
 
-def test_step_equals_the_models_own_forward(episodes, lamp) -> None:
-    """The batched unique-frame encoding + gathers give what SkillFormer.forward gives on window frames."""
+def _tiny_setup(episodes, capacity: int, events: list[list[int]]):
+    """A seeded tiny eval-mode model, its batcher with ``capacity`` slots, and the memory schedules of ``events``."""
     torch.manual_seed(0)
     config = ModelConfig.from_dict(tiny_model_dict(dropout=0.0))
     model = build_model(config).eval()
-    capacity = 2
     batcher = WindowBatcher(episodes, config, capacity, torch.device("cpu"), needs_background=False)
-    events = [[5, 12, 20], [8], [3]]
     schedules = [memory_schedule(ev, ep.num_ticks, capacity) for ev, ep in zip(events, episodes)]
+    return model, batcher, schedules
+
+
+def test_step_equals_the_models_own_forward(episodes, lamp) -> None:
+    """The batched unique-frame encoding + gathers give what SkillFormer.forward gives on window frames."""
+    capacity = 2
+    model, batcher, schedules = _tiny_setup(episodes, capacity, [[5, 12, 20], [8], [3]])
     samples = TickSampler([np.asarray(ep.active) for ep in episodes], lamp.num_skills, 0.8).sample(
         10, np.random.default_rng(2))
     embeddings = random_embeddings(lamp).embeddings[torch.from_numpy(samples.skill)]
@@ -170,12 +175,8 @@ def test_faf_backgrounds_are_each_sensors_first_frame(episodes, lamp) -> None:
 
 def test_several_queries_step_equals_one_query_at_a_time(episodes, lamp) -> None:
     """``skill_embeddings (B, q, E)``: each sample's windows fused with each of its queries, as q separate calls."""
-    torch.manual_seed(0)
-    config = ModelConfig.from_dict(tiny_model_dict(dropout=0.0))
-    model = build_model(config).eval()
     capacity = 1
-    batcher = WindowBatcher(episodes, config, capacity, torch.device("cpu"), needs_background=False)
-    schedules = [memory_schedule(ev, ep.num_ticks, capacity) for ev, ep in zip([[5], [8], [3]], episodes)]
+    model, batcher, schedules = _tiny_setup(episodes, capacity, [[5], [8], [3]])
     sampler = TickSampler([np.asarray(ep.active) for ep in episodes], lamp.num_skills, 0.8)
     samples = sampler.with_queries(sampler.sample(6, np.random.default_rng(4)), 3, np.random.default_rng(5))
     table = random_embeddings(lamp).embeddings  # (S, E)
