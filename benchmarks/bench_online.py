@@ -11,7 +11,9 @@ side on the same random frames, interleaved tick by tick so machine noise hits t
 - ``naive``: every tick re-encodes all ``H_rgb + 2 H_tac`` frames of the current window, then the
   same batched fusion;
 - ``cache_bf16``: ``cache`` with the model in bfloat16 (a separate copy of the same weights);
-- ``cache_mixed``: bf16 fusion with fp32 encoders (the inference node's ``precision: mixed``).
+- ``cache_mixed``: bf16 fusion with fp32 encoders (the inference node's ``precision: mixed``);
+- ``cache_whole_sequence``: ``cache`` with ``state_token_inference = False``: every token of the
+  sequence through every layer, instead of only what the state token's output needs.
 
 plus the components of a cached tick measured alone (``encode_rgb`` of 1 frame, ``encode_tactile`` of
 2, one ``fuse`` of all S skills with K memory slots). Prints one JSON document: p50 / p99 / mean
@@ -99,10 +101,13 @@ def components(model: torch.nn.Module, embeddings: torch.Tensor, capacity: int, 
     current = WindowTokens(torch.randn(1, c.rgb_horizon, d), torch.randn(1, c.tactile_horizon, d),
                            torch.randn(1, c.tactile_horizon, d))
     memory = EventMemory(capacity).tokens(like=current) if capacity else None
+    whole = copy.deepcopy(model)
+    whole.state_token_inference = False
     calls = {
         "encode_rgb_1": lambda: model.encode_rgb(rgb),
         "encode_tactile_2": lambda: model.encode_tactile(tactile),
         "fuse_all_skills": lambda: model.fuse(current, memory, embeddings),
+        "fuse_all_skills_whole_sequence": lambda: whole.fuse(current, memory, embeddings),
     }
     times: dict[str, list[float]] = {name: [] for name in calls}
     with torch.inference_mode():
@@ -126,6 +131,9 @@ def bench(config: ModelConfig, task_name: str, ticks: int, warmup: int, seed: in
     cache_bf16 = OnlineEstimator(model_bf16, task, embeddings, dtype=torch.bfloat16)
     cache_mixed = OnlineEstimator(copy.deepcopy(model), task, embeddings, dtype=torch.bfloat16,
                                   encoder_dtype=torch.float32)
+    whole_model = copy.deepcopy(model)
+    whole_model.state_token_inference = False
+    cache_whole = OnlineEstimator(whole_model, task, embeddings)
     naive = NaiveWindowEstimator(model, embeddings, cache.memory.capacity)
     rng = np.random.default_rng(seed)
     (w, h), (tw, th) = config.rgb_encoder.image_size, config.tactile_encoder.image_size
@@ -135,7 +143,8 @@ def bench(config: ModelConfig, task_name: str, ticks: int, warmup: int, seed: in
     raw = [rng.integers(0, 256, (8, 480, 640, 3), dtype=np.uint8),
            rng.integers(0, 256, (8, 240, 320, 3), dtype=np.uint8),
            rng.integers(0, 256, (8, 240, 320, 3), dtype=np.uint8)]
-    times: dict[str, list[float]] = {"cache": [], "cache_raw": [], "naive": [], "cache_bf16": [], "cache_mixed": []}
+    times: dict[str, list[float]] = {"cache": [], "cache_raw": [], "naive": [], "cache_bf16": [], "cache_mixed": [],
+                                     "cache_whole_sequence": []}
     for t in range(warmup + ticks):
         k = t % 8
         stamps = (t * 40_000_000,) * 3
@@ -146,7 +155,9 @@ def bench(config: ModelConfig, task_name: str, ticks: int, warmup: int, seed: in
         c = naive.step(small[0][k], small[1][k], small[2][k])
         d = cache_bf16.step(small[0][k], small[1][k], small[2][k], stamps).latency_ms
         e = cache_mixed.step(small[0][k], small[1][k], small[2][k], stamps).latency_ms
+        f = cache_whole.step(small[0][k], small[1][k], small[2][k], stamps).latency_ms
         if t >= warmup:
+            times["cache_whole_sequence"].append(f)
             times["cache_mixed"].append(e)
             times["cache"].append(a)
             times["cache_raw"].append(b)
@@ -157,6 +168,8 @@ def bench(config: ModelConfig, task_name: str, ticks: int, warmup: int, seed: in
     out["naive_over_cache_mean"] = out["naive"]["mean_ms"] / out["cache"]["mean_ms"]
     out["fp32_over_bf16_p50"] = out["cache"]["p50_ms"] / out["cache_bf16"]["p50_ms"]
     out["fp32_over_mixed_p50"] = out["cache"]["p50_ms"] / out["cache_mixed"]["p50_ms"]
+    out["whole_sequence_over_cache_p50"] = out["cache_whole_sequence"]["p50_ms"] / out["cache"]["p50_ms"]
+    out["whole_sequence_over_cache_p99"] = out["cache_whole_sequence"]["p99_ms"] / out["cache"]["p99_ms"]
     out["components_fp32"] = components(model, embeddings, cache.memory.capacity, reps=max(10, ticks // 2))
     out["skills"] = task.num_skills
     out["memory_slots"] = cache.memory.capacity

@@ -27,6 +27,7 @@ import dataclasses
 from dataclasses import dataclass
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ..errors import ModelError
@@ -47,6 +48,52 @@ __all__ = [
 # Rows of the modality embedding table.
 MODALITY_RGB, MODALITY_TACTILE_LEFT, MODALITY_TACTILE_RIGHT = 0, 1, 2
 
+
+
+def state_token_transformer(encoder: nn.TransformerEncoder, query: Tensor, context: Tensor) -> Tensor:
+    """The last token's output of ``encoder`` over ``[query; context]``, computing only what it needs.
+
+    Equal (to float rounding) to ``encoder(torch.cat([query, context.expand(B, -1, -1)], 1))[:, -1]`` for
+    a stack of pre-LN, no-mask ``nn.TransformerEncoderLayer`` in eval mode, with two exact savings that
+    matter when all S skills of a task are queried against one window every tick:
+
+    - first layer: the context tokens (current window, memory, state token) are the same for every
+      query, so their LayerNorm and Q/K/V projections are computed once (``context`` batch 1) rather
+      than S times; only the query token's are per skill;
+    - last layer: only the state token's output is read, so its query, attention row, out-projection
+      and feed-forward are computed for that one token (keys and values still come from all tokens).
+
+    ``query (B, 1, d)``, ``context (1|B, L-1, d)`` whose last row is the state token -> ``(B, d)``.
+    """
+    batch, d = query.shape[0], query.shape[-1]
+    layers = list(encoder.layers)
+    x: Tensor | None = None  # (B, L, d) once the tokens differ per query
+    for index, layer in enumerate(layers):
+        if not layer.norm_first or layer.self_attn.in_proj_weight is None:
+            raise ModelError("state_token_transformer needs pre-LN layers with a packed in-projection")
+        attn = layer.self_attn
+        heads = attn.num_heads
+        last = index == len(layers) - 1
+        weight, bias = attn.in_proj_weight, attn.in_proj_bias
+        if x is None:  # first layer: project the shared context once
+            qkv = torch.cat([F.linear(layer.norm1(query), weight, bias),
+                             F.linear(layer.norm1(context), weight, bias).expand(batch, -1, -1)], dim=1)
+            residual = torch.cat([query, context.expand(batch, -1, -1)], dim=1)
+        else:
+            qkv = F.linear(layer.norm1(x), weight, bias)
+            residual = x
+        q, k, v = qkv.split(d, dim=-1)
+        if last:
+            q, residual = q[:, -1:], residual[:, -1:]
+
+        def split_heads(t: Tensor) -> Tensor:  # (B, n, d) -> (B, heads, n, d / heads)
+            return t.unflatten(-1, (heads, d // heads)).transpose(1, 2)
+
+        mixed = F.scaled_dot_product_attention(split_heads(q), split_heads(k), split_heads(v))
+        x = residual + attn.out_proj(mixed.transpose(1, 2).flatten(-2))
+        x = x + layer.linear2(layer.activation(layer.linear1(layer.norm2(x))))
+    assert x is not None and x.shape == (batch, 1, d)
+    return x[:, 0]
 
 
 def progress_output(raw: Tensor, activation: str, training: bool) -> Tensor:
@@ -302,7 +349,14 @@ class VisuotactileBase(nn.Module):
 
 
 class SkillFormer(VisuotactileBase):
-    """The paper's model: ``[q_k; Z_t; E(M_t); z_out]`` -> bidirectional transformer -> LN -> head -> tanh."""
+    """The paper's model: ``[q_k; Z_t; E(M_t); z_out]`` -> bidirectional transformer -> LN -> head -> tanh.
+
+    In eval mode :meth:`fuse` computes only what the state token's output needs
+    (:func:`state_token_transformer`); set ``state_token_inference = False`` to run the whole sequence
+    through the transformer instead (same result to float rounding; for benchmarks and checks).
+    """
+
+    state_token_inference: bool = True
 
     def __init__(self, config: ModelConfig, load_pretrained: bool = True) -> None:
         if config.fusion != "attention":
@@ -370,7 +424,7 @@ class SkillFormer(VisuotactileBase):
         if cur.shape[0] not in (1, batch):
             raise ModelError(f"current window batch {cur.shape[0]} must be 1 or match the {batch} skill queries")
         cur = cur + (window_emb + self.segment[0])  # (Bc, N_win, d)
-        parts = [query, cur.expand(batch, -1, -1)]
+        parts = [query, cur]  # context parts keep batch 1 when shared by all queries
 
         if self.num_slots > 0:
             if memory is None:
@@ -390,12 +444,18 @@ class SkillFormer(VisuotactileBase):
                 mem_feat = mem_feat * memory_valid[:, :, None, None].to(mem_feat.dtype)
             slot_emb = window_emb.unsqueeze(0) + self.segment[1 : 1 + slots].unsqueeze(1)  # (K, N_win, d)
             mem = (mem_feat + slot_emb).reshape(mem_batch, slots * self.num_window_tokens, -1)  # (Bm, K*N_win, d)
-            parts.append(mem.expand(batch, -1, -1))
+            parts.append(mem)
 
-        parts.append(self.state_token.expand(batch, -1, -1))  # (B, 1, d)
-        tokens = torch.cat(parts, dim=1)  # (B, L, d)
-        hidden = self.transformer(tokens)  # (B, L, d), bidirectional: no mask
-        state = self.out_norm(hidden[:, -1])  # (B, d) = h_t^k
+        if self.training or not self.state_token_inference:
+            tokens = torch.cat([p.expand(batch, -1, -1) for p in parts] + [self.state_token.expand(batch, -1, -1)],
+                               dim=1)  # (B, L, d)
+            hidden = self.transformer(tokens)[:, -1]  # (B, d), bidirectional: no mask
+        else:
+            context_batch = max(p.shape[0] for p in parts[1:])
+            context = torch.cat([p.expand(context_batch, -1, -1) for p in parts[1:]]
+                                + [self.state_token.expand(context_batch, -1, -1)], dim=1)  # (1|B, L-1, d)
+            hidden = state_token_transformer(self.transformer, query, context)  # (B, d)
+        state = self.out_norm(hidden)  # (B, d) = h_t^k
         return progress_output(self.head(state).squeeze(-1), self.config.output_activation, self.training)  # (B,)
 
     def forward(

@@ -126,6 +126,7 @@ def test_empty_slots_are_zero_features_with_embeddings() -> None:
 
 def test_token_sequence_layout_and_embeddings() -> None:
     model = make_model()
+    model.state_token_inference = False  # the whole sequence goes through the transformer: capture it
     captured: list[torch.Tensor] = []
     model.transformer.register_forward_pre_hook(lambda mod, args: captured.append(args[0]))
     current = random_tokens(model, 1)
@@ -273,3 +274,43 @@ def test_bad_inputs_raise_model_errors_naming_the_input() -> None:
         model.encode_window(WindowFrames(torch.rand(2, 5, 3, 48, 64)))
     with pytest.raises(ModelError, match=r"\(N, 3, H, W\)"):
         model.encode_rgb(torch.rand(2, 48, 64))
+
+
+@pytest.mark.parametrize("changes", [{}, {"n_layers": 1}, {"n_layers": 3}, {"use_memory": False},
+                                     {"use_tactile": False}])
+@pytest.mark.parametrize("shared", [True, False])
+def test_state_token_inference_equals_the_whole_sequence(changes: dict, shared: bool) -> None:
+    model = make_model(**changes)
+    with torch.no_grad():  # make the context matter: large, distinct tokens
+        model.segment.normal_(0.0, 0.5)
+    lead = 1 if shared else 6
+    current = random_tokens(model, lead, scale=2.0)
+    memory = random_tokens(model, lead, model.num_slots, seed=4, scale=2.0) if model.num_slots else None
+    skills = torch.randn(6, 384)
+    with torch.no_grad():
+        fast = model.fuse(current, memory, skills)
+        model.state_token_inference = False
+        whole = model.fuse(current, memory, skills)
+    assert whole.std() > 1e-3
+    torch.testing.assert_close(fast, whole, rtol=0, atol=2e-6)
+    # Training runs the whole sequence (dropout), whatever the flag says.
+    model.state_token_inference = True
+    model.train()
+    assert model.fuse(current, memory, skills).requires_grad
+
+
+def test_state_token_transformer_matches_torch_on_a_random_stack() -> None:
+    from skillformer_core.model.skillformer import state_token_transformer
+
+    torch.manual_seed(0)
+    layer = torch.nn.TransformerEncoderLayer(48, 4, 96, dropout=0.0, activation="gelu", batch_first=True,
+                                             norm_first=True)
+    stack = torch.nn.TransformerEncoder(layer, num_layers=2, enable_nested_tensor=False).eval()
+    query, context = torch.randn(5, 1, 48), torch.randn(1, 20, 48)
+    with torch.no_grad():
+        expected = stack(torch.cat([query, context.expand(5, -1, -1)], dim=1))[:, -1]
+        torch.testing.assert_close(state_token_transformer(stack, query, context), expected, rtol=0, atol=2e-6)
+    post_ln = torch.nn.TransformerEncoder(
+        torch.nn.TransformerEncoderLayer(48, 4, 96, batch_first=True, norm_first=False), 1, enable_nested_tensor=False)
+    with pytest.raises(ModelError, match="pre-LN"):
+        state_token_transformer(post_ln, query, context)
