@@ -23,7 +23,8 @@ and the load average (the machines are shared: compare tasks and runs only withi
     .venv/bin/python benchmarks/bench_pipeline.py --settings approximate/fp32 latest/bf16   # side by side
 
 ``--settings`` compares node settings (skillformer-sync's ``sync_policy`` / skillformer-infer's
-``precision``) in one run, alternating loop by loop so load changes hit every setting alike.
+``precision`` / the process layout: two processes, or the synchronizer inside the inference node) in one
+run, alternating loop by loop so load changes hit every setting alike.
 
 Target (issue #5): end-to-end p99 <= 25 ms at the 25-30 Hz sensor rates.
 """
@@ -69,34 +70,43 @@ def sensor_topics(bag: Path) -> dict[str, tuple[str, str]]:
     return out
 
 
+LAYOUTS = ("two_process", "in_process")
+
+
 def launch_document(bag: Path, checkpoint: Path, task: str, topics: dict[str, tuple[str, str]],
                     num_threads: int | None, sync_policy: str = "approximate",
-                    precision: str = "fp32") -> dict[str, Any]:
+                    precision: str = "fp32", layout: str = "two_process") -> dict[str, Any]:
+    """``layout``: "two_process" (skillformer-sync -> SyncedObservation -> skillformer-infer, the default
+    deployment) or "in_process" (skillformer-infer subscribes to the sensors and synchronizes itself)."""
     by_role = {role: (topic, "compressed" if t.endswith("CompressedImage") else "raw")
                for topic, (role, t) in topics.items()}
+    sensor_params = {"rgb_topic": by_role["rgb"][0], "rgb_transport": by_role["rgb"][1],
+                     "tactile_left_topic": by_role["tactile_left"][0],
+                     "tactile_right_topic": by_role["tactile_right"][0],
+                     "tactile_transport": by_role["tactile_left"][1], "sync_policy": sync_policy}
     infer_params: dict[str, Any] = {"checkpoint": str(checkpoint), "task": task, "precision": precision}
     if num_threads is not None:
         infer_params["num_threads"] = num_threads
-    return {
-        "name": f"bench_pipeline_{task}",
-        "env": {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"},
-        "exit_grace_s": 2.0,
-        "processes": [
-            {"name": "sync", "module": "skillformer_ros.sync_node",
-             "params_file": str(ROOT / "config/nodes/sync.yaml"),
-             "params": {"rgb_topic": by_role["rgb"][0], "rgb_transport": by_role["rgb"][1],
-                        "tactile_left_topic": by_role["tactile_left"][0],
-                        "tactile_right_topic": by_role["tactile_right"][0],
-                        "tactile_transport": by_role["tactile_left"][1], "sync_policy": sync_policy},
-             "required": True},
-            {"name": "infer", "module": "skillformer_ros.infer_node",
-             "params_file": str(ROOT / "config/nodes/infer.yaml"), "params": infer_params, "required": True},
-            {"name": "player", "bag_play": {"bag": str(bag), "rate": 1.0, "wait_for_subscribers": 2,
-                                            "wait_for_topics": {"/skillformer/synced_observation": 1},
-                                            "wait_timeout_s": 60.0, "delay_s": 3.0},
-             "exit_when_done": True},
-        ],
-    }
+    processes: list[dict[str, Any]] = []
+    if layout == "in_process":
+        infer_params.update(sensor_params, input_mode="in_process")
+        wait_for_topics: dict[str, int] = {}
+    else:
+        processes.append({"name": "sync", "module": "skillformer_ros.sync_node",
+                          "params_file": str(ROOT / "config/nodes/sync.yaml"), "params": sensor_params,
+                          "required": True})
+        wait_for_topics = {"/skillformer/synced_observation": 1}
+    processes += [
+        {"name": "infer", "module": "skillformer_ros.infer_node",
+         "params_file": str(ROOT / "config/nodes/infer.yaml"), "params": infer_params, "required": True},
+        # Two subscribers per sensor topic: the synchronizer (or the in-process inference node) and this listener.
+        {"name": "player", "bag_play": {"bag": str(bag), "rate": 1.0, "wait_for_subscribers": 2,
+                                        "wait_for_topics": wait_for_topics,
+                                        "wait_timeout_s": 60.0, "delay_s": 3.0},
+         "exit_when_done": True},
+    ]
+    return {"name": f"bench_pipeline_{task}", "env": {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"},
+            "exit_grace_s": 2.0, "processes": processes}
 
 
 class Listener:
@@ -161,7 +171,7 @@ def _stats(values: list[float]) -> dict[str, float]:
 
 def run_task(task: str, bag: Path, checkpoint: Path, loops: int, num_threads: int | None,
              verbose: bool, sync_policy: str = "approximate", precision: str = "fp32",
-             keep_samples: bool = False) -> dict[str, Any]:
+             keep_samples: bool = False, layout: str = "two_process") -> dict[str, Any]:
     topics = sensor_topics(bag)
     e2e: list[float] = []
     compute: list[float] = []
@@ -175,7 +185,7 @@ def run_task(task: str, bag: Path, checkpoint: Path, loops: int, num_threads: in
         with tempfile.TemporaryDirectory() as tmp:
             spec = Path(tmp) / "launch.yaml"
             spec.write_text(yaml.safe_dump(launch_document(bag, checkpoint, task, topics, num_threads,
-                                                           sync_policy, precision)))
+                                                           sync_policy, precision, layout)))
             out = None if verbose else subprocess.DEVNULL
             code = subprocess.run([sys.executable, "-m", "skillformer_ros.launch", str(spec)],
                                   cwd=ROOT, stdout=out, stderr=out).returncode
@@ -193,7 +203,7 @@ def run_task(task: str, bag: Path, checkpoint: Path, loops: int, num_threads: in
             e2e.append((arrival - sent) * 1e3)
             compute.append(latency)
         received += len(listener.progress)
-        print(f"  {task} [{sync_policy}/{precision}] loop {loop + 1}/{loops}: {len(listener.progress)} "
+        print(f"  {task} [{sync_policy}/{precision}/{layout}] loop {loop + 1}/{loops}: {len(listener.progress)} "
               "progress messages", flush=True)
     result = {
         "bag": str(bag.relative_to(ROOT) if bag.is_relative_to(ROOT) else bag),
@@ -203,6 +213,7 @@ def run_task(task: str, bag: Path, checkpoint: Path, loops: int, num_threads: in
         "unmatched_stamps": unmatched,
         "sync_policy": sync_policy,
         "precision": precision,
+        "layout": layout,
         "end_to_end": _stats(e2e),
         "compute": _stats(compute),
     }
@@ -228,29 +239,34 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--bag", type=Path, default=None, help="recording to play (default: bags/<task>_0000)")
     parser.add_argument("--loops", type=int, default=2, help="times the recording is played per task")
     parser.add_argument("--threads", type=int, default=None, help="inference node torch threads (default: infer.yaml)")
-    parser.add_argument("--settings", nargs="+", default=["approximate/fp32"], metavar="POLICY/PRECISION",
-                        help="node settings to compare side by side, each sync_policy/precision "
-                             "(default approximate/fp32), e.g. approximate/fp32 latest/bf16")
+    parser.add_argument("--settings", nargs="+", default=["approximate/fp32"], metavar="POLICY/PRECISION[/LAYOUT]",
+                        help="node settings to compare side by side, each sync_policy/precision[/layout] "
+                             "(default approximate/fp32; layout two_process (default) or in_process), "
+                             "e.g. approximate/fp32 latest/bf16 approximate/fp32/in_process")
     parser.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     parser.add_argument("--verbose", action="store_true", help="show the nodes' output")
     args = parser.parse_args(argv)
     settings = []
     for text in args.settings:
-        policy, _, precision = text.partition("/")
-        if policy not in ("approximate", "latest") or precision not in ("fp32", "bf16", "mixed"):
-            raise SystemExit(f"--settings {text!r}: expected approximate|latest / fp32|bf16|mixed")
-        settings.append((text, policy, precision))
+        policy, _, rest = text.partition("/")
+        precision, _, layout = rest.partition("/")
+        layout = layout or "two_process"
+        if policy not in ("approximate", "latest") or precision not in ("fp32", "bf16", "mixed") \
+                or layout not in LAYOUTS:
+            raise SystemExit(f"--settings {text!r}: expected approximate|latest / fp32|bf16|mixed "
+                             f"[/ {'|'.join(LAYOUTS)}]")
+        settings.append((text, policy, precision, layout))
     load_before = os.getloadavg()
     results: dict[str, Any] = {}
     for task in args.tasks:
         bag = args.bag if args.bag is not None else ROOT / "bags" / f"{task}_0000"
         checkpoint = ROOT / "checkpoints" / f"cpu_{task}"
         # Settings alternate loop by loop, so a change of machine load hits all of them alike.
-        runs: dict[str, list[dict[str, Any]]] = {name: [] for name, _, _ in settings}
+        runs: dict[str, list[dict[str, Any]]] = {name: [] for name, *_ in settings}
         for _ in range(args.loops):
-            for name, policy, precision in settings:
+            for name, policy, precision, layout in settings:
                 runs[name].append(run_task(task, bag, checkpoint, 1, args.threads, args.verbose, policy, precision,
-                                           keep_samples=True))
+                                           keep_samples=True, layout=layout))
         results[task] = {name: _merge(parts) for name, parts in runs.items()}
     doc = {
         "benchmark": "bench_pipeline",
