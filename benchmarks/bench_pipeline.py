@@ -214,6 +214,7 @@ def run_task(task: str, bag: Path, checkpoint: Path, loops: int, num_threads: in
         "sync_policy": sync_policy,
         "precision": precision,
         "layout": layout,
+        "num_threads": num_threads,
         "end_to_end": _stats(e2e),
         "compute": _stats(compute),
     }
@@ -239,23 +240,27 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--bag", type=Path, default=None, help="recording to play (default: bags/<task>_0000)")
     parser.add_argument("--loops", type=int, default=2, help="times the recording is played per task")
     parser.add_argument("--threads", type=int, default=None, help="inference node torch threads (default: infer.yaml)")
-    parser.add_argument("--settings", nargs="+", default=["approximate/fp32"], metavar="POLICY/PRECISION[/LAYOUT]",
-                        help="node settings to compare side by side, each sync_policy/precision[/layout] "
-                             "(default approximate/fp32; layout two_process (default) or in_process), "
-                             "e.g. approximate/fp32 latest/bf16 approximate/fp32/in_process")
+    parser.add_argument("--settings", nargs="+", default=["approximate/fp32"],
+                        metavar="POLICY/PRECISION[/LAYOUT[/THREADS]]",
+                        help="node settings to compare side by side, each sync_policy/precision[/layout[/threads]] "
+                             "(default approximate/fp32; layout two_process (default) or in_process; threads: the "
+                             "inference node's torch threads, default --threads), e.g. approximate/fp32 "
+                             "latest/bf16 approximate/fp32/in_process latest/fp32/in_process/1")
     parser.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     parser.add_argument("--verbose", action="store_true", help="show the nodes' output")
     args = parser.parse_args(argv)
     settings = []
     for text in args.settings:
-        policy, _, rest = text.partition("/")
-        precision, _, layout = rest.partition("/")
-        layout = layout or "two_process"
-        if policy not in ("approximate", "latest") or precision not in ("fp32", "bf16", "mixed") \
-                or layout not in LAYOUTS:
+        fields = text.split("/")
+        policy, precision = fields[0], fields[1] if len(fields) > 1 else ""
+        layout = fields[2] if len(fields) > 2 else "two_process"
+        threads_text = fields[3] if len(fields) > 3 else ""
+        if len(fields) > 4 or policy not in ("approximate", "latest") or precision not in ("fp32", "bf16", "mixed") \
+                or layout not in LAYOUTS or (threads_text and not (threads_text.isdigit() and int(threads_text) > 0)):
             raise SystemExit(f"--settings {text!r}: expected approximate|latest / fp32|bf16|mixed "
-                             f"[/ {'|'.join(LAYOUTS)}]")
-        settings.append((text, policy, precision, layout))
+                             f"[/ {'|'.join(LAYOUTS)} [/ threads > 0]]")
+        threads = int(threads_text) if threads_text else args.threads
+        settings.append((text, policy, precision, layout, threads))
     load_before = os.getloadavg()
     results: dict[str, Any] = {}
     for task in args.tasks:
@@ -264,8 +269,8 @@ def main(argv: list[str] | None = None) -> int:
         # Settings alternate loop by loop, so a change of machine load hits all of them alike.
         runs: dict[str, list[dict[str, Any]]] = {name: [] for name, *_ in settings}
         for _ in range(args.loops):
-            for name, policy, precision, layout in settings:
-                runs[name].append(run_task(task, bag, checkpoint, 1, args.threads, args.verbose, policy, precision,
+            for name, policy, precision, layout, threads in settings:
+                runs[name].append(run_task(task, bag, checkpoint, 1, threads, args.verbose, policy, precision,
                                            keep_samples=True, layout=layout))
         results[task] = {name: _merge(parts) for name, parts in runs.items()}
     doc = {
