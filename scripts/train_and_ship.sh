@@ -3,6 +3,7 @@
 # Usage: scripts/train_and_ship.sh CONFIG_STEM...   (e.g. cpu_lamp_replacement cpu_bottle_capping)
 #        TRAIN_ARGS="--set samples_per_epoch=1536" scripts/train_and_ship.sh ...   (extra skillformer-train args)
 #        SHIP_ONLY=1 scripts/train_and_ship.sh STEM    (copy an already finished run)
+#        SHIP_ONLY=1 RUN_SUFFIX=_q3 scripts/train_and_ship.sh STEM   (... from artifacts/runs/STEM_q3)
 # Runs strictly sequentially: two trainings at once on 2 cores thrash OpenMP and are ~10x slower.
 set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
@@ -17,7 +18,7 @@ for stem in "$@"; do
     "$PY" -m skillformer_ros.train_cli --config "$ROOT/config/train/${stem}.yaml" --overwrite ${TRAIN_ARGS:-} > "$log" 2>&1
   fi
   end=$(date +%s)
-  run="$ROOT/artifacts/runs/${stem}"
+  run="$ROOT/artifacts/runs/${stem}${RUN_SUFFIX:-}"
   latest=$(cat "$run/checkpoints/LATEST")
   rm -rf "$ROOT/checkpoints/${stem}.tmp"
   cp -r "$run/checkpoints/$latest/model" "$ROOT/checkpoints/${stem}.tmp"
