@@ -288,7 +288,7 @@ class OnlineEstimator:
             "tactile": history_length(self.config.tactile_horizon, self._strides["tactile"]) + back,
         }
         self._rings = {}  # allocated at the first tick, when d is known
-        self._background: Tensor | None = None  # per-sensor no-contact frames (FAF encoders only)
+        self._background: Tensor | None = None  # per-sensor no-contact frames (encoders that subtract one)
         self._blank_memory: WindowTokens | None = None  # what the fusion sees under memory blackout
 
     def set_active(self, skill_name: str | None) -> None:

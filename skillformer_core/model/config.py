@@ -99,6 +99,9 @@ class EncoderConfig:
     #: Keep the encoder's weights fixed (no gradients, always in eval mode). Frozen encoders run under
     #: ``torch.no_grad`` so their activations are not kept for backprop.
     freeze: bool = False
+    #: conv only, for tactile encoders: feed the frame minus its sensor's no-contact background frame
+    #: (shifted to mid-grey), as FAF's preprocessing does, so the contact imprint is what the encoder sees.
+    background_subtraction: bool = False
     #: transformers config dict of the backbone (clip / dinov2 / faf). Filled in from ``weights_dir`` when
     #: the model is built, so a checkpoint can rebuild the architecture without the weights directory.
     backbone_config: dict[str, Any] | None = field(default=None, hash=False)
@@ -134,6 +137,10 @@ class EncoderConfig:
                     f"{owner}.image_size={self.image_size} is too small for {len(self.channels)} stride-2 stages"
                 )
         _check_bool(owner, "freeze", self.freeze)
+        _check_bool(owner, "background_subtraction", self.background_subtraction)
+        if self.background_subtraction and self.kind != "conv":
+            raise ConfigError(f"{owner}.background_subtraction is for kind='conv' (faf always subtracts its "
+                              f"background), got kind={self.kind!r}")
         if self.backbone_config is not None and not isinstance(self.backbone_config, Mapping):
             raise ConfigError(f"{owner}.backbone_config must be a mapping or None, got {type(self.backbone_config).__name__}")
         if self.backbone_config is not None:
@@ -276,6 +283,9 @@ class ModelConfig:
             raise ConfigError(f"{owner}.tactile_encoder: efficientnet_lite0 must be used with freeze=True")
         if self.rgb_encoder.kind == "efficientnet_lite0" and not self.rgb_encoder.freeze:
             raise ConfigError(f"{owner}.rgb_encoder: efficientnet_lite0 must be used with freeze=True")
+        if self.rgb_encoder.background_subtraction:
+            raise ConfigError(f"{owner}.rgb_encoder.background_subtraction: only tactile encoders have a "
+                              "no-contact background frame")
         _check_int(owner, "text_dim", self.text_dim, 1)
         if self.text.kind == "minilm" and self.text_dim != 384:
             raise ConfigError(f"{owner}.text_dim must be 384 for the MiniLM text encoder, got {self.text_dim}")

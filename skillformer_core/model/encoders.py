@@ -191,6 +191,23 @@ class ConvEncoder(FrameEncoder):
             in_channels = out_channels
         self.stages = nn.Sequential(*stages)
         self.feature_dim = config.channels[-1]
+        self.needs_background = config.background_subtraction
+
+    def forward(self, frames: Tensor, background: Tensor | None = None, sensor: str | None = None) -> Tensor:
+        """With ``background_subtraction``, ``background (N | 1, 3, H, W)`` is the no-contact frame of each
+        frame's sensor and the encoder sees ``frame - background + 0.5``; otherwise it is ignored."""
+        if self.needs_background:
+            check_frames(frames, "tactile frames")
+            if background is None:
+                raise ModelError("this conv encoder subtracts a background (background_subtraction=True): "
+                                 "pass each sensor's no-contact frame as background=")
+            if background.ndim == 3:
+                background = background.unsqueeze(0)  # (1, 3, H, W)
+            if background.shape[0] not in (1, frames.shape[0]) or background.shape[-3:] != frames.shape[-3:]:
+                raise ModelError(f"background {tuple(background.shape)} must be (1 or {frames.shape[0]}, "
+                                 f"{', '.join(map(str, frames.shape[-3:]))})")
+            frames = (frames - background.to(frames.dtype) + 0.5).clamp(0.0, 1.0)
+        return super().forward(frames)
 
     def encode(self, pixels: Tensor) -> Tensor:
         coords = self.coords.to(pixels.dtype).expand(pixels.shape[0], -1, -1, -1)  # (N, 2, H, W), no copy

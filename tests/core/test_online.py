@@ -412,3 +412,32 @@ def test_mixed_precision_runs_encoders_in_fp32_and_fusion_in_bf16(fusion: str) -
     assert mixed._rings["rgb"].tokens.dtype == torch.bfloat16  # the cache holds fusion-precision tokens
     with pytest.raises(ConfigError, match="precision must be one of fp32, bf16, mixed"):
         precision_dtypes("fp16")
+
+
+def test_background_subtracting_tactile_encoder_uses_the_episode_first_frames() -> None:
+    torch.manual_seed(2)
+    enc = EncoderConfig(channels=(8, 8, 8, 8), background_subtraction=True)
+    config = tiny_config(tactile_encoder=enc)
+    model = build_model(config).eval()
+    assert model.tactile_needs_background
+    embeddings = torch.randn(LAMP.num_skills, 384)
+    estimator = OnlineEstimator(model, LAMP, embeddings)
+    rgb, left, right = random_episode(8, seed=4)
+    to_t = lambda a: torch.from_numpy(a).permute(0, 3, 1, 2).float() / 255.0  # noqa: E731  (N, 3, H, W)
+    for episode in range(2):  # a reset takes the new episode's first frames as backgrounds
+        if episode:
+            estimator.reset()
+            left, right = left[::-1].copy(), right[::-1].copy()
+        for t in range(8):
+            result = estimator.step(rgb[t], left[t], right[t], (t, t, t))
+        tac_idx = window_indices(7, config.tactile_horizon, config.tactile_stride)
+        rgb_idx = window_indices(7, config.rgb_horizon, config.rgb_stride)
+        frames = WindowFrames(rgb=to_t(rgb[rgb_idx])[None], tactile_left=to_t(left[tac_idx])[None],
+                              tactile_right=to_t(right[tac_idx])[None])
+        with torch.no_grad():
+            tokens = model.encode_window(frames, background_left=to_t(left[:1]), background_right=to_t(right[:1]))
+            memory = EventMemory(LAMP.memory_slots).tokens(like=tokens)
+            expected = model.fuse(tokens, memory, embeddings).numpy()
+            other = model.encode_window(frames, background_left=to_t(left[3:4]), background_right=to_t(right[3:4]))
+        np.testing.assert_allclose(result.progress, expected, atol=2e-5)
+        assert not torch.allclose(other.tactile_left, tokens.tactile_left)  # the background matters

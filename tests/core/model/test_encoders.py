@@ -1,12 +1,13 @@
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
 import pytest
 import torch
 
-from skillformer_core.errors import CheckpointError, ConfigError
+from skillformer_core.errors import CheckpointError, ConfigError, ModelError
 from skillformer_core.model.config import EncoderConfig
 from skillformer_core.model.encoders import (
     CLIP_MEAN,
@@ -159,3 +160,38 @@ def test_efficientnet_without_pretrained_skips_the_weight_file() -> None:
     random_init = build_encoder(EncoderConfig(kind="efficientnet_lite0", freeze=True), load_pretrained=False)
     pretrained = build_encoder(EncoderConfig(kind="efficientnet_lite0", freeze=True))
     assert not torch.equal(random_init.backbone._conv_stem.weight, pretrained.backbone._conv_stem.weight)
+
+
+# ------------------------------------------------------------------------- conv background subtraction
+def test_conv_background_subtraction_sees_the_difference_image() -> None:
+    torch.manual_seed(0)
+    config = EncoderConfig(kind="conv", channels=(8, 16, 16, 16), background_subtraction=True)
+    encoder = build_encoder(config).eval()
+    assert encoder.needs_background
+    plain = build_encoder(dataclasses.replace(config, background_subtraction=False)).eval()
+    plain.load_state_dict(encoder.state_dict())
+    frames, background = torch.rand(3, 3, 48, 64), torch.rand(1, 3, 48, 64)
+    with torch.no_grad():
+        out = encoder(frames, background=background)
+        expected = plain((frames - background + 0.5).clamp(0.0, 1.0))
+        torch.testing.assert_close(out, expected, rtol=0, atol=1e-6)
+        # The same scene on another sensor background gives the same features when the contact is the same.
+        shift = torch.full_like(background, 0.1)
+        torch.testing.assert_close(encoder((frames * 0.5 + shift).clamp(0, 1), background=shift),
+                                   encoder((frames * 0.5 + 2 * shift).clamp(0, 1), background=2 * shift),
+                                   rtol=0, atol=1e-5)
+    with pytest.raises(ModelError, match="background_subtraction=True"):
+        encoder(frames)
+    with pytest.raises(ModelError, match="background"):
+        encoder(frames, background=torch.rand(2, 3, 48, 64))
+
+
+def test_background_subtraction_is_validated() -> None:
+    from skillformer_core.model import ModelConfig
+
+    with pytest.raises(ConfigError, match="background_subtraction is for kind='conv'"):
+        EncoderConfig(kind="efficientnet_lite0", freeze=True, background_subtraction=True)
+    with pytest.raises(ConfigError, match="background_subtraction"):
+        EncoderConfig(background_subtraction="yes")
+    with pytest.raises(ConfigError, match="rgb_encoder.background_subtraction"):
+        ModelConfig(rgb_encoder=EncoderConfig(background_subtraction=True))
