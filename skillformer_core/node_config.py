@@ -205,8 +205,10 @@ class InferNodeConfig(_SensorInputs, _NodeConfig):
     #: Seconds without data from a sensor before it is reported stale and progress publishing pauses.
     stale_after_s: float = 0.5
     diagnostics_period_s: float = 1.0
-    #: Torch threads for inference and the compute device ("cpu" or "cuda").
-    num_threads: int = 2
+    #: Torch threads for inference and the compute device ("cpu" or "cuda"). One: on the 2-core machine,
+    #: with the synchronizer and drivers beside it, one thread gave lower end-to-end latency than two in
+    #: every task (benchmarks/bench_pipeline.py --settings latest/fp32 latest/fp32/two_process/1).
+    num_threads: int = 1
     device: str = "cpu"
     #: Inference precision: "fp32"; "bf16"; "mixed" = bf16 fusion transformer with fp32 frame
     #: encoders (fastest on CPUs with AVX512-BF16; see benchmarks/bench_online.py).

@@ -23,6 +23,6 @@ skillformer_infer:
     active_skill_topic: /skillformer/active_skill
     stale_after_s: 0.5
     diagnostics_period_s: 1.0
-    num_threads: 2
+    num_threads: 1                # 1 beat 2 end to end on a 2-core machine shared with sync + drivers
     device: cpu
     precision: fp32               # fp32 | bf16 | mixed (bf16 fusion, fp32 encoders)
