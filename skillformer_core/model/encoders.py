@@ -41,6 +41,7 @@ __all__ = [
     "CLIPVisionEncoder",
     "DINOv2Encoder",
     "EfficientNetLite0Encoder",
+    "batched_background",
     "build_encoder",
     "resize_frames",
     "check_frames",
@@ -72,6 +73,15 @@ def check_frames(frames: Tensor, name: str = "frames") -> None:
         raise ModelError(f"{name} must have shape (N, 3, H, W), got {tuple(frames.shape)}")
     if not frames.is_floating_point():
         raise ModelError(f"{name} must be a float tensor in [0, 1], got dtype {frames.dtype}")
+
+
+def batched_background(frames: Tensor, background: Tensor) -> Tensor:
+    """``background`` ``(3, H, W)`` or ``(1 | N, 3, H, W)`` as ``(1 | N, 3, H, W)`` for ``frames (N, 3, H, W)``."""
+    if background.ndim == 3:
+        background = background.unsqueeze(0)  # (1, 3, H, W)
+    if background.shape[0] not in (1, frames.shape[0]):
+        raise ModelError(f"background batch {background.shape[0]} must be 1 or {frames.shape[0]}")
+    return background
 
 
 def resize_frames(frames: Tensor, size_wh: tuple[int, int]) -> Tensor:
@@ -201,9 +211,8 @@ class ConvEncoder(FrameEncoder):
             if background is None:
                 raise ModelError("this conv encoder subtracts a background (background_subtraction=True): "
                                  "pass each sensor's no-contact frame as background=")
-            if background.ndim == 3:
-                background = background.unsqueeze(0)  # (1, 3, H, W)
-            if background.shape[0] not in (1, frames.shape[0]) or background.shape[-3:] != frames.shape[-3:]:
+            background = batched_background(frames, background)
+            if background.shape[-3:] != frames.shape[-3:]:
                 raise ModelError(f"background {tuple(background.shape)} must be (1 or {frames.shape[0]}, "
                                  f"{', '.join(map(str, frames.shape[-3:]))})")
             frames = (frames - background.to(frames.dtype) + 0.5).clamp(0.0, 1.0)

@@ -43,7 +43,7 @@ from torch import Tensor
 
 from ..errors import CheckpointError, ConfigError, ModelError
 from .config import EncoderConfig
-from .encoders import DINOv2Encoder, check_frames, resize_frames
+from .encoders import DINOv2Encoder, batched_background, check_frames, resize_frames
 from .torch_import import read_torch_file_weights_only
 
 __all__ = [
@@ -400,10 +400,7 @@ class FAFEncoder(DINOv2Encoder):
             if sensor not in self._backgrounds:
                 self.set_background(sensor, frames[:1])
             background = self._backgrounds[sensor]
-        if background.ndim == 3:
-            background = background.unsqueeze(0)  # (1, 3, h, w)
-        if background.shape[0] not in (1, frames.shape[0]):
-            raise ModelError(f"background batch {background.shape[0]} must be 1 or {frames.shape[0]}")
+        background = batched_background(frames, background)  # (1 | N, 3, h, w)
         pixels = faf_preprocess(frames, background.to(frames.device), self.input_size)  # (N, 3, S, S)
         pixels = (pixels - self.pixel_mean.to(pixels.dtype)) / self.pixel_std.to(pixels.dtype)
         if self.config.freeze:
