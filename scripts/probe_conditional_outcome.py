@@ -81,6 +81,23 @@ def to_tensor(frames: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(frames).permute(0, 1, 4, 2, 3).float().div_(255.0)
 
 
+def augment(frames: np.ndarray, rng: np.random.Generator, shift: int) -> np.ndarray:
+    """Random horizontal / vertical flips and a shift of up to ``shift`` pixels, per sample and view."""
+    out = frames.copy()
+    for i in range(out.shape[0]):
+        for v in range(out.shape[1]):
+            image = out[i, v]
+            if rng.random() < 0.5:
+                image = image[:, ::-1]
+            if rng.random() < 0.5:
+                image = image[::-1]
+            if shift:
+                dy, dx = rng.integers(-shift, shift + 1, 2)
+                image = np.roll(image, (int(dy), int(dx)), axis=(0, 1))
+            out[i, v] = image
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, required=True)
@@ -98,10 +115,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--lr", type=float, default=5e-4)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--train-episodes", type=int, default=0,
+                        help="use only the first N training episodes (0: all; for a learning curve)")
+    parser.add_argument("--augment", type=int, default=-1, metavar="SHIFT",
+                        help="train with random flips and shifts of up to SHIFT pixels (0: flips only)")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     train_eps = open_dataset(args.data, split="train")
+    if args.train_episodes:
+        train_eps = train_eps[: args.train_episodes]
     test_eps = open_dataset(args.data, split="test") if args.test_data is None else open_dataset(args.test_data)
     task = builtin_task(args.task or train_eps[0].task)
     x_train, y_train, _ = samples(train_eps, task, args.modality, args.ticks, args.offset, args.subtract_background)
@@ -114,7 +137,8 @@ def main(argv: list[str] | None = None) -> int:
     started = time.perf_counter()
     for step in range(args.steps):
         batch = rng.integers(0, len(y_train), args.batch)
-        loss = loss_fn(model(to_tensor(x_train[batch])), torch.from_numpy(y_train[batch]).float())
+        x = x_train[batch] if args.augment < 0 else augment(x_train[batch], rng, args.augment)
+        loss = loss_fn(model(to_tensor(x)), torch.from_numpy(y_train[batch]).float())
         optimiser.zero_grad()
         loss.backward()
         optimiser.step()
@@ -127,9 +151,9 @@ def main(argv: list[str] | None = None) -> int:
         train_acc, test_acc = accuracy(x_train, y_train), accuracy(x_test, y_test)
     report = {
         "task": task.name, "modality": args.modality, "ticks_per_instance": args.ticks, "offset": args.offset,
-        "subtract_background": args.subtract_background,
+        "subtract_background": args.subtract_background, "augment_shift": args.augment,
         "steps": args.steps,
-        "train_samples": int(len(y_train)), "test_samples": int(len(y_test)),
+        "train_episodes": len(train_eps), "train_samples": int(len(y_train)), "test_samples": int(len(y_test)),
         "train_success_fraction": round(float(y_train.mean()), 3),
         "test_success_fraction": round(float(y_test.mean()), 3),
         "majority_baseline_test": round(float(max(y_test.mean(), 1 - y_test.mean())), 3),

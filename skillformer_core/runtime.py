@@ -107,7 +107,13 @@ class InferenceRuntime:
         self.device = device
         self.precision = precision
         self._dtypes = precision_dtypes(precision)
+        # Two locks: ``_lock`` guards the estimator and episode state and is held for a whole tick's
+        # compute; ``_health_lock`` guards only the stream monitors (and the bad-input count), so that
+        # the subscription callbacks' record()/reject() never wait for a tick in progress (they used to
+        # share ``_lock``: in-process synchronization then starved the sensor callbacks). Order: _lock may
+        # take _health_lock, never the reverse.
         self._lock = threading.RLock()
+        self._health_lock = threading.Lock()
         self._jump_ns = int(clock_jump_tolerance_s * 1e9)
         self.monitors = {name: StreamMonitor(name, stale_after_s=stale_after_s) for name in stream_names}
         self.counters = RuntimeCounters()
@@ -143,17 +149,20 @@ class InferenceRuntime:
 
     # ------------------------------------------------------------------------------ sensor health
     def record(self, stream: str, now_s: float, stamp_ns: int | None = None) -> None:
-        """A valid ``stream`` message arrived at ``now_s``; with its ``stamp_ns``, stamp gaps are counted."""
-        with self._lock:
+        """A valid ``stream`` message arrived at ``now_s``; with its ``stamp_ns``, stamp gaps are counted.
+
+        Never waits for a tick being estimated (safe to call from a subscription callback)."""
+        with self._health_lock:
             self.monitors[stream].record(now_s, stamp_ns)
 
     def reject(self, stream: str) -> None:
-        with self._lock:
+        """A bad ``stream`` message was dropped. Never waits for a tick being estimated."""
+        with self._health_lock:
             self.monitors[stream].reject()
             self.counters.bad_inputs += 1
 
     def stale_streams(self, now_s: float) -> list[str]:
-        with self._lock:
+        with self._health_lock:
             return [name for name, mon in self.monitors.items() if mon.health(now_s) is not Health.OK]
 
     # ------------------------------------------------------------------------------ estimation
@@ -244,11 +253,13 @@ class InferenceRuntime:
     # ------------------------------------------------------------------------------ diagnostics
     def status(self, now_s: float) -> RuntimeStatus:
         with self._lock:
-            streams = tuple(mon.status(now_s) for mon in self.monitors.values())
+            with self._health_lock:
+                streams = tuple(mon.status(now_s) for mon in self.monitors.values())
+                counters = RuntimeCounters(**vars(self.counters))
             stale = [s.name for s in streams if s.health is not Health.OK]
             lat = np.asarray(self._latencies[-500:], dtype=np.float64)
             tracker = self.estimator.tracker
-            messages = tuple(f"{name} is {self.monitors[name].health(now_s).value}" for name in stale)
+            messages = tuple(f"{s.name} is {s.health.value}" for s in streams if s.health is not Health.OK)
             note = self.episode_note()
             if note:
                 messages += (note,)
@@ -260,7 +271,7 @@ class InferenceRuntime:
                 active_source=tracker.source,
                 memory_size=len(self.estimator.memory),
                 memory_capacity=self.estimator.memory.capacity,
-                counters=RuntimeCounters(**vars(self.counters)),
+                counters=counters,
                 latency_ms_p50=float(np.percentile(lat, 50)) if lat.size else 0.0,
                 latency_ms_p99=float(np.percentile(lat, 99)) if lat.size else 0.0,
                 episode=self.episode,

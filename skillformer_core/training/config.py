@@ -167,6 +167,12 @@ class TrainConfig:
     #: finished and future skills, which one query visits on ~(1 - alpha) / (S - 1) of the ticks, are
     #: supervised on many more. Costs q fusion passes per tick; the frame encoders still run once.
     queries_per_tick: int = 1
+    #: Sampling weight of the terminal ticks of discrete and conditional skills (where their target leaves
+    #: 0: the discrete ramp, the conditional outcome tick) relative to every other tick. 1 (the paper):
+    #: ticks drawn uniformly. A conditional skill's outcome is supervised on one tick per instance, ~1% of
+    #: the ticks of a blind search, so its outcome is rarely seen in training; > 1 shows it more often
+    #: (the loss is then weighted toward those ticks by the same factor).
+    terminal_weight: float = 1.0
     #: Where the stage-2 memory comes from. "selected" (the paper): the windows the current predictor
     #: itself retains, re-selected every R epochs. "annotated": the windows the event rule would retain
     #: on the annotated targets (teacher forcing; the model learns to read memory even while its own
@@ -227,6 +233,7 @@ class TrainConfig:
         _check_number(owner, "min_lr_ratio", self.min_lr_ratio, 0.0, 1.0)
         _check_number(owner, "alpha", self.alpha, 0.0, 1.0)
         _check_int(owner, "queries_per_tick", self.queries_per_tick, 1)
+        _check_number(owner, "terminal_weight", self.terminal_weight, 0.0, 1000.0, low_open=True)
         if self.stage2_events not in STAGE2_EVENTS:
             raise ConfigError(f"{owner}.stage2_events must be one of {', '.join(STAGE2_EVENTS)}, "
                               f"got {self.stage2_events!r}")

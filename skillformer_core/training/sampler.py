@@ -4,7 +4,10 @@ An *epoch* here is a fixed number of sampled ticks (``samples_per_epoch``), not 
 the episodes are long (25 Hz for 10-25 s) and neighbouring ticks are nearly identical, so a fixed
 budget of independently drawn ticks gives the same coverage at a cost that does not grow with the
 recording length. Ticks are drawn uniformly over all training ticks (so longer episodes are visited
-proportionally more often).
+proportionally more often), unless per-tick sampling weights are given: :func:`terminal_tick_weights`
+makes the terminal ticks of discrete and conditional skills (where their target leaves 0, one to a few
+ticks per instance) ``terminal_weight`` times as likely as any other tick (``TrainConfig.terminal_weight``;
+1, uniform, is the paper's).
 
 Skill query rule: with probability ``alpha`` the annotated active skill at the tick is queried (when
 no skill is active at that tick, a skill is drawn uniformly from the whole vocabulary); otherwise a
@@ -19,13 +22,14 @@ rank of a distributed run draws the same list before taking its shard.
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 from typing import Sequence
 
 import numpy as np
 
 from ..errors import ConfigError
 
-__all__ = ["TickSamples", "TickSampler", "epoch_rng", "shard_indices"]
+__all__ = ["TickSamples", "TickSampler", "epoch_rng", "shard_indices", "terminal_tick_weights"]
 
 
 def epoch_rng(seed: int, epoch: int, stream: int = 0) -> np.random.Generator:
@@ -77,14 +81,40 @@ def shard_indices(num: int, rank: int, world_size: int) -> np.ndarray:
     return padded[rank::world_size]
 
 
+def terminal_tick_weights(active: np.ndarray, targets: np.ndarray, terminal_skills: Sequence[int],
+                          weight: float) -> np.ndarray:
+    """Sampling weight ``(T,)`` float64 of each tick of one episode: ``weight`` where the active skill is
+    one of ``terminal_skills`` (the task's discrete and conditional skills) and its target is nonzero
+    (its terminal ramp, or a conditional skill's outcome tick), 1 elsewhere.
+
+    ``active (T,)`` is the annotated active skill per tick (-1 none), ``targets (T, S)`` the progress
+    targets. The terminal ticks are where a discrete / conditional skill's event is decided, and there
+    are only one to a few per instance among hundreds of ticks.
+    """
+    if not (isinstance(weight, (int, float)) and not isinstance(weight, bool) and math.isfinite(weight)
+            and weight > 0):
+        raise ConfigError(f"terminal weight must be a finite number > 0, got {weight!r}")
+    active = np.asarray(active, dtype=np.int64)
+    targets = np.asarray(targets)
+    if targets.ndim != 2 or targets.shape[0] != active.shape[0]:
+        raise ConfigError(f"targets must be (T={active.shape[0]}, S), got shape {targets.shape}")
+    out = np.ones(active.shape[0], dtype=np.float64)
+    rows = np.nonzero(np.isin(active, np.asarray(list(terminal_skills), dtype=np.int64)))[0]
+    terminal = rows[targets[rows, active[rows]] != 0]
+    out[terminal] = float(weight)
+    return out
+
+
 class TickSampler:
     """Draws training samples over episodes given by their per-tick active-skill arrays.
 
     ``active[e]`` is episode ``e``'s annotated active skill per tick, ``(T_e,)`` int64, -1 for none;
-    ``num_skills`` is the task's vocabulary size.
+    ``num_skills`` is the task's vocabulary size. ``weights[e]`` (optional, ``(T_e,)``, >= 0, not all
+    zero) are per-tick sampling weights; without them every tick is equally likely.
     """
 
-    def __init__(self, active: Sequence[np.ndarray], num_skills: int, alpha: float) -> None:
+    def __init__(self, active: Sequence[np.ndarray], num_skills: int, alpha: float,
+                 weights: Sequence[np.ndarray] | None = None) -> None:
         if not active:
             raise ConfigError("the sampler needs at least one training episode")
         if isinstance(num_skills, bool) or not isinstance(num_skills, int) or num_skills < 1:
@@ -106,6 +136,20 @@ class TickSampler:
         # Tick offsets of each episode in the concatenation of all ticks (for uniform tick draws).
         self._starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
         self._active = np.concatenate([np.asarray(a, dtype=np.int64) for a in active])  # (sum T,)
+        self._cumulative: np.ndarray | None = None
+        if weights is not None:
+            if len(weights) != len(active):
+                raise ConfigError(f"{len(weights)} weight arrays for {len(active)} episodes")
+            for e, (w, a) in enumerate(zip(weights, active)):
+                w = np.asarray(w)
+                if w.shape != (len(a),):
+                    raise ConfigError(f"episode {e}: weights must have shape ({len(a)},), got {w.shape}")
+                if not np.isfinite(w).all() or (w < 0).any():
+                    raise ConfigError(f"episode {e}: weights must be finite and >= 0")
+            flat_weights = np.concatenate([np.asarray(w, dtype=np.float64) for w in weights])
+            if not flat_weights.sum() > 0:
+                raise ConfigError("the sampling weights are all zero")
+            self._cumulative = np.cumsum(flat_weights)
 
     @property
     def total_ticks(self) -> int:
@@ -115,7 +159,11 @@ class TickSampler:
         """``num`` independent draws of (episode, tick, skill) following the alpha rule."""
         if num < 1:
             raise ConfigError(f"number of samples must be >= 1, got {num}")
-        flat = rng.integers(0, self.total_ticks, size=num)  # (N,) uniform over all ticks
+        if self._cumulative is None:
+            flat = rng.integers(0, self.total_ticks, size=num)  # (N,) uniform over all ticks
+        else:  # (N,) ticks drawn in proportion to their weights (inverse CDF)
+            u = rng.random(num) * self._cumulative[-1]
+            flat = np.minimum(np.searchsorted(self._cumulative, u, side="right"), self.total_ticks - 1)
         episode = np.searchsorted(self._starts, flat, side="right") - 1
         tick = flat - self._starts[episode]
         active = self._active[flat]  # (N,)

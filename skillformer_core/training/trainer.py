@@ -44,7 +44,7 @@ from torch import Tensor, nn
 from ..dataset import EpisodeData, open_dataset
 from ..errors import CheckpointError, ConfigError, DatasetError
 from ..memory import memory_schedule
-from ..tasks import TaskSpec
+from ..tasks import ProgressType, TaskSpec
 from .config import TrainConfig
 from .batches import SkillFormerStep, WindowBatcher
 from .distributed import ProcessContext
@@ -52,7 +52,7 @@ from .events import SelectedEvent, annotated_events, select_events
 from .feature_cache import FrozenFeatures
 from .optim_state import load_optimizer_state, restore_rng_state, rng_state_tensors, save_optimizer_state
 from .run_dir import RunDir, atomic_write_text
-from .sampler import TickSampler, TickSamples, epoch_rng, shard_indices
+from .sampler import TickSampler, TickSamples, epoch_rng, shard_indices, terminal_tick_weights
 
 __all__ = [
     "TrainResult",
@@ -494,8 +494,14 @@ class SkillFormerTrainer(TrainerBase):
         if self.model.config.has_memory and self.task.memory_slots > self.model.config.memory_slots:
             self._log(f"note: task {self.task.name!r} has K={self.task.memory_slots} but the model has "
                       f"{self.model.config.memory_slots} event slots; training with K={self.capacity}")
+        weights = None
+        if config.terminal_weight != 1.0:
+            terminal = [i for i, skill in enumerate(self.task.skills)
+                        if skill.progress_type in (ProgressType.DISCRETE, ProgressType.CONDITIONAL)]
+            weights = [terminal_tick_weights(np.asarray(ep.active), np.asarray(ep.targets), terminal,
+                                             config.terminal_weight) for ep in self.episodes]
         self.sampler = TickSampler([np.asarray(ep.active) for ep in self.episodes], self.task.num_skills,
-                                   config.alpha)
+                                   config.alpha, weights=weights)
         self.frozen = self._frozen_features()
         self.batcher = WindowBatcher(self.episodes, self.model.config, self.capacity, self.device,
                                      bool(getattr(self.model, "tactile_needs_background", False)), self.frozen)

@@ -170,3 +170,42 @@ def test_late_delivery_after_a_gap_is_not_a_forward_jump(checkpoint) -> None:
         _feed_fresh(rt, 11.21 + 0.01 * k)
         rt.process(*_frames(rng), (100 * S + 1_200_000_000 + k * 40_000_000,) * 3, now_s=11.21 + 0.01 * k)
     assert rt.status(12.0).counters.clock_jumps_forward == 0
+
+
+def test_sensor_bookkeeping_never_waits_for_a_tick_in_progress(checkpoint) -> None:
+    """record()/reject()/stale_streams() are called from subscription callbacks: a tick being estimated
+    (holding the estimator) must not block them, or the callbacks starve and DDS drops sensor messages."""
+    import threading
+
+    rt = InferenceRuntime.load(checkpoint, "lamp_replacement")
+    rng = np.random.default_rng(5)
+    _feed_fresh(rt, 1.0)
+    entered, release = threading.Event(), threading.Event()
+    step = rt.estimator.step
+
+    def held_step(*args, **kwargs):
+        entered.set()
+        assert release.wait(10.0)
+        return step(*args, **kwargs)
+
+    rt.estimator.step = held_step  # type: ignore[method-assign]
+    results: list = []
+    worker = threading.Thread(target=lambda: results.append(rt.process(*_frames(rng), (0, 0, 0), now_s=1.0)))
+    worker.start()
+    try:
+        assert entered.wait(10.0)  # the tick is inside the estimator now
+        done = threading.Event()
+
+        def callbacks() -> None:
+            rt.record("rgb", 1.05, 40_000_000)
+            rt.reject("tactile_left")
+            assert rt.stale_streams(1.05) == []
+            done.set()
+
+        threading.Thread(target=callbacks, daemon=True).start()
+        assert done.wait(5.0), "sensor bookkeeping blocked behind the tick in progress"
+    finally:
+        release.set()
+        worker.join(10.0)
+    assert results and results[0] is not None and results[0].tick == 0
+    assert rt.status(1.05).counters.bad_inputs == 1

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from skillformer_core.errors import ConfigError
-from skillformer_core.training.sampler import TickSampler, epoch_rng, shard_indices
+from skillformer_core.training.sampler import TickSampler, epoch_rng, shard_indices, terminal_tick_weights
 
 S = 5
 
@@ -105,3 +105,57 @@ def test_several_queries_are_unbiased_for_the_alpha_rule() -> None:
     np.testing.assert_array_equal(single.queries[:, 0], samples.skill[:10])
     with pytest.raises(ConfigError, match="queries per tick"):
         sampler.with_queries(samples, 0, np.random.default_rng(2))
+
+
+def test_terminal_tick_weights_mark_discrete_ramps_and_conditional_outcomes() -> None:
+    # Ticks 0-3 skill 0 (continuous), 4-8 skill 1 (discrete, ramp on 7-8), 9-12 skill 2 (conditional,
+    # outcome -1 at 12), 13 none.
+    active = np.array([0] * 4 + [1] * 5 + [2] * 4 + [-1])
+    targets = np.zeros((14, 3), dtype=np.float32)
+    targets[:4, 0] = np.linspace(0.25, 1.0, 4)
+    targets[7:, 1] = [0.5, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
+    targets[12:, 2] = -1.0
+    weights = terminal_tick_weights(active, targets, terminal_skills=[1, 2], weight=10.0)
+    expected = np.ones(14)
+    expected[[7, 8, 12]] = 10.0  # not tick 13 (no active skill) and not the continuous skill's ticks
+    assert np.array_equal(weights, expected)
+    assert np.array_equal(terminal_tick_weights(active, targets, [1, 2], 1.0), np.ones(14))
+    for bad in (0.0, -1.0, float("nan"), True):
+        with pytest.raises(ConfigError, match="terminal weight"):
+            terminal_tick_weights(active, targets, [1, 2], bad)
+    with pytest.raises(ConfigError, match="targets must be"):
+        terminal_tick_weights(active, targets[:5], [1, 2], 2.0)
+
+
+def test_weighted_ticks_are_drawn_in_proportion_to_their_weights() -> None:
+    active = [np.full(10, 2), np.concatenate([np.full(10, -1), np.full(20, 4)])]
+    weights = [np.ones(10), np.ones(30)]
+    weights[1][25] = 41.0  # one tick as likely as the other 39 + 40 ... half of all draws
+    sampler = TickSampler(active, S, 0.8, weights=weights)
+    samples = sampler.sample(40_000, np.random.default_rng(4))
+    hit = (samples.episode == 1) & (samples.tick == 25)
+    assert hit.mean() == pytest.approx(41 / 80, abs=0.01)
+    assert (samples.episode == 0).mean() == pytest.approx(10 / 80, abs=0.01)
+    assert samples.tick[samples.episode == 1].max() == 29 and samples.tick.min() == 0
+    # Zero-weight ticks are never drawn; the alpha rule is unchanged.
+    zero = [np.zeros(10), np.ones(30)]
+    drawn = TickSampler(active, S, 0.8, weights=zero).sample(5000, np.random.default_rng(5))
+    assert (drawn.episode == 1).all()
+    act = np.where(drawn.tick >= 10, 4, -1)
+    assert drawn.queried_active[act >= 0].mean() == pytest.approx(0.8, abs=0.02)
+    # Uniform weights draw like no weights (in distribution).
+    flat = TickSampler(active, S, 0.8, weights=[np.ones(10), np.ones(30)]).sample(40_000, np.random.default_rng(6))
+    assert (flat.episode == 0).mean() == pytest.approx(10 / 40, abs=0.01)
+
+
+@pytest.mark.parametrize("weights,match", [
+    ([np.ones(10)], "2 episodes"),
+    ([np.ones(9), np.ones(30)], "shape"),
+    ([np.ones(10), np.full(30, -1.0)], ">= 0"),
+    ([np.ones(10), np.full(30, np.inf)], "finite"),
+    ([np.zeros(10), np.zeros(30)], "all zero"),
+])
+def test_invalid_weights(weights: list, match: str) -> None:
+    active = [np.full(10, 2), np.concatenate([np.full(10, -1), np.full(20, 4)])]
+    with pytest.raises(ConfigError, match=match):
+        TickSampler(active, S, 0.8, weights=weights)

@@ -269,3 +269,25 @@ def test_stage2_events_annotated_fill_memory_from_the_targets(lamp_export: Path,
     assert trainer.events == expected and sum(map(len, expected)) > 0
     first = expected[0][0].tick
     assert trainer._schedules[0][first, 0] == -1 and trainer._schedules[0][first + 1, 0] == first  # usable from t+1
+
+
+def test_terminal_weight_draws_the_terminal_ticks_more_often(lamp_export: Path, lamp_embeddings,
+                                                             tmp_path: Path) -> None:
+    from skillformer_core.tasks import ProgressType
+
+    def terminal_fraction(trainer: SkillFormerTrainer) -> float:
+        samples = trainer.epoch_samples(0)
+        discrete = {i for i, s in enumerate(trainer.task.skills) if s.progress_type is not ProgressType.CONTINUOUS}
+        hits = [int(a) in discrete and trainer.episodes[e].targets[t, int(a)] != 0
+                for e, t in zip(samples.episode, samples.tick)
+                for a in [trainer.episodes[e].active[t]]]
+        return float(np.mean(hits))
+
+    uniform = _trainer(lamp_export, tmp_path / "u", lamp_embeddings, samples_per_epoch=4096)
+    boosted = _trainer(lamp_export, tmp_path / "b", lamp_embeddings, samples_per_epoch=4096, terminal_weight=20)
+    base, boost = terminal_fraction(uniform), terminal_fraction(boosted)
+    # p' = 20 p / (1 - p + 20 p) for the fraction p of terminal ticks among all ticks.
+    assert 0.0 < base < 0.5  # short test episodes: the ramps are a large share
+    assert boost == pytest.approx(20 * base / (1 - base + 20 * base), rel=0.25)
+    with pytest.raises(ConfigError, match="terminal_weight must be a number in"):
+        train_config_from_dict(tiny_train_dict(lamp_export, tmp_path / "x", terminal_weight=0))
