@@ -28,7 +28,7 @@ from typing import Any, Sequence
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import CompressedImage, Image
 from std_msgs.msg import String
@@ -355,7 +355,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     code = 0
     try:
         node = InferNode()
-        executor = MultiThreadedExecutor(num_threads=2)
+        # One executor thread. Its callbacks only enqueue (they never wait for a tick: the runtime's sensor
+        # bookkeeping has a lock of its own), so one thread keeps up; rclpy's MultiThreadedExecutor with
+        # two threads competed with the worker for the GIL and, with the synchronizer in process, lost
+        # most sensor messages (bench_pipeline, session 6: blind search 97 of 442 sets, compute p99 1.9 s;
+        # single-threaded: 442 of 442, p99 25 ms).
+        executor = SingleThreadedExecutor()
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
