@@ -2,7 +2,7 @@
 
 Covers: synchronized sets from raw + compressed drivers, progress for every skill at the tick rate,
 staleness reported on /diagnostics and recovery when the stream returns, malformed images survived,
-and the planner services.
+the planner services, and the single-process layout (the synchronizer inside skillformer-infer).
 """
 
 from __future__ import annotations
@@ -196,6 +196,60 @@ def test_infer_pipeline_progress_staleness_and_bad_input(ros_node, tmp_path) -> 
         future = reset.call_async(ResetEpisode.Request())
         assert wait_for(future.done, 10.0, spin=lambda: _spin_for(ros_node, 0.05, drivers))
         assert future.result().success
+        assert infer.poll() is None
+    for sub in subs:
+        ros_node.destroy_subscription(sub)
+
+
+def test_infer_in_process_synchronizes_the_driver_topics_itself(ros_node, tmp_path) -> None:
+    """input_mode: in_process: no skillformer-sync; the inference node subscribes to the three driver
+    topics, synchronizes them with the core synchronizer, publishes progress stamped with each set's
+    newest frame, accounts for every frame, pauses on a stalled sensor and resumes."""
+    ckpt = tiny_checkpoint(tmp_path / "ckpt")
+    progress: list[SkillProgress] = []
+    diagnostics: list[DiagnosticArray] = []
+    subs = [ros_node.create_subscription(SkillProgress, "/t/ip/skill_progress", progress.append, 100),
+            ros_node.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, 50)]
+    drivers = FakeDrivers(ros_node)
+    params = dict(checkpoint=str(ckpt), task="lamp_replacement", input_mode="in_process",
+                  progress_topic="/t/ip/skill_progress", events_topic="/t/ip/skill_events",
+                  stale_after_s=0.3, diagnostics_period_s=0.2, queue_size=4, **_sync_params())
+    with node_process("skillformer_ros.infer_node", tmp_path / "infer.log", params) as infer:
+        logs = lambda: (tmp_path / "infer.log").read_text()  # noqa: E731
+        assert wait_for(lambda: len(progress) >= 15, 40.0, spin=lambda: _spin_for(ros_node, 0.05, drivers)), logs()
+        msg = progress[-1]
+        assert len(msg.progress) == 5 and msg.active_skill == "reach bulb"
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        # A set is (rgb, left, right) at t, t + 4 ms, t + 8 ms: the progress carries the newest, right's.
+        assert (stamp - 1_000_000_000_000 - 8_000_000) % 40_000_000 == 0
+        ticks = [m.tick for m in progress]
+        assert ticks == sorted(ticks)
+
+        def diag_keys() -> dict[str, str]:
+            return _latest_values(diagnostics) if any(
+                "inference" in st.name for a in diagnostics for st in a.status) else {}
+
+        assert wait_for(lambda: int(diag_keys().get("observations_received", 0)) >= 30, 30.0,
+                        spin=lambda: _spin_for(ros_node, 0.2, drivers)), logs()
+        values = diag_keys()
+        for name in ("rgb", "tactile_left", "tactile_right"):
+            assert f"{name}.sync_dropped" in values and f"{name}.missing_estimated" in values
+        received = int(values["observations_received"])
+        accounted = (int(values["published"]) + int(values["queue_drops"]) + int(values["stale_skipped"])
+                     + int(values["bad_inputs"]) + int(values["queue_len"]))
+        assert received - accounted <= 1, values
+
+        # Stall the left sensor: no progress stamped after it, diagnostics stale; then it recovers.
+        diagnostics.clear()
+        stall_start_ns = drivers.t_ns + 10_000_000
+        _spin_for(ros_node, 1.5, drivers, left=False)
+        stamps = [m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for m in progress]
+        assert max(stamps) <= stall_start_ns
+        stale = [s for a in diagnostics for s in a.status if "inference" in s.name and s.level != DiagnosticStatus.OK]
+        assert stale and "tactile_left" in stale[-1].message
+        resumed_from = len(progress)
+        assert wait_for(lambda: len(progress) >= resumed_from + 10, 20.0,
+                        spin=lambda: _spin_for(ros_node, 0.05, drivers)), logs()
         assert infer.poll() is None
     for sub in subs:
         ros_node.destroy_subscription(sub)
