@@ -359,7 +359,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         # bookkeeping has a lock of its own), so one thread keeps up; rclpy's MultiThreadedExecutor with
         # two threads competed with the worker for the GIL and, with the synchronizer in process, lost
         # most sensor messages (bench_pipeline, session 6: blind search 97 of 442 sets, compute p99 1.9 s;
-        # single-threaded: 442 of 442, p99 25 ms).
+        # single-threaded: 442 of 442, p99 25 ms). The price: a set_task call (which may embed a new task's
+        # skill names) holds up the sensor callbacks while it runs; the switch starts a new episode anyway.
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         executor.spin()
