@@ -21,8 +21,8 @@ rank of a distributed run draws the same list before taking its shard.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 import math
+from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
