@@ -101,6 +101,26 @@ def _latest_values(diagnostics: list[DiagnosticArray]) -> dict[str, str]:
     raise AssertionError("no inference diagnostics received")
 
 
+def _listen(node: Node, progress_topic: str) -> tuple[list[SkillProgress], list[DiagnosticArray], list]:
+    """Collect SkillProgress on ``progress_topic`` and /diagnostics; returns both lists and the subscriptions."""
+    progress: list[SkillProgress] = []
+    diagnostics: list[DiagnosticArray] = []
+    subs = [node.create_subscription(SkillProgress, progress_topic, progress.append, 100),
+            node.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, 50)]
+    return progress, diagnostics, subs
+
+
+def _stamp_ns(msg: SkillProgress) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def _unaccounted(values: dict[str, str]) -> int:
+    """Observations received but neither published, dropped, skipped as stale, refused nor queued."""
+    accounted = (int(values["published"]) + int(values["queue_drops"]) + int(values["stale_skipped"])
+                 + int(values["bad_inputs"]) + int(values["queue_len"]))
+    return int(values["observations_received"]) - accounted
+
+
 def _sync_params(**extra):
     return dict(rgb_topic=RGB, tactile_left_topic=LEFT, tactile_right_topic=RIGHT, slop_ms=20.0, **extra)
 
@@ -126,10 +146,7 @@ def test_sync_node_publishes_triples(ros_node, tmp_path) -> None:
 
 def test_infer_pipeline_progress_staleness_and_bad_input(ros_node, tmp_path) -> None:
     ckpt = tiny_checkpoint(tmp_path / "ckpt")
-    progress: list[SkillProgress] = []
-    diagnostics: list[DiagnosticArray] = []
-    subs = [ros_node.create_subscription(SkillProgress, "/t/skill_progress", progress.append, 100),
-            ros_node.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, 50)]
+    progress, diagnostics, subs = _listen(ros_node, "/t/skill_progress")
     drivers = FakeDrivers(ros_node)
     infer_params = dict(checkpoint=str(ckpt), task="lamp_replacement", synced_topic="/t/synced2",
                         progress_topic="/t/skill_progress", events_topic="/t/skill_events",
@@ -157,10 +174,7 @@ def test_infer_pipeline_progress_staleness_and_bad_input(ros_node, tmp_path) -> 
         assert wait_for(received_enough, 30.0, spin=lambda: _spin_for(ros_node, 0.2, drivers)), logs()
         _spin_for(ros_node, 0.5, drivers)  # a fresh diagnostics message after the last publish
         values = _latest_values(diagnostics)
-        received = int(values["observations_received"])
-        accounted = (int(values["published"]) + int(values["queue_drops"]) + int(values["stale_skipped"])
-                     + int(values["bad_inputs"]) + int(values["queue_len"]))
-        assert received >= 40 and received - accounted <= 1, values  # <= 1 in flight in the worker
+        assert int(values["observations_received"]) >= 40 and _unaccounted(values) <= 1, values  # <= 1 in flight
 
         # Stall the left tactile sensor: sets stop, diagnostics say stale, progress stops.
         diagnostics.clear()
@@ -168,7 +182,7 @@ def test_infer_pipeline_progress_staleness_and_bad_input(ros_node, tmp_path) -> 
         _spin_for(ros_node, 2.0, drivers, left=False)
         # Nothing is estimated from the time the sensor stopped: no progress stamped after it
         # (messages queued before the stall may still arrive on a loaded machine).
-        stamps = [m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for m in progress]
+        stamps = [_stamp_ns(m) for m in progress]
         assert max(stamps) <= stall_start_ns
         stale = [s for a in diagnostics for s in a.status if "inference" in s.name and s.level != DiagnosticStatus.OK]
         assert stale and "stale" in stale[-1].message
@@ -206,10 +220,7 @@ def test_infer_in_process_synchronizes_the_driver_topics_itself(ros_node, tmp_pa
     topics, synchronizes them with the core synchronizer, publishes progress stamped with each set's
     newest frame, accounts for every frame, pauses on a stalled sensor and resumes."""
     ckpt = tiny_checkpoint(tmp_path / "ckpt")
-    progress: list[SkillProgress] = []
-    diagnostics: list[DiagnosticArray] = []
-    subs = [ros_node.create_subscription(SkillProgress, "/t/ip/skill_progress", progress.append, 100),
-            ros_node.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, 50)]
+    progress, diagnostics, subs = _listen(ros_node, "/t/ip/skill_progress")
     drivers = FakeDrivers(ros_node)
     params = dict(checkpoint=str(ckpt), task="lamp_replacement", input_mode="in_process",
                   progress_topic="/t/ip/skill_progress", events_topic="/t/ip/skill_events",
@@ -219,7 +230,7 @@ def test_infer_in_process_synchronizes_the_driver_topics_itself(ros_node, tmp_pa
         assert wait_for(lambda: len(progress) >= 15, 40.0, spin=lambda: _spin_for(ros_node, 0.05, drivers)), logs()
         msg = progress[-1]
         assert len(msg.progress) == 5 and msg.active_skill == "reach bulb"
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        stamp = _stamp_ns(msg)
         # A set is (rgb, left, right) at t, t + 4 ms, t + 8 ms: the progress carries the newest, right's.
         assert (stamp - 1_000_000_000_000 - 8_000_000) % 40_000_000 == 0
         ticks = [m.tick for m in progress]
@@ -234,16 +245,13 @@ def test_infer_in_process_synchronizes_the_driver_topics_itself(ros_node, tmp_pa
         values = diag_keys()
         for name in ("rgb", "tactile_left", "tactile_right"):
             assert f"{name}.sync_dropped" in values and f"{name}.missing_estimated" in values
-        received = int(values["observations_received"])
-        accounted = (int(values["published"]) + int(values["queue_drops"]) + int(values["stale_skipped"])
-                     + int(values["bad_inputs"]) + int(values["queue_len"]))
-        assert received - accounted <= 1, values
+        assert _unaccounted(values) <= 1, values
 
         # Stall the left sensor: no progress stamped after it, diagnostics stale; then it recovers.
         diagnostics.clear()
         stall_start_ns = drivers.t_ns + 10_000_000
         _spin_for(ros_node, 1.5, drivers, left=False)
-        stamps = [m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for m in progress]
+        stamps = [_stamp_ns(m) for m in progress]
         assert max(stamps) <= stall_start_ns
         stale = [s for a in diagnostics for s in a.status if "inference" in s.name and s.level != DiagnosticStatus.OK]
         assert stale and "tactile_left" in stale[-1].message
