@@ -85,6 +85,13 @@ def _json_float(value: float) -> float | None:
     return None if value is None or (isinstance(value, float) and math.isnan(value)) else float(value)
 
 
+def _nan_to_none(value: Any) -> Any:
+    """``value`` with every NaN float (in nested dicts) as ``None``, for strict JSON."""
+    if isinstance(value, Mapping):
+        return {k: _nan_to_none(v) for k, v in value.items()}
+    return _json_float(value) if isinstance(value, float) else value
+
+
 def _latency_summary(latency_ms: np.ndarray) -> dict[str, float | None]:
     values = np.asarray(latency_ms, dtype=np.float64)
     if values.size == 0:
@@ -119,7 +126,16 @@ class EpisodeEval:
             "metrics": {name: m.to_dict() for name, m in self.metrics.items()},
             "events": [e.to_dict() for e in self.events],
             "latency": _latency_summary(self.run.latency_ms),
+            "active_agreement": _json_float(self.active_agreement),
         }
+
+    @property
+    def active_agreement(self) -> float:
+        """Fraction of ticks whose active skill (tracker, planner or oracle) is the annotated one (NaN for a
+        report without an estimator, whose ``run.active`` is all -1)."""
+        if not self.num_ticks or not (self.run.active >= 0).any():
+            return float("nan")
+        return float(np.mean(self.run.active == self.annotated_active))
 
 
 @dataclass
@@ -172,6 +188,30 @@ class EvalReport:
                       for j, phase in enumerate(PHASES)},
         }
 
+    def tracking(self) -> dict[str, Any]:
+        """How well the active skill was followed: what a planner reading ``active_skill`` gets.
+
+        ``agreement``: fraction of all ticks whose active skill equals the annotated one (-1 = none on
+        both sides counts as agreement); ``per_skill[s]``: of the ticks where ``s`` is annotated active,
+        the fraction where the estimator also had ``s`` active; ``events_by_trigger``: events fired by the
+        paper's threshold rule vs recovered from a successor (:meth:`SkillTracker.successor_evidence`).
+        A report without an estimator (``active_source == "none"``: ReWiND, precomputed curves) has none.
+        """
+        if not self.episodes or self.active_source == "none":
+            return {"agreement": float("nan"), "per_skill": {}, "events_by_trigger": {}}
+        active = np.concatenate([e.run.active for e in self.episodes])
+        annotated = np.concatenate([np.asarray(e.annotated_active) for e in self.episodes])
+        per_skill = {}
+        for i, name in enumerate(self.skill_names):
+            mask = annotated == i
+            per_skill[name] = float(np.mean(active[mask] == i)) if mask.any() else float("nan")
+        triggers: dict[str, int] = {}
+        for e in self.episodes:
+            for ev in e.events:
+                triggers[ev.trigger] = triggers.get(ev.trigger, 0) + 1
+        return {"agreement": float(np.mean(active == annotated)), "per_skill": per_skill,
+                "events_by_trigger": triggers}
+
     @property
     def latency(self) -> dict[str, float | None]:
         if not self.episodes:
@@ -195,6 +235,7 @@ class EvalReport:
             "aggregate": self.aggregate.to_dict(),
             "latency": self.latency,
             "error_by_phase": self.error_by_phase(),
+            "tracking": _nan_to_none(self.tracking()),
             "episodes": [e.to_dict() for e in self.episodes],
         }
 
@@ -307,6 +348,16 @@ def _detection_table(report: EvalReport) -> list[str]:
     events = [sum(ev.skill_index == i for e in report.episodes for ev in e.events)
               for i in range(len(report.skill_names))]
     lines.append("| events retained (estimator) | " + " | ".join(map(str, events)) + f" | {sum(events)} |")
+    tracking = report.tracking()
+    if report.active_source == "none":
+        return lines
+    lines.append(f"| active skill agrees with the annotation ({report.active_source}) | "
+                 + " | ".join(rate(tracking["per_skill"][s]) for s in report.skill_names)
+                 + f" | {rate(tracking['agreement'])} |")
+    recovered = tracking["events_by_trigger"].get("successor", 0)
+    if recovered:
+        lines += ["", f"{recovered} of {sum(events)} events were recovered from a successor's progress "
+                  "(the task's `successor_evidence`), not fired by the skill's own threshold."]
     return lines
 
 
@@ -664,6 +715,7 @@ def combined_dict(reports: Sequence[EvalReport]) -> dict[str, Any]:
             "num_episodes": len(report.episodes),
             "aggregate": report.aggregate.to_dict(),
             "latency": report.latency,
+            "tracking": _nan_to_none(report.tracking()),
         }
     for label, group in _by_label(reports).items():
         summaries, fdr, censored = across_tasks(group)

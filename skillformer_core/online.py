@@ -46,7 +46,7 @@ from .memory import EventMemory, is_event
 from .model import WindowTokens
 from .perturbations import Perturbation
 from .tasks import ProgressType, TaskSpec
-from .tracker import ActiveSource, SkillTracker
+from .tracker import ActiveSource, EventTrigger, SkillTracker
 from .windows import history_length, window_indices
 
 __all__ = [
@@ -80,6 +80,9 @@ class EventRecord:
     window_end_ns: int | None  # newest member stamp (the retained tick's stamp)
     memory_slot: int | None  # slot after insertion, 0 = oldest (None: K = 0 or insertion deferred)
     memory_size: int  # memory size after insertion (now, or at detection when deferred)
+    #: "threshold": the paper's rule; "successor": a successor showed the skill had ended (then
+    #: ``progress`` is still the ended skill's own, below ``threshold``; see SkillTracker.successor_evidence)
+    trigger: EventTrigger = "threshold"
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -97,6 +100,7 @@ class EventRecord:
             "window_end_ns": self.window_end_ns,
             "memory_slot": self.memory_slot,
             "memory_size": self.memory_size,
+            "trigger": self.trigger,
         }
 
 
@@ -448,9 +452,13 @@ class OnlineEstimator:
             return None
         value = float(progress[active])
         threshold = float(self.thresholds[active])
-        if not is_event(value, threshold):
+        trigger: EventTrigger = "threshold"
+        if is_event(value, threshold):
+            outcome = -1 if (self._conditional[active] and value < 0) else 1
+        elif self.active_source == "tracker" and (found := self.tracker.successor_evidence(progress)) is not None:
+            outcome, trigger = found[0], "successor"  # a missed event, recovered (off unless the task sets it)
+        else:
             return None
-        outcome = -1 if (self._conditional[active] and value < 0) else 1
         spec = self.task.skills[active]
         if self.active_source == "tracker":
             next_index = self.tracker.on_event(active, outcome)
@@ -462,6 +470,7 @@ class OnlineEstimator:
             skill=spec.name, skill_index=active, outcome=outcome, progress=value, threshold=threshold,
             tick=tick, stamp_ns=stamp_ns, source=source, next_skill=next_skill, retained_tick=tick,
             window_start_ns=None, window_end_ns=None, memory_slot=None, memory_size=len(self.memory),
+            trigger=trigger,
         )
 
 

@@ -9,6 +9,8 @@ YAML schema::
     description: replace a bulb     # free text (the task-level instruction used by ReWiND)
     memory_slots: 1                 # K of the event memory (LastK)
     start: reach bulb               # first skill of every episode
+    successor_evidence: 0.7         # optional (default: off, the paper's rule only): see below
+    successor_ticks: 5              # optional (default 5): consecutive ticks of that evidence
     skills:
       - name: reach bulb            # language description, also the query text
         progress_type: continuous   # continuous | discrete | conditional
@@ -18,6 +20,13 @@ YAML schema::
         progress_type: conditional
         on_success: reach puzzle box   # conditional skills branch on their outcome
         on_failure: withdraw box 1
+
+``successor_evidence`` lets the skill tracker recover from a missed event (beyond the paper, whose
+tracker only moves when the active skill's own progress reaches its threshold): when a successor of the
+active skill shows that it is under way -- a continuous successor's progress reaches
+``successor_evidence``, a discrete or conditional successor's |progress| its own event threshold, on
+``successor_ticks`` consecutive ticks -- the active skill is taken to have ended (on the branch that successor belongs to) and its event fires with
+trigger ``successor``. See :meth:`skillformer_core.tracker.SkillTracker.successor_evidence`.
 """
 
 from __future__ import annotations
@@ -103,6 +112,11 @@ class TaskSpec:
     memory_slots: int
     start: str
     description: str = ""
+    #: Progress a continuous successor of the active skill must reach for the tracker to move on without
+    #: the active skill's own event (``None``: the paper's rule only). See the module docstring.
+    successor_evidence: float | None = None
+    #: Consecutive ticks the same successor must show that evidence (filters one-tick spikes).
+    successor_ticks: int = 5
     _index: dict[str, int] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -112,6 +126,14 @@ class TaskSpec:
             raise TaskError(f"task {self.name!r}: needs at least one skill")
         if self.memory_slots < 0:
             raise TaskError(f"task {self.name!r}: memory_slots must be >= 0, got {self.memory_slots}")
+        evidence = self.successor_evidence
+        if evidence is not None and (isinstance(evidence, bool) or not isinstance(evidence, (int, float))
+                                     or not 0.0 < float(evidence) <= 1.0):
+            raise TaskError(f"task {self.name!r}: successor_evidence must be a number in (0, 1] or null, "
+                            f"got {evidence!r}")
+        ticks = self.successor_ticks
+        if isinstance(ticks, bool) or not isinstance(ticks, int) or ticks < 1:
+            raise TaskError(f"task {self.name!r}: successor_ticks must be an integer >= 1, got {ticks!r}")
         index: dict[str, int] = {}
         for i, skill in enumerate(self.skills):
             if skill.name in index:
@@ -169,6 +191,8 @@ class TaskSpec:
             "memory_slots": self.memory_slots,
             "start": self.start,
             "skills": skills,
+            **({} if self.successor_evidence is None else {"successor_evidence": self.successor_evidence,
+                                                           "successor_ticks": self.successor_ticks}),
         }
 
 
@@ -176,7 +200,8 @@ def task_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> TaskSpec:
     """Build and validate a :class:`TaskSpec` from parsed YAML/JSON; errors name ``source``."""
     if not isinstance(data, Mapping):
         raise TaskError(f"{source}: a task must be a mapping, got {type(data).__name__}")
-    allowed = {"name", "description", "memory_slots", "start", "skills"}
+    allowed = {"name", "description", "memory_slots", "start", "skills", "successor_evidence",
+               "successor_ticks"}
     unknown = set(data) - allowed
     if unknown:
         raise TaskError(f"{source}: unknown task field(s) {sorted(unknown)}; allowed {sorted(allowed)}")
@@ -223,6 +248,8 @@ def task_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> TaskSpec:
         memory_slots=memory_slots,
         start=str(data.get("start", skills[0].name)),
         description=str(data.get("description", "")),
+        successor_evidence=data.get("successor_evidence"),
+        successor_ticks=data.get("successor_ticks", 5),
     )
 
 

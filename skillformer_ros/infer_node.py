@@ -250,6 +250,7 @@ class InferNode(Node):
         msg.memory_slot = event.memory_slot if event.memory_slot is not None else 0
         msg.memory_size = event.memory_size
         msg.next_skill = event.next_skill or ""
+        msg.trigger = event.trigger
         return msg
 
     # ---------------------------------------------------------------- services

@@ -73,6 +73,7 @@ def event_to_dict(msg: Any) -> dict[str, Any]:
         "memory_slot": int(msg.memory_slot),
         "memory_size": int(msg.memory_size),
         "next_skill": msg.next_skill,
+        "trigger": msg.trigger or "threshold",
     }
 
 
@@ -103,8 +104,10 @@ def format_progress(d: dict[str, Any], name_width: int = 14, bar_width: int = 8)
 
 def format_event(d: dict[str, Any]) -> str:
     nxt = d["next_skill"] or "(task complete)"
+    why = (f"(|p| >= {d['threshold']:.2f})" if d.get("trigger", "threshold") == "threshold"
+           else f"(recovered: {nxt} under way)")
     return (f"EVENT tick {d['tick']}: {d['skill']} {d['outcome']}  p={d['progress']:+.2f} "
-            f"(|p| >= {d['threshold']:.2f}) -> {nxt}  (memory {d['memory_size']})")
+            f"{why} -> {nxt}  (memory {d['memory_size']})")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -66,10 +66,11 @@ def _cell(summary: dict, scale: float = 1.0, digits: int = 1) -> str:
 def summary_table(results: dict, costs: dict) -> str:
     """One row per (task, method), the paper's Tables 1-3 and 5 in short: overall Delay@0.9 (ticks),
     MSE x1e-3, Pearson r, the task's key skill MSE, the reduction against Vision Only / w/o Events on
-    it, and the training cost."""
+    it, the fraction of ticks whose tracked active skill is the annotated one (what a planner reading
+    ``active_skill`` gets), and the training cost."""
     lines = ["| task | method | Delay@0.9 (ticks) ↓ | MSE ×10⁻³ ↓ | Pearson r ↑ | key skill MSE ×10⁻³ | "
-             "vs Vision Only | vs w/o Events | training |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "vs Vision Only | vs w/o Events | active skill ✓ ↑ | training |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for task, methods in results["tasks"].items():
         key = KEY_SKILLS.get(task)
 
@@ -91,9 +92,11 @@ def summary_table(results: dict, costs: dict) -> str:
             cost = costs.get(f"{task}/{label}")
             cost_cell = "–" if not cost else (f"{int(cost['step'].removeprefix('step_'))} steps, "
                                               f"{cost['train_seconds'] / 60:.1f} min")
+            agreement = (row.get("tracking") or {}).get("agreement")
+            agree_cell = "–" if agreement is None else f"{agreement:.2f}"
             lines.append(f"| {task.replace('_', ' ')} | {label} | {_cell(overall['delay_ticks'], digits=2)} | "
                          f"{_cell(overall['mse'], 1e3)} | {_cell(overall['pearson_r'], digits=3)} | {key_cell} | "
-                         f"{refs[0]} | {refs[1]} | {cost_cell} |")
+                         f"{refs[0]} | {refs[1]} | {agree_cell} | {cost_cell} |")
     return "\n".join(lines) + "\n"
 
 

@@ -1,5 +1,7 @@
 # A skill-completion event retained in the event memory (paper, Sec. 3.4).
-# Published on /skill_events when |predicted progress| of the active skill reaches its threshold.
+# Published on /skill_events when |predicted progress| of the active skill reaches its threshold, or --
+# when the task enables it (successor_evidence) -- when a successor of the active skill is plainly under
+# way although the active skill's own progress never reached its threshold (a recovered, missed event).
 
 # Stamp of the terminal observation (the newest frame of the retained window).
 std_msgs/Header header
@@ -9,7 +11,8 @@ string skill
 int32 skill_index
 # +1 success; -1 failure (only conditional skills can fail).
 int8 outcome
-# The predicted progress that triggered the event, and the threshold it crossed.
+# The active skill's predicted progress at the event, and its threshold (crossed unless trigger is
+# TRIGGER_SUCCESSOR).
 float32 progress
 float32 threshold
 # Tick index of the terminal observation since the episode started.
@@ -22,3 +25,8 @@ uint32 memory_slot
 uint32 memory_size
 # The skill the tracker moves to after this event ("" when the task is complete).
 string next_skill
+# What fired the event: the paper's rule (the skill's own progress reached its threshold) or the
+# evidence of a successor skill (the tracker recovered from a missed event).
+string TRIGGER_THRESHOLD = "threshold"
+string TRIGGER_SUCCESSOR = "successor"
+string trigger

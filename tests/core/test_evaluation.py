@@ -125,6 +125,18 @@ def test_perfect_model_scores_perfectly_and_tracks_the_annotated_skills(dataset)
         annotated = [a for a in dict.fromkeys(ep.annotated_active.tolist()) if a >= 0]
         visited = [a for a in dict.fromkeys(ep.run.active.tolist()) if a >= 0]
         assert visited == annotated == [0, 1, 2, 3, 4]
+    # The tracker moves at each event, a tick or two after the annotated boundary (continuous skills fire
+    # at 0.95 of their ramp): what the planner reads agrees on most ticks, not all.
+    tracking = report.tracking()
+    active = np.concatenate([ep.run.active for ep in report.episodes])
+    annotated = np.concatenate([ep.annotated_active for ep in report.episodes])
+    assert tracking["agreement"] == pytest.approx(float(np.mean(active == annotated)))
+    assert 0.8 < tracking["agreement"] < 1.0
+    assert tracking["per_skill"]["reach bulb"] == pytest.approx(1.0)  # the tracker starts there
+    assert tracking["events_by_trigger"] == {"threshold": 10}
+    assert [ep.to_dict()["active_agreement"] for ep in report.episodes] == pytest.approx(
+        [float(np.mean(ep.run.active == ep.annotated_active)) for ep in report.episodes])
+    assert "| active skill agrees with the annotation (tracker) |" in report.to_markdown()
     agg = report.aggregate
     assert agg.overall["mse"].count == 10 and agg.overall["delay_ticks"].count == 10
     assert agg.overall["pearson_r"].mean == pytest.approx(1.0, abs=1e-6)
@@ -139,6 +151,7 @@ def test_report_files_and_consistency_with_predictions(dataset, tmp_path) -> Non
     written = report.write(tmp_path / "out", plots=1)
     data = json.loads((tmp_path / "out" / "report.json").read_text())
     assert data["format"] == "skillformer.eval_report" and data["active_source"] == "oracle"
+    assert data["tracking"]["agreement"] == 1.0  # oracle mode: the annotated skill itself
     assert data["task"]["name"] == LAMP.name and data["model_config"]["d_model"] == 16
     assert data["environment"]["torch"] == torch.__version__ and "git" not in json.dumps(data["environment"])
     assert len(data["episodes"]) == 2 and data["latency"]["ticks"] == 88

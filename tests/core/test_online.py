@@ -441,3 +441,32 @@ def test_background_subtracting_tactile_encoder_uses_the_episode_first_frames() 
             other = model.encode_window(frames, background_left=to_t(left[3:4]), background_right=to_t(right[3:4]))
         np.testing.assert_allclose(result.progress, expected, atol=2e-5)
         assert not torch.allclose(other.tactile_left, tokens.tactile_left)  # the background matters
+
+
+# ------------------------------------------------------------------------------ missed-event recovery
+
+def test_successor_evidence_recovers_a_stalled_tracker_and_marks_the_event() -> None:
+    task = dataclasses.replace(BLIND, successor_evidence=0.6, successor_ticks=2)
+    # reach box 1 plateaus at 0.9 (< 0.95: the paper's rule never fires); inspect box 1 ends (-0.3,
+    # past its 0.25 threshold) on ticks 4-6.
+    schedule = {t: {0: 0.9} for t in range(1, 8)}
+    for t in (4, 5, 6):
+        schedule[t][1] = -0.3
+    estimator, model = scripted(task)
+    results = run(estimator, schedule, 8, num_skills=10)
+    events = [r.event for r in results if r.event is not None]
+    assert [(e.tick, e.skill, e.outcome, e.trigger, e.next_skill) for e in events] == [
+        (5, "reach box 1", 1, "successor", "inspect box 1"),  # two ticks of evidence: 4 and 5
+        (6, "inspect box 1", -1, "threshold", "withdraw box 1"),  # then the paper's rule, next tick
+    ]
+    recovered = events[0]
+    assert recovered.progress == pytest.approx(0.9, abs=1e-2) and recovered.threshold == 0.95
+    assert recovered.to_dict()["trigger"] == "successor" and recovered.retained_tick == 5
+    assert [r.memory_size for r in results] == [0] * 6 + [1, 2]  # the recovered window is retained too
+    # The same schedule under the paper's rule stalls at reach box 1; oracle mode never recovers.
+    paper, _ = scripted(BLIND)
+    stalled = run(paper, schedule, 8, num_skills=10)
+    assert all(r.event is None for r in stalled) and [r.active_skill_index for r in stalled] == [0] * 8
+    oracle = OnlineEstimator(ScriptedModel(tiny_config(), 10), task, torch.eye(10), active_source="oracle")
+    oracle_events = [r.event for r in run(oracle, schedule, 8, num_skills=10, oracle=[0] * 8) if r.event]
+    assert oracle_events == []

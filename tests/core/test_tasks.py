@@ -42,6 +42,10 @@ def test_unknown_skill_names_the_task_and_vocabulary() -> None:
         (lambda d: d.update(start="nowhere"), "start skill 'nowhere'"),
         (lambda d: d.update(colour="red"), "unknown task field"),
         (lambda d: d["skills"][1].update(on_success="a"), "cannot have on_success"),
+        (lambda d: d.update(successor_evidence=0.0), "successor_evidence must be a number in"),
+        (lambda d: d.update(successor_evidence="high"), "successor_evidence must be a number in"),
+        (lambda d: d.update(successor_evidence=0.7, successor_ticks=0), "successor_ticks must be an integer >= 1"),
+        (lambda d: d.update(successor_ticks=2.5), "successor_ticks must be an integer >= 1"),
     ],
 )
 def test_invalid_task_definitions(mutate, message) -> None:
@@ -70,3 +74,13 @@ def test_load_task_reports_the_file(tmp_path) -> None:
 def test_round_trip_through_dict() -> None:
     blind = builtin_task("blind_cube_search")
     assert task_from_dict(blind.to_dict()) == blind
+
+
+def test_successor_evidence_round_trips_and_defaults_off() -> None:
+    blind = builtin_task("blind_cube_search")
+    assert blind.successor_evidence is None and "successor_evidence" not in blind.to_dict()
+    data = blind.to_dict() | {"successor_evidence": 0.7, "successor_ticks": 4}
+    task = task_from_dict(data)
+    assert (task.successor_evidence, task.successor_ticks) == (0.7, 4)
+    assert task_from_dict(task.to_dict()) == task
+    assert task_from_dict(blind.to_dict() | {"successor_evidence": 0.6}).successor_ticks == 5

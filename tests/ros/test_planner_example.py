@@ -54,6 +54,11 @@ def test_message_dicts_and_lines() -> None:
     e = event_to_dict(_event())
     assert (e["outcome"], e["window_start_ns"], e["next_skill"]) == ("success", 3_000_000_000, "grasp bulb")
     assert "reach bulb success" in format_event(e) and "-> grasp bulb" in format_event(e)
+    assert e["trigger"] == "threshold" and "(|p| >= 0.95)" in format_event(e)  # unset field: the paper's rule
+    recovered = _event()
+    recovered.progress, recovered.trigger = 0.88, SkillEvent.TRIGGER_SUCCESSOR
+    r = event_to_dict(recovered)
+    assert r["trigger"] == "successor" and "(recovered: grasp bulb under way)" in format_event(r)
     assert progress_bar(0.0, 4) == "    " and progress_bar(1.0, 4) == "████"
     assert progress_bar(-0.5, 4) == "██  "  # the bar shows |progress|
     assert progress_bar(0.5 + 1 / 16, 2) == "█▏"  # eighth-cell resolution

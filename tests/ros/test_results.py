@@ -56,6 +56,11 @@ def test_results_table_covers_k1_and_rewind(tmp_path) -> None:
     assert "| blind_cube_search | SkillFormer | 1152 | 10.0 min |" in markdown
     summary = (out / "summary.md").read_text()
     assert "| blind cube search | SkillFormer (K=1) |" in summary and "| 1152 steps, 10.0 min |" in summary
+    # The active-skill column: the tracker's agreement for window models, none for ReWiND (no tracker).
+    agreement = rows["SkillFormer"]["tracking"]["agreement"]
+    assert 0.0 <= agreement <= 1.0 and f"| {agreement:.2f} | 1152 steps, 10.0 min |" in summary
+    assert rows["ReWiND"]["tracking"]["agreement"] is None
+    assert [line for line in summary.splitlines() if "| ReWiND |" in line][0].endswith("| – | – |")
 
     # The K=1 checkpoint ran with one slot (min(task K, model slots)); the figures are the plain evaluation's.
     episodes = open_dataset(data / "blind_cube_search", split="test")
