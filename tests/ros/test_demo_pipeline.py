@@ -41,6 +41,7 @@ def test_sample_recording_through_the_nodes_reaches_the_planner(tmp_path) -> Non
     assert [e["skill"] for e in events] == list(task.skill_names)  # once each, in graph order
     assert all(e["outcome"] == "success" for e in events)
     assert [e["next_skill"] for e in events] == list(task.skill_names[1:]) + [""]
+    assert {e["trigger"] for e in events} == {"threshold"}  # the shipped task: the paper's rule only
     annotation = load_annotation(BAG, task)
     for event, inst in zip(events, annotation.skills):
         # Each event is retained within 2.5 s of the annotated end (and not before its start).
