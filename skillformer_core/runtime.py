@@ -66,6 +66,7 @@ class RuntimeCounters:
     clock_jumps_forward: int = 0  # stamps ran ahead of the receive clock by more than the tolerance
     resets: int = 0  # episodes restarted on request
     events: int = 0  # events retained since start
+    events_recovered: int = 0  # of which fired by a successor's evidence, not the skill's own threshold
     stale_skipped: int = 0  # observations not estimated because an input was stale
 
 
@@ -201,6 +202,7 @@ class InferenceRuntime:
             self.counters.episode_ticks += 1
             if result.event is not None:
                 self.counters.events += 1
+                self.counters.events_recovered += result.event.trigger == "successor"
             self._latencies.append(result.latency_ms)
             if len(self._latencies) > 2000:
                 del self._latencies[:1000]

@@ -25,8 +25,9 @@ YAML schema::
 tracker only moves when the active skill's own progress reaches its threshold): when a successor of the
 active skill shows that it is under way -- a continuous successor's progress reaches
 ``successor_evidence``, a discrete or conditional successor's |progress| its own event threshold, on
-``successor_ticks`` consecutive ticks -- the active skill is taken to have ended (on the branch that successor belongs to) and its event fires with
-trigger ``successor``. See :meth:`skillformer_core.tracker.SkillTracker.successor_evidence`.
+``successor_ticks`` consecutive ticks -- the active skill is taken to have ended (on the branch that
+successor belongs to) and its event fires with trigger ``successor``. See
+:meth:`skillformer_core.tracker.SkillTracker.successor_evidence`.
 """
 
 from __future__ import annotations

@@ -7,12 +7,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from factories import tiny_checkpoint  # noqa: E402
 
 from skillformer_core.errors import CheckpointError, ImageError, TaskError  # noqa: E402
 from skillformer_core.runtime import EpisodeOrigin, InferenceRuntime  # noqa: E402
+from skillformer_core.tasks import builtin_task  # noqa: E402
 
 S = 1_000_000_000
 
@@ -209,3 +211,20 @@ def test_sensor_bookkeeping_never_waits_for_a_tick_in_progress(checkpoint) -> No
         worker.join(10.0)
     assert results and results[0] is not None and results[0].tick == 0
     assert rt.status(1.05).counters.bad_inputs == 1
+
+
+def test_recovered_events_are_counted_apart(checkpoint, tmp_path) -> None:
+    # A task file that enables recovery: "inspect box 1" (conditional) counts as under way at any nonzero
+    # progress (threshold 1e-6), so "reach box 1" -- which the tiny model never drives to 0.95 -- is
+    # recovered after two ticks, and "inspect box 1" then fires by its own threshold.
+    data = builtin_task("blind_cube_search").to_dict() | {"successor_evidence": 0.7, "successor_ticks": 2}
+    data["skills"][1]["event_threshold"] = 1e-6
+    path = tmp_path / "blind_recovering.yaml"
+    path.write_text(yaml.safe_dump(data))
+    rt = InferenceRuntime.load(checkpoint, str(path))
+    rng = np.random.default_rng(4)
+    events = [rt.process(*_frames(rng), (S + t * 40_000_000,) * 3).event for t in range(3)]
+    assert [None if e is None else (e.skill, e.trigger) for e in events] == [
+        None, ("reach box 1", "successor"), ("inspect box 1", "threshold")]
+    counters = rt.status(0).counters
+    assert (counters.events, counters.events_recovered) == (2, 1)
