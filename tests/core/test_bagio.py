@@ -203,7 +203,7 @@ def test_written_mcap_decodes_with_mcap_ros2_without_registration(tmp_path: Path
             task="lamp_replacement", skill="reach bulb", skill_index=0, outcome=1, progress=0.97, threshold=0.95,
             tick=12, window_start=t["builtin_interfaces/msg/Time"](sec=2, nanosec=0),
             window_end=t["builtin_interfaces/msg/Time"](sec=3, nanosec=4), memory_slot=0, memory_size=1,
-            next_skill="grasp bulb",
+            next_skill="grasp bulb", trigger="successor",
         )
         w.write_raw("/skill_events", "skillformer_msgs/msg/SkillEvent", event, T0 + 1)
     decoded = {}
@@ -217,7 +217,7 @@ def test_written_mcap_decodes_with_mcap_ros2_without_registration(tmp_path: Path
     assert decoded["/cam/compressed"][1].format == "rgb8; jpeg compressed bgr8"
     name, ev = decoded["/skill_events"]
     assert name == "skillformer_msgs/msg/SkillEvent" and ev.skill == "reach bulb" and ev.next_skill == "grasp bulb"
-    assert abs(ev.progress - 0.97) < 1e-6 and ev.tick == 12
+    assert abs(ev.progress - 0.97) < 1e-6 and ev.tick == 12 and ev.trigger == "successor"
 
     from rosbags.highlevel import AnyReader  # rosbags reads the custom type from the bag alone
 
