@@ -348,9 +348,9 @@ def _detection_table(report: EvalReport) -> list[str]:
     events = [sum(ev.skill_index == i for e in report.episodes for ev in e.events)
               for i in range(len(report.skill_names))]
     lines.append("| events retained (estimator) | " + " | ".join(map(str, events)) + f" | {sum(events)} |")
-    tracking = report.tracking()
     if report.active_source == "none":
-        return lines
+        return lines  # no estimator, no active skill
+    tracking = report.tracking()
     lines.append(f"| active skill agrees with the annotation ({report.active_source}) | "
                  + " | ".join(rate(tracking["per_skill"][s]) for s in report.skill_names)
                  + f" | {rate(tracking['agreement'])} |")

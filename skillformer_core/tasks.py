@@ -10,7 +10,7 @@ YAML schema::
     memory_slots: 1                 # K of the event memory (LastK)
     start: reach bulb               # first skill of every episode
     successor_evidence: 0.7         # optional (default: off, the paper's rule only): see below
-    successor_ticks: 5              # optional (default 5): consecutive ticks of that evidence
+    successor_ticks: 10             # optional (default 5): consecutive ticks of that evidence
     skills:
       - name: reach bulb            # language description, also the query text
         progress_type: continuous   # continuous | discrete | conditional
