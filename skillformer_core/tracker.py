@@ -107,10 +107,10 @@ class SkillTracker:
             raise TaskError(f"task {self._task.name!r}: progress has {len(progress)} values, expected "
                             f"{self._task.num_skills}")
         spec = self._task.skills[self._active]
-        branches = ((1, spec.on_success), (-1, spec.on_failure)) if spec.progress_type is ProgressType.CONDITIONAL \
-            else ((1, spec.next),)
+        outcomes = (1, -1) if spec.progress_type is ProgressType.CONDITIONAL else (1,)
         best: tuple[float, int, int] | None = None
-        for outcome, name in branches:
+        for outcome in outcomes:
+            name = spec.successor(outcome)
             if name is None:
                 continue
             index = self._task.index(name)
