@@ -28,10 +28,9 @@ resuming mid-epoch replays exactly the same clips.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 import torch
@@ -208,39 +207,18 @@ class RewindTrainer(TrainerBase):
         error = (predicted - torch.from_numpy(target).to(self.device)) ** 2 * valid
         return error.sum() / valid.sum()
 
-    def on_epoch_end(self, epoch: int) -> dict[str, Any] | None:
-        every = self.config.eval.every_epochs
-        last = epoch == self.config.epochs - 1
-        if not every or not ((epoch + 1) % every == 0 or last) or not self.context.is_main:
-            return None
-        return self.evaluate()
-
-    def evaluate(self) -> dict[str, Any]:
-        """Per-skill metrics of :func:`rewind_predict_episode` on the configured split."""
-        from ..dataset import open_dataset
+    def overall_metrics(self, episodes: Sequence[Any]) -> dict[str, Any]:
+        """Per-skill metrics of :func:`rewind_predict_episode`, pooled over all (episode, skill) pairs."""
         from ..metrics import aggregate, episode_metrics
 
-        episodes = open_dataset(self.config.data, self.config.eval.split)
-        if self.config.eval.max_episodes:
-            episodes = episodes[: self.config.eval.max_episodes]
-        if not episodes:
-            return {"eval": "no episodes"}
-        started = time.perf_counter()
         per_episode = []
-        try:
-            for ep in episodes:
-                progress = rewind_predict_episode(self.model, ep, self.task, self.embedding_table,
-                                                  frame_stride=self.config.rewind.frame_stride,
-                                                  clip_frames=self.config.rewind.clip_frames)
-                per_episode.append(episode_metrics(progress, np.asarray(ep.targets), self.task.skill_names,
-                                                   tick_stamps_ns=np.asarray(ep.tick_stamps_ns)))
-        finally:
-            self.model.train()
-        overall = aggregate(per_episode, self.task.skill_names).overall
-        metrics: dict[str, Any] = {f"eval_{k}": (None if math.isnan(s.mean) else s.mean) for k, s in overall.items()}
-        metrics["eval_episodes"] = len(episodes)
-        metrics["eval_seconds"] = time.perf_counter() - started
-        return metrics
+        for ep in episodes:
+            progress = rewind_predict_episode(self.model, ep, self.task, self.embedding_table,
+                                              frame_stride=self.config.rewind.frame_stride,
+                                              clip_frames=self.config.rewind.clip_frames)
+            per_episode.append(episode_metrics(progress, np.asarray(ep.targets), self.task.skill_names,
+                                               tick_stamps_ns=np.asarray(ep.tick_stamps_ns)))
+        return aggregate(per_episode, self.task.skill_names).overall
 
     def checkpoint_metadata(self) -> dict[str, Any]:
         return {"rewind": {"clip_frames": self.config.rewind.clip_frames,

@@ -250,8 +250,39 @@ class TrainerBase:
         """Hook before the first step of ``epoch`` (also when resuming at that epoch's start)."""
 
     def on_epoch_end(self, epoch: int) -> dict[str, Any] | None:
-        """Hook after ``epoch``'s last step; may return metrics to log."""
-        return None
+        """Hook after ``epoch``'s last step: every ``eval.every_epochs`` epochs and after the last one
+        (0 = never), the main process evaluates (:meth:`evaluate`) and returns the metrics to log."""
+        every = self.config.eval.every_epochs
+        last = epoch == self.config.epochs - 1
+        if not every or not ((epoch + 1) % every == 0 or last) or not self.context.is_main:
+            return None
+        return self.evaluate()
+
+    def evaluate(self) -> dict[str, Any]:
+        """Overall metrics (``eval_<metric>``: mean over episodes, None where undefined) of the model on the
+        configured split, scored causally as the subclass deploys it (:meth:`overall_metrics`)."""
+        episodes = open_dataset(self.config.data, self.config.eval.split)
+        if self.config.eval.max_episodes:
+            episodes = episodes[: self.config.eval.max_episodes]
+        if not episodes:
+            return {"eval": "no episodes"}
+        started = time.perf_counter()
+        try:
+            overall = self.overall_metrics(episodes)
+        finally:
+            self.model.train()
+        metrics: dict[str, Any] = {f"eval_{name}": (None if math.isnan(s.mean) else s.mean)
+                                   for name, s in overall.items()}
+        metrics["eval_episodes"] = len(episodes)
+        metrics["eval_seconds"] = time.perf_counter() - started
+        self._log(f"eval on {len(episodes)} {self.config.eval.split} episodes: "
+                  + ", ".join(f"{k[5:]}={v:.4g}" for k, v in metrics.items()
+                              if isinstance(v, float) and k.startswith("eval_") and k != "eval_seconds"))
+        return metrics
+
+    def overall_metrics(self, episodes: Sequence[EpisodeData]) -> dict[str, Any]:  # pragma: no cover - abstract
+        """Name -> summary (with ``.mean``) over all (episode, skill) pairs of ``episodes``."""
+        raise NotImplementedError
 
     def extra_state(self) -> dict[str, Any]:
         """JSON-able state to checkpoint beyond weights, optimizer and RNG."""
@@ -642,36 +673,13 @@ class SkillFormerTrainer(TrainerBase):
         predicted = self.forward_module(batch, self.embedding_table[batch.skill])  # (B,)
         return torch.nn.functional.mse_loss(predicted, batch.target)
 
-    def on_epoch_end(self, epoch: int) -> dict[str, Any] | None:
-        every = self.config.eval.every_epochs
-        last = epoch == self.config.epochs - 1
-        if not every or not ((epoch + 1) % every == 0 or last) or not self.context.is_main:
-            return None
-        return self.evaluate()
-
-    def evaluate(self) -> dict[str, Any]:
-        """Causal online evaluation (tracker mode, as deployed) on the configured split."""
+    def overall_metrics(self, episodes: Sequence[EpisodeData]) -> dict[str, Any]:
+        """Causal online evaluation (tracker mode, as deployed)."""
         from ..evaluation import evaluate
 
-        episodes = open_dataset(self.config.data, self.config.eval.split)
-        if self.config.eval.max_episodes:
-            episodes = episodes[: self.config.eval.max_episodes]
-        if not episodes:
-            return {"eval": "no episodes"}
-        started = time.perf_counter()
-        try:
-            report = evaluate(self.model, episodes, self.task, skill_embeddings=self.embedding_table,
-                              device=str(self.device), memory_capacity=self.capacity)
-        finally:
-            self.model.train()
-        overall = report.aggregate.overall
-        metrics = {f"eval_{name}": (None if math.isnan(s.mean) else s.mean) for name, s in overall.items()}
-        metrics["eval_episodes"] = len(episodes)
-        metrics["eval_seconds"] = time.perf_counter() - started
-        self._log(f"eval on {len(episodes)} {self.config.eval.split} episodes: "
-                  + ", ".join(f"{k[5:]}={v:.4g}" for k, v in metrics.items()
-                              if isinstance(v, float) and k.startswith("eval_") and k != "eval_seconds"))
-        return metrics
+        report = evaluate(self.model, episodes, self.task, skill_embeddings=self.embedding_table,
+                          device=str(self.device), memory_capacity=self.capacity)
+        return report.aggregate.overall
 
     def checkpoint_metadata(self) -> dict[str, Any]:
         return {"memory_capacity": self.capacity}

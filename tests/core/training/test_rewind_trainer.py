@@ -160,3 +160,25 @@ def test_predict_episode_under_perturbations(lamp_export: Path, lamp_embeddings,
     assert blurred.shape == clean.shape and not np.allclose(blurred, clean)
     with pytest.raises(Exception, match="changes the frames"):
         run("blur:7", features=features)
+
+
+def test_evaluation_during_training_scores_the_causal_predictor(lamp_export: Path, lamp_embeddings, lamp,
+                                                                tmp_path: Path) -> None:
+    from skillformer_core.dataset import open_dataset
+    from skillformer_core.metrics import aggregate, episode_metrics
+    from skillformer_core.training.rewind_trainer import rewind_predict_episode
+
+    trainer = _trainer(lamp_export, tmp_path / "run", lamp_embeddings,
+                       eval={"every_epochs": 1, "split": "test", "max_episodes": 1})
+    trainer.fit()
+    records = [json.loads(line) for line in (tmp_path / "run" / "train_log.jsonl").read_text().splitlines()]
+    evals = [r for r in records if "eval_episodes" in r]
+    assert [r["epoch"] for r in evals] == [0, 1, 2] and all(r["eval_episodes"] == 1 for r in evals)
+    episode = open_dataset(lamp_export, "test")[0]
+    progress = rewind_predict_episode(trainer.model, episode, lamp, trainer.embedding_table, frame_stride=2,
+                                      clip_frames=8)
+    expected = aggregate([episode_metrics(progress, np.asarray(episode.targets), lamp.skill_names,
+                                          tick_stamps_ns=np.asarray(episode.tick_stamps_ns))],
+                         lamp.skill_names).overall["mse"].mean
+    assert evals[-1]["eval_mse"] == pytest.approx(expected, rel=1e-5)
+    assert trainer.model.training

@@ -291,3 +291,32 @@ def test_terminal_weight_draws_the_terminal_ticks_more_often(lamp_export: Path, 
     assert boost == pytest.approx(20 * base / (1 - base + 20 * base), rel=0.25)
     with pytest.raises(ConfigError, match="terminal_weight must be a number in"):
         train_config_from_dict(tiny_train_dict(lamp_export, tmp_path / "x", terminal_weight=0))
+
+
+def test_evaluation_during_training_is_logged_every_n_epochs(lamp_export: Path, lamp_embeddings,
+                                                             tmp_path: Path) -> None:
+    # 3 epochs, every 2: after epoch 1 and after the last one (epoch 2), on the one held-out episode.
+    trainer = _trainer(lamp_export, tmp_path / "run", lamp_embeddings, stage1_epochs=1, stage2_epochs=2,
+                       eval={"every_epochs": 2, "split": "test", "max_episodes": 0})
+    trainer.fit()
+    records = [json.loads(line) for line in (tmp_path / "run" / "train_log.jsonl").read_text().splitlines()]
+    evals = [r for r in records if "eval_episodes" in r]
+    assert [r["epoch"] for r in evals] == [1, 2]
+    for record in evals:
+        assert record["eval_episodes"] == 1 and record["eval_seconds"] > 0
+        assert 0.0 < record["eval_mse"] <= 4.0 and 0.0 < record["eval_mae"] <= 2.0
+    assert trainer.model.training  # evaluation hands the model back in training mode
+    # The evaluation is the deployed one: the same figure from skillformer_core.evaluation directly.
+    from skillformer_core.dataset import open_dataset
+    from skillformer_core.evaluation import evaluate
+
+    report = evaluate(trainer.model, open_dataset(lamp_export, "test"), trainer.task,
+                      skill_embeddings=trainer.embedding_table, memory_capacity=trainer.capacity)
+    assert evals[-1]["eval_mse"] == pytest.approx(report.aggregate.overall["mse"].mean, rel=1e-5)
+    trainer.model.train()
+
+
+def test_no_evaluation_without_every_epochs(lamp_export: Path, lamp_embeddings, tmp_path: Path) -> None:
+    trainer = _trainer(lamp_export, tmp_path / "run", lamp_embeddings)
+    trainer.fit()
+    assert not any("eval_episodes" in line for line in (tmp_path / "run" / "train_log.jsonl").read_text().splitlines())
