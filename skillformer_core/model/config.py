@@ -65,6 +65,12 @@ def _check_choice(owner: str, name: str, value: Any, choices: tuple[str, ...]) -
         raise ConfigError(f"{owner}.{name} must be one of {', '.join(choices)}; got {value!r}")
 
 
+def fields_to_dict(config: Any) -> dict[str, Any]:
+    """Plain data of a config dataclass: each field's value, nested configs by their own ``to_dict``."""
+    return {f.name: (value.to_dict() if hasattr(value := getattr(config, f.name), "to_dict") else value)
+            for f in dataclasses.fields(config)}
+
+
 def _from_mapping(cls: type, data: Any, owner: str) -> dict[str, Any]:
     """Check ``data`` is a mapping holding only fields of ``cls``; return it as a plain dict."""
     if not isinstance(data, Mapping):
@@ -300,11 +306,7 @@ class ModelConfig:
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
-        out: dict[str, Any] = {}
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            out[f.name] = value.to_dict() if hasattr(value, "to_dict") else value
-        return out
+        return fields_to_dict(self)
 
     @classmethod
     def from_dict(cls, data: Any) -> "ModelConfig":

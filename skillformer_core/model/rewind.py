@@ -33,7 +33,7 @@ import torch
 from torch import Tensor, nn
 
 from ..errors import ConfigError, ModelError
-from .config import EncoderConfig, TextConfig, _check_int, _from_mapping
+from .config import EncoderConfig, TextConfig, _check_int, _from_mapping, fields_to_dict
 from .encoders import FrameEncoder, build_encoder
 
 __all__ = [
@@ -94,11 +94,7 @@ class RewindConfig:
             raise ConfigError(f"{owner}.text_dim must be 384 for a MiniLM text encoder, got {self.text_dim}")
 
     def to_dict(self) -> dict[str, Any]:
-        out: dict[str, Any] = {}
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            out[f.name] = value.to_dict() if hasattr(value, "to_dict") else value
-        return out
+        return fields_to_dict(self)
 
     @classmethod
     def from_dict(cls, data: Any) -> "RewindConfig":
