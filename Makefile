@@ -52,14 +52,15 @@ report: setup
 bags: setup
 	$(PY) -m skillformer_ros.bag_cli synth --task all --episodes 1 --seed 7 --out bags --sample
 
-# Training data for the shipped checkpoints: 60 synthetic episodes per task (JPEG topics, ~6 GB),
-# exported to 64x48 training episodes under data/export/<task> (~10% held out by episode).
+# Training data for the shipped checkpoints: the paper's episode counts (134 / 151 / 144 synthetic
+# episodes, JPEG topics, ~13 GB), all exported as training episodes (64x48) under data/export/<task>;
+# the held-out episodes are `make testset`'s, from another seed.
 TASKS := lamp_replacement bottle_capping blind_cube_search
 data: setup
-	$(PY) -m skillformer_ros.bag_cli synth --task all --episodes 60 --seed 1000 --out data/raw \
-	    --compressed-rgb --compressed-tactile --workers 2
+	$(PY) -m skillformer_ros.bag_cli synth --task all --paper-scale --seed 1000 --out data/raw --workers 2
 	for t in $(TASKS); do \
-	    $(PY) -m skillformer_ros.bag_cli export data/raw/$${t}_* --out data/export/$$t --workers 1 || exit 1; \
+	    $(PY) -m skillformer_ros.bag_cli export data/raw/$${t}_* --out data/export/$$t --workers 2 \
+	        --test-fraction 0 || exit 1; \
 	done
 
 # The held-out test set of the results table: 12 more episodes per task from another seed, all in the
@@ -68,7 +69,7 @@ testset: setup
 	$(PY) -m skillformer_ros.bag_cli synth --task all --episodes 12 --seed 5000 --out data/raw_test \
 	    --compressed-rgb --compressed-tactile --workers 2
 	for t in $(TASKS); do \
-	    $(PY) -m skillformer_ros.bag_cli export data/raw_test/$${t}_* --out data/export_test/$$t --workers 1 \
+	    $(PY) -m skillformer_ros.bag_cli export data/raw_test/$${t}_* --out data/export_test/$$t --workers 2 \
 	        --test-fraction 1.0 || exit 1; \
 	done
 

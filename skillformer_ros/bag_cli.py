@@ -1,4 +1,4 @@
-"""``skillformer-bag``: the offline bag tool (synth, info, export, eval, robustness, play, record).
+"""``skillformer-bag``: the offline bag tool (synth, info, export, eval, robustness, play, record, migrate-checkpoint).
 
 Each subcommand lives in its own module under :mod:`skillformer_ros.cli`; this file only dispatches.
 Errors of the core (:class:`skillformer_core.errors.SkillformerError`) are printed as one line naming
@@ -25,6 +25,7 @@ SUBCOMMANDS = {
     "robustness": "robustness_cmd",
     "play": "play_cmd",
     "record": "record_cmd",
+    "migrate-checkpoint": "migrate_cmd",
 }
 
 

@@ -60,10 +60,19 @@ __all__ = [
     "model_type_of",
     "config_differences",
     "tensor_digest",
+    "migrate_v1_document",
+    "migrate_checkpoint",
+    "incomplete_config_fields",
 ]
 
 CHECKPOINT_FORMAT = "skillformer.checkpoint"
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2
+#: Version 1 stored encoder configs without ``background_subtraction`` (the model was then run on raw
+#: frames, silently). Version 2 stores every field of every config and loading requires all of them.
+#: A version-1 checkpoint is migrated on load where the missing value is certain (see
+#: :func:`migrate_v1_document`) and refused otherwise; :func:`migrate_checkpoint` rewrites one for good.
+#: Model fields added while version 1 was current, with the behaviour of the code before them (certain).
+_V1_MODEL_FIELDS_ADDED = {"output_activation": "tanh"}
 CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"
 EMBEDDINGS_FILE = "skill_embeddings.safetensors"
@@ -320,9 +329,8 @@ def save_checkpoint(
     return path
 
 
-def read_checkpoint_config(path: str | Path) -> dict[str, Any]:
-    """The validated ``config.json`` document of a checkpoint directory (no weights are read)."""
-    path = Path(path)
+def _read_document(path: Path) -> dict[str, Any]:
+    """``config.json`` of a checkpoint directory, its envelope checked (format, version, model type, sections)."""
     config_path = path / CONFIG_FILE
     if not config_path.is_file():
         raise CheckpointError(f"{path} is not a checkpoint: no {CONFIG_FILE}")
@@ -334,9 +342,10 @@ def read_checkpoint_config(path: str | Path) -> dict[str, Any]:
         raise CheckpointError(f"{config_path}: expected a JSON object")
     if document.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{config_path}: format is {document.get('format')!r}, expected {CHECKPOINT_FORMAT!r}")
-    if document.get("version") != CHECKPOINT_VERSION:
+    if document.get("version") not in (1, CHECKPOINT_VERSION):
         raise CheckpointError(
-            f"{config_path}: unknown checkpoint version {document.get('version')!r} (this code reads {CHECKPOINT_VERSION})"
+            f"{config_path}: unknown checkpoint version {document.get('version')!r} (this code reads 1 and "
+            f"{CHECKPOINT_VERSION})"
         )
     if document.get("model_type") not in _MODEL_TYPES:
         raise CheckpointError(f"{config_path}: model_type {document.get('model_type')!r} is not one of {_MODEL_TYPES}")
@@ -344,6 +353,136 @@ def read_checkpoint_config(path: str | Path) -> dict[str, Any]:
         if not isinstance(document.get(key), kind):
             raise CheckpointError(f"{config_path}: field {key!r} missing or not an object")
     return document
+
+
+def read_checkpoint_config(path: str | Path) -> dict[str, Any]:
+    """The validated ``config.json`` document of a checkpoint directory (no weights are read).
+
+    A version-1 document comes back migrated to version 2 where that is certain, else CheckpointError.
+    """
+    path = Path(path)
+    config_path = path / CONFIG_FILE
+    document = _read_document(path)
+    if document["version"] == 1:
+        document = migrate_v1_document(document, config_path)
+    missing = incomplete_config_fields(document["model_type"], document["model_config"])
+    if missing:
+        raise CheckpointError(
+            f"{config_path}: model_config lacks {', '.join(missing)}; a checkpoint must store every config field "
+            "(a default filled in here could run the model differently from how it was trained)"
+        )
+    return document
+
+
+def _config_classes(model_type: str) -> tuple[type, dict[str, type]]:
+    """The config dataclass of ``model_type`` and its nested config fields -> their dataclasses."""
+    from .config import EncoderConfig, TextConfig
+
+    if model_type == "rewind":
+        from .rewind import RewindConfig
+
+        return RewindConfig, {"image_encoder": EncoderConfig, "text": TextConfig}
+    return ModelConfig, {"rgb_encoder": EncoderConfig, "tactile_encoder": EncoderConfig, "text": TextConfig}
+
+
+def incomplete_config_fields(model_type: str, config_dict: Mapping[str, Any]) -> list[str]:
+    """Dotted names of the config fields a stored ``model_config`` does not hold (empty when complete)."""
+    from .config import missing_fields
+
+    cls, nested = _config_classes(model_type)
+    out = list(missing_fields(cls, config_dict))
+    for name, sub in nested.items():
+        if isinstance(config_dict.get(name), Mapping):
+            out += [f"{name}.{f}" for f in missing_fields(sub, config_dict[name])]
+    return sorted(out)
+
+
+def _encoder_uses_background(model_type: str, config_dict: Mapping[str, Any], name: str) -> bool | None:
+    """What a version-1 encoder's missing ``background_subtraction`` must have been, or None if unknowable.
+
+    Only a conv tactile encoder that the model uses could have been trained with it (the config refuses
+    it for every other encoder), so everything else is certainly False.
+    """
+    encoder = config_dict.get(name)
+    if not isinstance(encoder, Mapping) or "background_subtraction" in encoder:
+        return None if not isinstance(encoder, Mapping) else bool(encoder["background_subtraction"])
+    if model_type == "rewind" or name != "tactile_encoder" or encoder.get("kind") != "conv":
+        return False
+    if config_dict.get("use_tactile") is False:
+        return False
+    return None
+
+
+def migrate_v1_document(document: Mapping[str, Any], source: Path | str,
+                        background_subtraction: bool | None = None) -> dict[str, Any]:
+    """A version-1 ``config.json`` document as version 2, or CheckpointError where a missing field is unknowable.
+
+    Version 1 left ``background_subtraction`` out of every encoder config, and its early checkpoints
+    predate ``output_activation`` (then always tanh, which is filled in). For encoders that cannot use it
+    the value is False; for the conv tactile encoder of a model that uses touch it is unknowable, so it
+    must be given (``background_subtraction``, from the training config the model was trained with).
+    The training config copy in ``metadata.train_config`` is completed the same way.
+    """
+    doc = json.loads(json.dumps(dict(document)))
+    model_type = doc["model_type"]
+    names = ("image_encoder",) if model_type == "rewind" else ("rgb_encoder", "tactile_encoder")
+
+    def complete(config_dict: dict[str, Any]) -> None:
+        for name in names:
+            encoder = config_dict.get(name)
+            if not isinstance(encoder, dict) or "background_subtraction" in encoder:
+                continue
+            value = _encoder_uses_background(model_type, config_dict, name)
+            if value is None:
+                value = background_subtraction
+            if value is None:
+                raise CheckpointError(
+                    f"{source}: a version-1 checkpoint, written before {name}.background_subtraction was saved; "
+                    "whether the model was trained on background-subtracted tactile frames is not recorded, and "
+                    "running it the other way gives wrong progress silently. Rewrite it with the value its "
+                    "training config had: skillformer-bag migrate-checkpoint "
+                    f"{Path(source).parent} --background-subtraction true|false"
+                )
+            encoder["background_subtraction"] = bool(value)
+
+    def complete_model(config_dict: dict[str, Any]) -> None:
+        if model_type != "rewind":
+            for name, before in _V1_MODEL_FIELDS_ADDED.items():
+                config_dict.setdefault(name, before)
+        complete(config_dict)
+
+    complete_model(doc["model_config"])
+    train_model = doc.get("metadata", {}).get("train_config", {}).get("model")
+    if isinstance(train_model, dict):
+        complete_model(train_model)
+    doc["version"] = CHECKPOINT_VERSION
+    return doc
+
+
+def migrate_checkpoint(path: str | Path, background_subtraction: bool | None = None) -> bool:
+    """Rewrite a version-1 checkpoint's config.json as version 2 in place (atomically); False if already 2.
+
+    The weights are not touched (their hashes stay valid). See :func:`migrate_v1_document`.
+    """
+    path = Path(path)
+    config_path = path / CONFIG_FILE
+    raw = _read_document(path)
+    if raw["version"] == CHECKPOINT_VERSION:
+        read_checkpoint_config(path)  # complete, or CheckpointError
+        return False
+    document = migrate_v1_document(raw, config_path, background_subtraction)
+    missing = incomplete_config_fields(document["model_type"], document["model_config"])
+    if missing:  # checked before anything is written
+        raise CheckpointError(f"{config_path}: cannot migrate: model_config lacks {', '.join(missing)}")
+    tmp = config_path.with_name(f".{CONFIG_FILE}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}")
+    try:
+        tmp.write_text(json.dumps(document, indent=2, sort_keys=False) + "\n")
+        _fsync(tmp)
+        os.replace(tmp, config_path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    read_checkpoint_config(path)
+    return True
 
 
 def _flatten(value: Any, prefix: str = "") -> dict[str, Any]:

@@ -65,10 +65,28 @@ def _check_choice(owner: str, name: str, value: Any, choices: tuple[str, ...]) -
         raise ConfigError(f"{owner}.{name} must be one of {', '.join(choices)}; got {value!r}")
 
 
+def _plain(value: Any) -> Any:
+    if hasattr(value, "to_dict"):
+        return value.to_dict()
+    if isinstance(value, (tuple, list)):
+        return [_plain(v) for v in value]
+    if isinstance(value, Mapping):
+        return {k: _plain(v) for k, v in value.items()}
+    return value
+
+
 def fields_to_dict(config: Any) -> dict[str, Any]:
-    """Plain data of a config dataclass: each field's value, nested configs by their own ``to_dict``."""
-    return {f.name: (value.to_dict() if hasattr(value := getattr(config, f.name), "to_dict") else value)
-            for f in dataclasses.fields(config)}
+    """Plain data of a config dataclass: every field, nested configs by their own ``to_dict``, tuples as lists.
+
+    The one serialiser of the config dataclasses: a field is never left out because someone forgot to
+    list it (a checkpoint saved without ``background_subtraction`` once ran its model on raw frames).
+    """
+    return {f.name: _plain(getattr(config, f.name)) for f in dataclasses.fields(config)}
+
+
+def missing_fields(cls: type, data: Mapping[str, Any]) -> list[str]:
+    """Fields of the dataclass ``cls`` that ``data`` does not hold (a stored config must hold all)."""
+    return sorted(f.name for f in dataclasses.fields(cls) if f.name not in data)
 
 
 def _from_mapping(cls: type, data: Any, owner: str) -> dict[str, Any]:
@@ -163,15 +181,7 @@ class EncoderConfig:
         return self.kind != "conv"
 
     def to_dict(self) -> dict[str, Any]:
-        return {
-            "kind": self.kind,
-            "weights_dir": self.weights_dir,
-            "image_size": list(self.image_size),
-            "channels": list(self.channels),
-            "norm_groups": self.norm_groups,
-            "freeze": self.freeze,
-            "backbone_config": self.backbone_config,
-        }
+        return fields_to_dict(self)
 
     @classmethod
     def from_dict(cls, data: Any) -> "EncoderConfig":
@@ -206,7 +216,7 @@ class TextConfig:
         _check_int(owner, "max_length", self.max_length, 2)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"kind": self.kind, "weights_dir": self.weights_dir, "max_length": self.max_length}
+        return fields_to_dict(self)
 
     @classmethod
     def from_dict(cls, data: Any) -> "TextConfig":

@@ -120,7 +120,7 @@ def test_layout_and_atomic_overwrite(saved, tmp_path: Path) -> None:
     path, model = saved
     assert sorted(p.name for p in path.iterdir()) == sorted([CONFIG_FILE, WEIGHTS_FILE, EMBEDDINGS_FILE])
     document = read_checkpoint_config(path)
-    assert document["model_type"] == "skillformer" and document["version"] == 1
+    assert document["model_type"] == "skillformer" and document["version"] == 2
     assert document["skill_vocabularies"][CUBE.name] == list(CUBE.skill_names)
     assert document["files"][WEIGHTS_FILE]["sha256"] == _sha256(path / WEIGHTS_FILE)
     with pytest.raises(CheckpointError, match="already exists"):
@@ -341,3 +341,78 @@ def test_refuses_malformed_references(tmp_path: Path, reference, message: str) -
     (path / CONFIG_FILE).write_text(json.dumps(document))
     with pytest.raises(CheckpointError, match=message):
         load_checkpoint(path)
+
+
+# -- format versions: every config field stored; version 1 migrated only where certain -------------
+
+def _as_version_1(path: Path) -> dict:
+    """Rewrite a saved checkpoint's config.json the way version 1 wrote it (no background_subtraction)."""
+    document = json.loads((path / CONFIG_FILE).read_text())
+    document["version"] = 1
+    for name in ("rgb_encoder", "tactile_encoder", "image_encoder"):
+        document["model_config"].get(name, {}).pop("background_subtraction", None)
+    (path / CONFIG_FILE).write_text(json.dumps(document))
+    return document
+
+
+def test_background_subtraction_is_stored_and_loaded(tmp_path: Path) -> None:
+    config = small_config(tactile_encoder=dataclasses.replace(small_config().tactile_encoder,
+                                                              background_subtraction=True))
+    model = trained_like(build_model(config))
+    path = save_checkpoint(tmp_path / "bg", model, vocabularies())
+    stored = read_checkpoint_config(path)
+    assert stored["version"] == 2
+    assert stored["model_config"]["tactile_encoder"]["background_subtraction"] is True
+    assert load_checkpoint(path).config.tactile_encoder.background_subtraction is True
+
+
+def test_a_stored_config_missing_a_field_is_refused(saved) -> None:
+    path, _ = saved
+    document = json.loads((path / CONFIG_FILE).read_text())
+    del document["model_config"]["tactile_encoder"]["background_subtraction"]
+    (path / CONFIG_FILE).write_text(json.dumps(document))
+    with pytest.raises(CheckpointError, match=r"lacks tactile_encoder\.background_subtraction"):
+        load_checkpoint(path)
+
+
+def test_version_1_with_a_conv_tactile_encoder_is_refused_until_migrated(saved) -> None:
+    from skillformer_core.model.checkpoint import migrate_checkpoint
+
+    path, model = saved
+    _as_version_1(path)
+    with pytest.raises(CheckpointError, match=r"migrate-checkpoint .* --background-subtraction true\|false"):
+        load_checkpoint(path)
+    with pytest.raises(CheckpointError, match="not recorded"):
+        migrate_checkpoint(path)  # nothing says what it was
+    assert json.loads((path / CONFIG_FILE).read_text())["version"] == 1  # untouched by the refusal
+    assert migrate_checkpoint(path, background_subtraction=False) is True
+    assert migrate_checkpoint(path) is False  # already current
+    loaded = load_checkpoint(path)
+    assert loaded.config.tactile_encoder.background_subtraction is False
+    assert_same_state(loaded.model, model)
+
+
+def test_version_1_migrates_where_the_value_is_certain(tmp_path: Path) -> None:
+    # Vision Only: the (unused) tactile encoder cannot have subtracted anything; the RGB encoder never can.
+    model = trained_like(build_model(small_config(use_tactile=False)))
+    path = save_checkpoint(tmp_path / "vision", model, vocabularies())
+    _as_version_1(path)
+    loaded = load_checkpoint(path)
+    assert loaded.config.tactile_encoder.background_subtraction is False
+    assert loaded.config.rgb_encoder.background_subtraction is False
+    rewind = trained_like(ReWiNDModel(FAST))
+    rpath = save_checkpoint(tmp_path / "rewind", rewind, vocabularies(FAST.text_dim))
+    _as_version_1(rpath)
+    assert load_checkpoint(rpath).config.image_encoder.background_subtraction is False
+
+
+def test_migrate_cli(saved, capsys) -> None:
+    from skillformer_ros.bag_cli import main
+
+    path, _ = saved
+    _as_version_1(path)
+    assert main(["migrate-checkpoint", str(path)]) == 2
+    assert "--background-subtraction" in capsys.readouterr().err
+    assert main(["migrate-checkpoint", str(path), "--background-subtraction", "true"]) == 0
+    assert "migrated to version 2" in capsys.readouterr().out
+    assert load_checkpoint(path).config.tactile_encoder.background_subtraction is True
