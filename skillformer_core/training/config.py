@@ -178,6 +178,13 @@ class TrainConfig:
     #: on the annotated targets (teacher forcing; the model learns to read memory even while its own
     #: events are still unreliable; at inference the memory is the model's own events either way).
     stage2_events: str = "selected"
+    #: Train the frame encoders in the first ``encoder_epochs`` epochs only (0 = in every epoch). After
+    #: them the encoders are frozen at their trained weights, every training frame's features are computed
+    #: once (cached in ``<out>/features/``), and the remaining epochs train the projections, the fusion and
+    #: the head from the cached features: a step then costs the fusion alone, so many more steps fit in the
+    #: same wall time. The paper's two stages, alpha sampling, self-selected events and the refresh every
+    #: R epochs run unchanged across the switch.
+    encoder_epochs: int = 0
     #: R: re-select events every R stage-2 epochs (paper: "every R epochs").
     event_refresh_every: int = 2
     #: Encode the stage-2 memory windows with gradients (True) or without (False: cheaper on CPU; the
@@ -238,6 +245,10 @@ class TrainConfig:
             raise ConfigError(f"{owner}.stage2_events must be one of {', '.join(STAGE2_EVENTS)}, "
                               f"got {self.stage2_events!r}")
         _check_int(owner, "event_refresh_every", self.event_refresh_every, 1)
+        _check_int(owner, "encoder_epochs", self.encoder_epochs, 0)
+        if self.encoder_epochs >= self.epochs:
+            raise ConfigError(f"{owner}.encoder_epochs={self.encoder_epochs} must be below the {self.epochs} epochs "
+                              "(0 trains the encoders in every epoch)")
         if not isinstance(self.memory_grad, bool):
             raise ConfigError(f"{owner}.memory_grad must be a bool, got {self.memory_grad!r}")
         _check_int(owner, "seed", self.seed, 0)

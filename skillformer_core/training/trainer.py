@@ -533,9 +533,12 @@ class SkillFormerTrainer(TrainerBase):
                                              config.terminal_weight) for ep in self.episodes]
         self.sampler = TickSampler([np.asarray(ep.active) for ep in self.episodes], self.task.num_skills,
                                    config.alpha, weights=weights)
+        if config.encoder_epochs and self.context.distributed:
+            raise ConfigError("encoder_epochs (freezing the encoders mid-run) is not supported under DDP; "
+                              "train on one process or set encoder_epochs: 0")
+        self.encoders_frozen = False
         self.frozen = self._frozen_features()
-        self.batcher = WindowBatcher(self.episodes, self.model.config, self.capacity, self.device,
-                                     bool(getattr(self.model, "tactile_needs_background", False)), self.frozen)
+        self.batcher = self._batcher()
         self.events: list[list[SelectedEvent]] | None = None
         self.events_epoch = -1
         self._schedules = self._empty_schedules()
@@ -549,13 +552,33 @@ class SkillFormerTrainer(TrainerBase):
         capacity = memory_capacity_for(self.model.config, self.task)
         return SkillFormerStep(self.model, capacity, self.config.memory_grad)
 
+    def _batcher(self) -> WindowBatcher:
+        return WindowBatcher(self.episodes, self.model.config, self.capacity, self.device,
+                             bool(getattr(self.model, "tactile_needs_background", False)), self.frozen)
+
+    def freeze_encoders(self) -> None:
+        """Stop training the frame encoders and serve every frame's tokens from cached features
+        (``encoder_epochs``). Idempotent; also what a resumed run past the switch does first."""
+        if self.encoders_frozen:
+            return
+        for encoder in (self.model.rgb_encoder, self.model.tactile_encoder):
+            if encoder is not None:
+                encoder.requires_grad_(False)
+                for param in encoder.parameters():
+                    param.grad = None
+        self.encoders_frozen = True
+        self.frozen = self._frozen_features()
+        self.batcher = self._batcher()
+        self._log(f"encoders frozen after {self.config.encoder_epochs} epochs: the fusion trains from cached "
+                  "features")
+
     def _frozen_features(self) -> dict[str, FrozenFeatures]:
         """Cached features of the frozen encoders (computed once; ``<out>/features/<modality>/``)."""
         model, cfg = self.model, self.model.config
         wanted = []
-        if cfg.rgb_encoder.freeze:
+        if cfg.rgb_encoder.freeze or self.encoders_frozen:
             wanted.append(("rgb", model.rgb_encoder, cfg.rgb_encoder, ("rgb",), False))
-        if cfg.use_tactile and cfg.tactile_encoder.freeze:
+        if cfg.use_tactile and (cfg.tactile_encoder.freeze or self.encoders_frozen):
             wanted.append(("tactile", model.tactile_encoder, cfg.tactile_encoder, ("tactile_left", "tactile_right"),
                            bool(getattr(model, "tactile_needs_background", False))))
         out: dict[str, FrozenFeatures] = {}
@@ -622,6 +645,8 @@ class SkillFormerTrainer(TrainerBase):
         return events
 
     def on_epoch_start(self, epoch: int) -> None:
+        if self.config.encoder_epochs and epoch >= self.config.encoder_epochs:
+            self.freeze_encoders()
         if self.selection_due(epoch) and self.events_epoch != epoch:
             self._set_events(self.select_events(), epoch)
             if self.context.is_main:

@@ -320,3 +320,55 @@ def test_no_evaluation_without_every_epochs(lamp_export: Path, lamp_embeddings, 
     trainer = _trainer(lamp_export, tmp_path / "run", lamp_embeddings)
     trainer.fit()
     assert not any("eval_episodes" in line for line in (tmp_path / "run" / "train_log.jsonl").read_text().splitlines())
+
+
+def _encoder_weights(model: torch.nn.Module) -> dict[str, torch.Tensor]:
+    return {k: v for k, v in _weights(model).items() if k.startswith(("rgb_encoder.", "tactile_encoder."))}
+
+
+def test_encoder_epochs_freeze_the_encoders_then_train_from_cached_features(lamp_export: Path, lamp_embeddings,
+                                                                           tmp_path: Path, monkeypatch) -> None:
+    # 3 epochs of 3 steps; encoders train in epoch 0 only. Record the encoders after each epoch.
+    trainer = _trainer(lamp_export, tmp_path / "run", lamp_embeddings, encoder_epochs=1,
+                       model=tiny_model_dict(dropout=0.0))
+    snapshots: list[dict[str, torch.Tensor]] = []
+    fused: list[dict[str, torch.Tensor]] = []
+    original = trainer.on_epoch_end
+
+    def record(epoch: int):
+        snapshots.append(_encoder_weights(trainer.model))
+        fused.append({k: v for k, v in _weights(trainer.model).items() if k.startswith("transformer.")})
+        return original(epoch)
+
+    monkeypatch.setattr(trainer, "on_epoch_end", record)
+    initial = _encoder_weights(trainer.model)
+    trainer.fit()
+    assert trainer.encoders_frozen and set(trainer.frozen) == {"rgb", "tactile"}
+    assert any(not torch.equal(initial[k], snapshots[0][k]) for k in initial)  # epoch 0 trained them
+    _assert_identical(snapshots[0], snapshots[1])  # then they stay fixed
+    _assert_identical(snapshots[0], snapshots[2])
+    assert any(not torch.equal(fused[0][k], fused[2][k]) for k in fused[0])  # while the fusion keeps learning
+    # The cached features are the trained encoders' output on the frames (what inference computes).
+    from skillformer_core.training.frames import frames_to_tensor, prepare_frames
+
+    episode = trainer.episodes[0]
+    size = tuple(trainer.model.config.rgb_encoder.image_size)
+    with torch.no_grad():
+        direct = trainer.model.rgb_encoder.eval()(frames_to_tensor(prepare_frames(np.asarray(episode.rgb[:5]), size),
+                                                                   torch.device("cpu")))
+    torch.testing.assert_close(trainer.frozen["rgb"].episode(0, "rgb")[:5], direct, rtol=1e-5, atol=1e-5)
+
+
+def test_resume_across_the_encoder_freeze_is_bit_identical(lamp_export: Path, lamp_embeddings, tmp_path: Path) -> None:
+    full = _trainer(lamp_export, tmp_path / "full", lamp_embeddings, encoder_epochs=1)
+    full.fit()
+    first = _trainer(lamp_export, tmp_path / "split", lamp_embeddings, encoder_epochs=1)
+    first.fit(max_steps=5)  # mid epoch 1, after the switch
+    second = _trainer(lamp_export, tmp_path / "split", lamp_embeddings, encoder_epochs=1)
+    second.fit(resume=True)
+    _assert_identical(_weights(full.model), _weights(second.model))
+
+
+def test_encoder_epochs_must_leave_epochs_to_train(lamp_export: Path, tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="encoder_epochs=3 must be below the 3 epochs"):
+        train_config_from_dict(tiny_train_dict(lamp_export, tmp_path / "x", encoder_epochs=3))
