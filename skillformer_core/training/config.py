@@ -178,6 +178,11 @@ class TrainConfig:
     #: on the annotated targets (teacher forcing; the model learns to read memory even while its own
     #: events are still unreliable; at inference the memory is the model's own events either way).
     stage2_events: str = "selected"
+    #: A checkpoint directory whose weights initialise the model before training (every tensor whose name
+    #: and shape match; the rest keep their fresh initialisation, and the log names them). With frozen
+    #: encoders this trains a new fusion on the encoders of an earlier run from cached features. None = a
+    #: fresh model.
+    init_from: Path | None = None
     #: Train the frame encoders in the first ``encoder_epochs`` epochs only (0 = in every epoch). After
     #: them the encoders are frozen at their trained weights, every training frame's features are computed
     #: once (cached in ``<out>/features/``), and the remaining epochs train the projections, the fusion and
@@ -262,6 +267,10 @@ class TrainConfig:
         _check_int(owner, "log_every", self.log_every, 1)
         if not isinstance(self.progress_bar, bool):
             raise ConfigError(f"{owner}.progress_bar must be a bool, got {self.progress_bar!r}")
+        if self.init_from is not None:
+            if not isinstance(self.init_from, (str, Path)) or not str(self.init_from):
+                raise ConfigError(f"{owner}.init_from must be a checkpoint directory or null, got {self.init_from!r}")
+            object.__setattr__(self, "init_from", Path(self.init_from))
         object.__setattr__(self, "data", Path(self.data))
         object.__setattr__(self, "out", Path(self.out))
 

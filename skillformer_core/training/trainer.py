@@ -206,6 +206,9 @@ class TrainerBase:
         # Model initialisation is the first consumer of the torch RNG: seeding here makes it reproducible.
         torch.manual_seed(config.seed)
         self.model: nn.Module = self.build_model().to(self.device)
+        self.init_source: dict[str, Any] | None = None
+        if config.init_from is not None:
+            self.init_source = self._initialise_from(config.init_from)
         self.model.train()
         self.param_names = {id(p): n for n, p in self.model.named_parameters()}
         self.optimizer = torch.optim.AdamW(
@@ -230,6 +233,25 @@ class TrainerBase:
         self.step_in_epoch = 0
         self.last_loss: float | None = None
         self._last_checkpoint_step = -1
+
+    def _initialise_from(self, path: Path) -> dict[str, Any]:
+        """Copy the matching tensors of checkpoint ``path`` into the model (``init_from``); what was copied."""
+        from ..model.checkpoint import WEIGHTS_FILE, load_checkpoint, read_checkpoint_config
+
+        loaded = load_checkpoint(path)
+        source = loaded.model.state_dict()
+        own = self.model.state_dict()
+        copied = {k: v for k, v in source.items() if k in own and own[k].shape == v.shape}
+        if not copied:
+            raise CheckpointError(f"init_from {path}: none of its tensors fits this model")
+        left = sorted(set(own) - set(copied))
+        self.model.load_state_dict({**own, **{k: v.to(own[k].dtype) for k, v in copied.items()}}, strict=True)
+        if left:
+            self._log(f"init_from {path}: {len(copied)} tensors copied; {len(left)} keep their fresh "
+                      f"initialisation ({', '.join(left[:6])}{', ...' if len(left) > 6 else ''})")
+        files = read_checkpoint_config(path)["files"]
+        return {"path": str(path), "weights_sha256": files[WEIGHTS_FILE]["sha256"], "tensors": len(copied),
+                "fresh": left}
 
     # ------------------------------------------------------------------------------ subclass API
     def build_model(self) -> nn.Module:  # pragma: no cover - abstract
@@ -412,6 +434,7 @@ class TrainerBase:
             "global_step": self.global_step,
             "epoch": self.epoch,
             "train_config": self.config.to_dict(),
+            **({"init_from": self.init_source} if self.init_source is not None else {}),
             **self.checkpoint_metadata(),
         }
 

@@ -372,3 +372,33 @@ def test_resume_across_the_encoder_freeze_is_bit_identical(lamp_export: Path, la
 def test_encoder_epochs_must_leave_epochs_to_train(lamp_export: Path, tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="encoder_epochs=3 must be below the 3 epochs"):
         train_config_from_dict(tiny_train_dict(lamp_export, tmp_path / "x", encoder_epochs=3))
+
+
+def test_init_from_copies_a_checkpoint_and_trains_on_its_frozen_encoders(lamp_export: Path, lamp_embeddings,
+                                                                         tmp_path: Path) -> None:
+    first = _trainer(lamp_export, tmp_path / "a", lamp_embeddings)
+    first.fit()
+    frozen = tiny_model_dict()
+    frozen["rgb_encoder"] = {**frozen["rgb_encoder"], "freeze": True}
+    frozen["tactile_encoder"] = {**frozen["tactile_encoder"], "freeze": True}
+    second = _trainer(lamp_export, tmp_path / "b", lamp_embeddings, init_from=str(tmp_path / "a" / "model"),
+                      model=frozen, seed=11)
+    # Before training: every tensor is the first run's (the seed would have drawn others).
+    _assert_identical(_weights(first.model), _weights(second.model))
+    assert set(second.frozen) == {"rgb", "tactile"}  # served from cached features of those encoders
+    second.fit()
+    _assert_identical(_encoder_weights(first.model), _encoder_weights(second.model))
+    assert not torch.equal(_weights(first.model)["head.2.weight"], _weights(second.model)["head.2.weight"])
+    meta = load_checkpoint(tmp_path / "b" / "model").metadata["init_from"]
+    assert meta["path"] == str(tmp_path / "a" / "model") and meta["fresh"] == [] and len(meta["weights_sha256"]) == 64
+
+
+def test_init_from_names_what_does_not_fit(lamp_export: Path, lamp_embeddings, tmp_path: Path) -> None:
+    _trainer(lamp_export, tmp_path / "a", lamp_embeddings).fit()
+    messages: list[str] = []
+    config = train_config_from_dict(tiny_train_dict(lamp_export, tmp_path / "b", init_from=str(tmp_path / "a" / "model"),
+                                                    model=tiny_model_dict(n_layers=2)))
+    SkillFormerTrainer(config, skill_embeddings=lamp_embeddings, log=messages.append)
+    assert any("keep their fresh initialisation (transformer.layers.1." in m for m in messages)
+    with pytest.raises(CheckpointError, match="not a checkpoint"):
+        _trainer(lamp_export, tmp_path / "c", lamp_embeddings, init_from=str(tmp_path / "missing"))
