@@ -28,11 +28,13 @@ import numpy as np
 
 from .errors import BagError, ImageError
 from .images import (
+    DEFAULT_PASSTHROUGH,
     compressed_kind,
     image_from_compressed,
     image_from_raw,
     image_to_compressed,
     image_to_raw,
+    resolve_encoding,
 )
 
 __all__ = [
@@ -91,8 +93,11 @@ class RawImageMsg:
     step: int
     data: memoryview
 
-    def to_rgb(self, size: tuple[int, int] | None = None, where: str = "") -> np.ndarray:
-        return image_from_raw(self.data, self.width, self.height, self.encoding, self.step, size=size, where=where)
+    def to_rgb(self, size: tuple[int, int] | None = None, where: str = "",
+               passthrough: str = DEFAULT_PASSTHROUGH) -> np.ndarray:
+        """RGB uint8; ``passthrough`` is the channel order of a ``passthrough`` / ``8UCn`` frame."""
+        return image_from_raw(self.data, self.width, self.height, self.encoding, self.step, size=size, where=where,
+                              passthrough=passthrough)
 
 
 @dataclass(frozen=True)
@@ -542,10 +547,16 @@ class BagWriter:
         encoding: str = "rgb8",
         frame_id: str = "",
         log_time_ns: int | None = None,
+        passthrough: str = DEFAULT_PASSTHROUGH,
     ) -> None:
-        """Write an RGB (or mono) uint8 image as a ``sensor_msgs/Image`` in ``encoding``."""
+        """Write an RGB (or mono) uint8 image as a ``sensor_msgs/Image`` in ``encoding``.
+
+        ``encoding="passthrough"`` (or ``8UC3`` ...) writes the pixels in the ``passthrough`` channel
+        order under that label, as cv_bridge does for an OpenCV frame.
+        """
         try:
-            data, step = image_to_raw(image, encoding, where=f"{self.path}: topic {topic}")
+            wire = resolve_encoding(encoding, passthrough, where=f"{self.path}: topic {topic}")
+            data, step = image_to_raw(image, wire, where=f"{self.path}: topic {topic}")
         except ImageError as exc:
             raise BagError(str(exc)) from exc
         height, width = image.shape[:2]
@@ -687,16 +698,18 @@ class ImageRecord:
         except ValueError as exc:
             raise BagError(f"{self.where}: {exc}") from None
 
-    def decode(self, size: tuple[int, int] | None = None, reduce: int | None = None) -> np.ndarray:
+    def decode(self, size: tuple[int, int] | None = None, reduce: int | None = None,
+               passthrough: str = DEFAULT_PASSTHROUGH) -> np.ndarray:
         """RGB uint8 ``(H, W, 3)``; with ``size=(W, H)`` resized (INTER_AREA).
 
         ``reduce`` applies to compressed images only (see :func:`~.images.image_from_compressed`:
-        None picks the fastest JPEG decode that still covers ``size``).
+        None picks the fastest JPEG decode that still covers ``size``); ``passthrough`` to raw ones
+        whose encoding has no channel order (:func:`~.images.resolve_encoding`).
         """
         msg = self.message()
         try:
             if isinstance(msg, RawImageMsg):
-                return msg.to_rgb(size=size)
+                return msg.to_rgb(size=size, passthrough=passthrough)
             return msg.to_rgb(size=size, reduce=reduce)
         except ImageError as exc:
             raise BagError(f"{self.where}: {exc}") from None
@@ -958,7 +971,9 @@ def bag_info(path: str | Path) -> dict[str, Any]:
     """Summary of a bag: storage, size, duration, and per topic type, count and rates.
 
     Rates are measured over the log times (receive rate) and, for image topics, over the header stamps
-    (capture rate); this scans the bag once without decoding pixels. ``annotation`` summarises
+    (capture rate), whose quality is named (``stamps``: zero, frozen, out of order, or ok; a stream with
+    zero or frozen stamps has no stamp rate and is synchronized by log time under stamp source ``auto``);
+    this scans the bag once without decoding pixels. ``annotation`` summarises
     ``annotations.json`` when present (or holds ``{"error": ...}`` if it is invalid).
     """
     path = Path(path)
@@ -984,9 +999,15 @@ def bag_info(path: str | Path) -> dict[str, Any]:
             "rate_hz": _rate_hz(log_times[topic]),
         }
         if topic in stamps:
+            from .stamps import stamp_quality
+
             ordered = stamps[topic]
-            row["stamp_rate_hz"] = _rate_hz(sorted(ordered))
+            quality = stamp_quality(ordered)
+            # Zero or frozen stamps have no rate: say what they are instead of a number from one interval.
+            row["stamp_rate_hz"] = None if quality.fault is not None else _rate_hz(sorted(ordered))
             row["stamps_monotonic"] = all(b > a for a, b in zip(ordered, ordered[1:]))
+            row["stamps"] = quality.label  # "ok", "zero stamps (all 0 ...)", "frozen stamps (...)", "out of order (...)"
+            row["stamp_fault"] = None if quality.fault is None else quality.fault.value
         topic_rows.append(row)
     return {
         "path": str(path),

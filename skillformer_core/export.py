@@ -4,8 +4,12 @@ One bag becomes one episode (:mod:`.dataset` has the format). The pipeline of :f
 
 1. the bag's three image topics are read in log-time (= receive) order, each message as a light
    :class:`~.bagio.ImageRecord` whose header stamp is parsed from the raw CDR bytes, pixels untouched;
-2. records are fed as (stream, header stamp, record) into :class:`~.sync.ApproximateTimeSynchronizer`,
-   the class the live sync node uses, so offline ticks are the ticks the robot would have seen;
+2. records are fed as (stream, stamp, record) into :class:`~.sync.ApproximateTimeSynchronizer`,
+   the class the live sync node uses, so offline ticks are the ticks the robot would have seen; the
+   stamp is the header stamp or the log (receipt) time, per stream, chosen by the live nodes' rule
+   (:class:`~.stamps.StreamStamps`: ``auto`` takes log time for a stream whose stamps are zero or frozen);
+   with ``tick_rate_hz`` the sets are then resampled to that rate as the live node does
+   (:class:`~.rates.TickResampler`);
 3. only the members of emitted sets are decoded, straight to the export size (a JPEG is decoded at
    1/2, 1/4 or 1/8 scale in the DCT domain when that still covers the target size);
 4. progress targets and active-skill indices are computed by :mod:`.annotations` at the tick stamps
@@ -38,7 +42,10 @@ from .dataset import (
     write_index,
 )
 from .errors import BagError, ConfigError, DatasetError, SkillformerError
+from .images import DEFAULT_PASSTHROUGH, RAW_ENCODINGS
 from .node_config import DEFAULT_RGB_TOPIC, DEFAULT_TACTILE_LEFT_TOPIC, DEFAULT_TACTILE_RIGHT_TOPIC
+from .rates import TickResampler, held_stamps
+from .stamps import StreamStamps, check_stamp_source, stamp_quality
 from .sync import SyncConfig
 from .tasks import TaskSpec, builtin_task
 
@@ -82,6 +89,17 @@ class ExportConfig:
     sync: SyncConfig = field(default_factory=lambda: DEFAULT_EXPORT_SYNC)
     #: fraction of episodes assigned to the test split (deterministic from the episode id)
     test_fraction: float = 0.1
+    #: stamp source per stream, as the nodes' rgb_stamp_source / tactile_stamp_source: "header", "receipt"
+    #: (the bag's log time, the recorder's clock on arrival) or "auto" (header; log time for a stream whose
+    #: header stamps are zero or frozen)
+    rgb_stamp_source: str = "auto"
+    tactile_stamp_source: str = "auto"
+    #: channel order of "passthrough" / "8UCn" images, as the nodes' *_passthrough_encoding
+    rgb_passthrough_encoding: str = DEFAULT_PASSTHROUGH
+    tactile_passthrough_encoding: str = DEFAULT_PASSTHROUGH
+    #: resample the synchronized sets to this tick rate (a model's training rate), as the inference node
+    #: does with rate_adaptation resample; None: every set is one tick
+    tick_rate_hz: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("rgb_topic", "tactile_left_topic", "tactile_right_topic"):
@@ -102,6 +120,21 @@ class ExportConfig:
             raise ConfigError(f"sync.min_interval_ns needs 3 entries (rgb, left, right), got {self.sync.min_interval_ns}")
         if not isinstance(self.test_fraction, (int, float)) or not 0.0 <= self.test_fraction <= 1.0:
             raise ConfigError(f"test_fraction must be in [0, 1], got {self.test_fraction!r}")
+        check_stamp_source("rgb_stamp_source", self.rgb_stamp_source)
+        check_stamp_source("tactile_stamp_source", self.tactile_stamp_source)
+        for name in ("rgb_passthrough_encoding", "tactile_passthrough_encoding"):
+            if getattr(self, name) not in RAW_ENCODINGS:
+                raise ConfigError(f"{name} must be one of {sorted(RAW_ENCODINGS)}, got {getattr(self, name)!r}")
+        if self.tick_rate_hz is not None:
+            TickResampler(self.tick_rate_hz)  # ConfigError for a rate out of range
+
+    @property
+    def stamp_sources(self) -> tuple[str, str, str]:
+        return (self.rgb_stamp_source, self.tactile_stamp_source, self.tactile_stamp_source)
+
+    @property
+    def passthrough_encodings(self) -> tuple[str, str, str]:
+        return (self.rgb_passthrough_encoding, self.tactile_passthrough_encoding, self.tactile_passthrough_encoding)
 
     @property
     def topics(self) -> tuple[str, str, str]:
@@ -119,7 +152,16 @@ class ExportConfig:
             "ramp_frames": self.ramp_frames,
             "conditional_targets": self.conditional_targets,
             "sync": sync,
+            # Options added later enter only when not at their defaults, so that episodes exported before
+            # they existed (with what the defaults do to well-stamped bags) stay current.
+            **{name: getattr(self, name) for name, default in _LATER_DEFAULTS.items() if getattr(self, name) != default},
         }
+
+
+#: ExportConfig fields added after episodes were first exported, and their defaults (see fingerprint).
+_LATER_DEFAULTS = {"rgb_stamp_source": "auto", "tactile_stamp_source": "auto",
+                   "rgb_passthrough_encoding": DEFAULT_PASSTHROUGH,
+                   "tactile_passthrough_encoding": DEFAULT_PASSTHROUGH, "tick_rate_hz": None}
 
 
 @dataclass
@@ -177,30 +219,38 @@ def _synchronize(bag: BagReader, config: ExportConfig) -> tuple[list[np.ndarray]
     types = bag.check_image_topics(topics)
     stream_of = {topic: i for i, topic in enumerate(topics)}
     sizes = (config.rgb_size, config.tactile_size, config.tactile_size)
+    passthrough = config.passthrough_encodings
     frames: list[list[np.ndarray]] = [[], [], []]
     stamps: list[tuple[int, ...]] = []
     sync = config.sync.make(3)
+    choosers = [StreamStamps(name, source) for name, source in zip(STREAMS, config.stamp_sources)]
+    headers: list[list[int]] = [[], [], []]
+    resampler = None if config.tick_rate_hz is None else TickResampler(config.tick_rate_hz)
 
     def take(sets: list) -> None:
         # Decode only now: the members of emitted sets, straight to the export size.
         for s in sets:
-            for i, record in enumerate(s.payloads):
-                frames[i].append(record.decode(size=sizes[i]))
-            stamps.append(s.stamps_ns)
+            repeat = 1 if resampler is None else resampler.ticks_for(max(s.stamps_ns))
+            if repeat == 0:
+                continue
+            members = [record.decode(size=sizes[i], passthrough=passthrough[i]) for i, record in enumerate(s.payloads)]
+            for k in range(repeat):  # a held set (input slower than tick_rate_hz): the same frames again
+                for i, frame in enumerate(members):
+                    frames[i].append(frame)
+                stamps.append(held_stamps(s.stamps_ns, k))
 
     first_log_ns = last_log_ns = None
     for record in bag.images(topics):
         if first_log_ns is None:
             first_log_ns = record.log_time_ns
         last_log_ns = record.log_time_ns
-        take(sync.add(stream_of[record.topic], record.stamp_ns, record))
+        stream = stream_of[record.topic]
+        headers[stream].append(record.stamp_ns)
+        take(sync.add(stream, choosers[stream].choose(record.stamp_ns, record.log_time_ns), record))
     take(sync.flush())
     stats = sync.stats()
     if not stamps:
-        raise DatasetError(
-            f"{bag.path}: no synchronized sets from {topics} "
-            f"(received {stats['received']}, slop {config.sync.max_interval_ns} ns): check topics and slop"
-        )
+        raise DatasetError(f"{bag.path}: no synchronized sets from {topics}: {_why_no_sets(topics, choosers, headers, stats, config, resampler)}")
     stamp_array = np.asarray(stamps, dtype=np.int64)  # (T, 3)
     arrays = [np.stack(f) for f in frames]  # 3 x (T, H, W, 3)
     record = {
@@ -208,10 +258,33 @@ def _synchronize(bag: BagReader, config: ExportConfig) -> tuple[list[np.ndarray]
         "topics": dict(zip(STREAMS, topics)),
         "types": {STREAMS[i]: types[t] for t, i in stream_of.items()},
         "stats": stats,
+        "stamps": {STREAMS[i]: choosers[i].using for i in range(3)},
+        "stamp_faults": {STREAMS[i]: choosers[i].fault.value for i in range(3) if choosers[i].fault is not None},
+        **({"resampled": resampler.stats()} if resampler is not None else {}),
         "spread": _spread_summary(stamp_array),
         "recording_s": ((last_log_ns - first_log_ns) / _NS_PER_S) if first_log_ns is not None else 0.0,
     }
     return arrays, stamp_array, record
+
+
+def _why_no_sets(topics: Sequence[str], choosers: Sequence[StreamStamps], headers: Sequence[Sequence[int]],
+                 stats: dict[str, Any], config: ExportConfig, resampler: TickResampler | None) -> str:
+    """Why a recording formed no set, naming the stream: zero / frozen stamps before any slop question."""
+    reasons = []
+    for i, topic in enumerate(topics):
+        quality = stamp_quality(headers[i])
+        if not headers[i]:
+            reasons.append(f"{topic} has no messages")
+        elif choosers[i].broken:
+            reasons.append(f"{topic} has {quality.label} and its stamp source is 'header'; use auto or receipt "
+                           "(the log time stands in for the stamp)")
+    if resampler is not None and resampler.refused:
+        reasons.append(resampler.note)
+    if not reasons:
+        reasons.append(f"received {stats['received']}, slop {config.sync.max_interval_ns} ns, stamps "
+                       f"{[c.using for c in choosers]}: no three messages lie within the slop (check the topics, "
+                       "the slop and whether the streams share a clock)")
+    return "; ".join(reasons)
 
 
 def _export_one(bag_dir: Path, out_root: Path, task: TaskSpec | str | None, config: ExportConfig,

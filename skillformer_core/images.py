@@ -9,10 +9,21 @@ offline and live paths decode identically. It knows nothing of ROS message class
 Every malformed input raises :class:`ImageError` naming what is wrong (unknown encoding, a data length
 that does not match ``step * height``, zero size, a row step shorter than a row, NaN in float input),
 never a silently wrong frame. ``where`` arguments let a caller prefix the bag/topic/index.
+
+Driver encodings beyond the five plain ones:
+
+* ``passthrough`` (what ``cv_bridge.cv2_to_imgmsg(frame, "passthrough")`` is asked for, e.g. by GelSight's
+  own ROS 2 example) and the OpenCV type names cv_bridge writes for it (``8UC1``, ``8UC3``, ``8UC4``) say
+  nothing about channel order. The caller declares it per stream (``passthrough=``, one of the plain
+  encodings; ``bgr8`` by default, the order of an OpenCV frame) and the buffer is decoded as that.
+* YUV 4:2:2 (``yuv422``, ``yuyv``, ``uyvy`` ...), Bayer mosaics, and 16-bit, signed or float images
+  (``mono16``, ``16UC1`` depth, ``32FC1`` ...) are refused with a message that says what the stream is
+  and what to publish instead: decoding them as colour would give a wrong frame, not an error.
 """
 
 from __future__ import annotations
 
+import re
 from typing import Final
 
 import cv2
@@ -22,6 +33,9 @@ from .errors import ImageError
 
 __all__ = [
     "RAW_ENCODINGS",
+    "PASSTHROUGH_ENCODINGS",
+    "DEFAULT_PASSTHROUGH",
+    "resolve_encoding",
     "COMPRESSED_FORMATS",
     "MAX_COMPRESSED_PIXELS",
     "channels_of",
@@ -38,6 +52,14 @@ __all__ = [
 
 #: encoding -> number of channels; the only raw encodings the project accepts.
 RAW_ENCODINGS: Final[dict[str, int]] = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4, "mono8": 1}
+#: Encodings without a channel order, decoded as the order the caller declares (``passthrough=``); the
+#: value is the channel count the encoding itself fixes (None: the declared encoding's).
+PASSTHROUGH_ENCODINGS: Final[dict[str, int | None]] = {"passthrough": None, "8UC1": 1, "8UC3": 3, "8UC4": 4}
+#: Channel order assumed for ``passthrough``: cv_bridge hands an OpenCV frame over as it is, in BGR.
+DEFAULT_PASSTHROUGH: Final[str] = "bgr8"
+_YUV_ENCODINGS: Final[frozenset[str]] = frozenset(
+    {"yuv422", "yuv422_yuy2", "yuyv", "uyvy", "yuy2", "nv12", "nv21", "nv24", "i420", "yuv420"})
+_OPENCV_TYPE: Final = re.compile(r"^(8|16|32|64)(U|S|F)C(\d+)$")
 #: compressed kinds and the cv2.imencode extension of each.
 COMPRESSED_FORMATS: Final[dict[str, str]] = {"jpeg": ".jpg", "png": ".png"}
 #: Largest frame a JPEG/PNG header may claim (8192 x 8192, well above any wrist camera or GelSight).
@@ -73,14 +95,54 @@ def _prefix(where: str) -> str:
     return f"{where}: " if where else ""
 
 
-def channels_of(encoding: str, where: str = "") -> int:
-    """Channels of a raw ``encoding``; :class:`ImageError` if the project does not support it."""
-    try:
-        return RAW_ENCODINGS[encoding]
-    except KeyError:
-        raise ImageError(
-            f"{_prefix(where)}unknown image encoding {encoding!r} (supported: {sorted(RAW_ENCODINGS)})"
-        ) from None
+def _refusal(encoding: str) -> str | None:
+    """Why a known driver encoding is not decoded as colour (None: not one of those)."""
+    low = encoding.lower()
+    if low in _YUV_ENCODINGS:
+        return (f"{encoding!r} is packed YUV, which this project does not decode: have the driver publish "
+                "rgb8 or bgr8 (realsense-ros: rgb_camera.color_format:=RGB8; usb_cam: pixel_format:=rgb8)")
+    if low.startswith("bayer_"):
+        return f"{encoding!r} is a raw Bayer mosaic: debayer it first (image_proc) or publish rgb8/bgr8"
+    depth = _OPENCV_TYPE.match(encoding)
+    if low in ("mono16", "rgb16", "bgr16", "rgba16", "bgra16") or (depth and depth.group(1, 2) != ("8", "U")):
+        return (f"{encoding!r} is a 16-bit, signed or float image (a depth or infrared stream?), not an 8-bit "
+                "colour image: point the topic at the colour stream (realsense-ros: .../color/image_raw)")
+    return None
+
+
+def resolve_encoding(encoding: str, passthrough: str = DEFAULT_PASSTHROUGH, where: str = "") -> str:
+    """The plain encoding (a key of :data:`RAW_ENCODINGS`) a message's ``encoding`` is decoded as.
+
+    Plain encodings are returned as they are; ``passthrough`` and ``8UC1/3/4`` become the declared
+    ``passthrough`` order (its 1/3/4-channel sibling when the OpenCV type fixes another channel count).
+    Refused and unknown encodings raise :class:`ImageError` saying why and what to do.
+    """
+    if encoding in RAW_ENCODINGS:
+        return encoding
+    if encoding in PASSTHROUGH_ENCODINGS:
+        if passthrough not in RAW_ENCODINGS:
+            raise ImageError(f"{_prefix(where)}passthrough images need a declared channel order, one of "
+                             f"{sorted(RAW_ENCODINGS)}; got {passthrough!r}")
+        fixed = PASSTHROUGH_ENCODINGS[encoding]
+        if fixed is None or fixed == RAW_ENCODINGS[passthrough]:
+            return passthrough
+        if fixed == 1:
+            return "mono8"
+        bgr = passthrough.startswith("bgr")
+        return ("bgr8" if bgr else "rgb8") if fixed == 3 else ("bgra8" if bgr else "rgba8")
+    reason = _refusal(encoding)
+    if reason is not None:
+        raise ImageError(f"{_prefix(where)}image encoding {reason}")
+    raise ImageError(
+        f"{_prefix(where)}unknown image encoding {encoding!r} (supported: {sorted(RAW_ENCODINGS)}, and "
+        f"{sorted(PASSTHROUGH_ENCODINGS)} decoded in a declared channel order)"
+    )
+
+
+def channels_of(encoding: str, where: str = "", passthrough: str = DEFAULT_PASSTHROUGH) -> int:
+    """Channels of a raw ``encoding`` (``passthrough``: of the declared order); :class:`ImageError` if
+    the project does not decode it."""
+    return RAW_ENCODINGS[resolve_encoding(encoding, passthrough, where)]
 
 
 def compressed_kind(fmt: str, where: str = "") -> str:
@@ -139,8 +201,11 @@ def image_from_raw(
     step: int | None = None,
     size: tuple[int, int] | None = None,
     where: str = "",
+    passthrough: str = DEFAULT_PASSTHROUGH,
 ) -> np.ndarray:
     """RGB uint8 ``(height, width, 3)`` (or ``(H, W, 3)`` of ``size=(W, H)``) from a raw image buffer.
+
+    ``passthrough`` is the channel order a ``passthrough`` / ``8UCn`` buffer is decoded in.
 
     ``step`` is the row length in bytes (``None``: tightly packed); row padding beyond
     ``width * channels`` is skipped. With ``size``, the frame is resized before the channel conversion,
@@ -149,7 +214,9 @@ def image_from_raw(
     """
     width, height = _check_size(width, height, where)
     target = _check_target(size, where)
-    channels = channels_of(encoding, where)
+    declared = "" if encoding in RAW_ENCODINGS else f" ({encoding!r} decoded as the declared {passthrough!r})"
+    encoding = resolve_encoding(encoding, passthrough, where)
+    channels = RAW_ENCODINGS[encoding]
     row = width * channels
     if step is None:
         step = row
@@ -158,7 +225,7 @@ def image_from_raw(
     step = int(step)
     if step < row:
         raise ImageError(
-            f"{_prefix(where)}step {step} < width*channels = {width}*{channels} = {row} for {encoding!r}"
+            f"{_prefix(where)}step {step} < width*channels = {width}*{channels} = {row} for {encoding!r}{declared}"
         )
     if isinstance(data, np.ndarray):
         if data.dtype != np.uint8:
@@ -169,7 +236,7 @@ def image_from_raw(
     if flat.size != step * height:
         raise ImageError(
             f"{_prefix(where)}data length {flat.size} != step*height = {step}*{height} = {step * height} "
-            f"({width}x{height} {encoding!r})"
+            f"({width}x{height} {encoding!r}){declared}"
         )
     rows = flat.reshape(height, step)[:, :row]  # (H, W*C) view, padding dropped
     if channels == 1:

@@ -15,6 +15,8 @@ described here; ``ros2 launch`` does not exist on this platform. A launch file i
       - name: sync
         command: skillformer-sync   # a console script (run with this interpreter), or an executable
         params_file: config/nodes/sync.yaml   # -> --ros-args --params-file config/nodes/sync.yaml
+        drivers: [config/drivers/realsense_ros.yaml, config/drivers/gsrobotics.yaml]   # driver presets:
+                                              # more --params-file after params_file (a string or a list)
         params: {slop_ms: 40}                 # -> -p slop_ms:=40
         remap: {/camera/camera/color/image_raw: /my/cam}   # -> -r /camera/...:=/my/cam
         required: true              # its exit ends the session (non-zero exit code -> launch fails)
@@ -70,7 +72,7 @@ _SUBST_RE = re.compile(r"\$\{([^}]*)\}")
 
 _TOP_KEYS = ("name", "arguments", "env", "sigint_timeout_s", "sigterm_timeout_s", "exit_grace_s", "processes")
 _TOP_SCALARS = ("name", "sigint_timeout_s", "sigterm_timeout_s", "exit_grace_s")
-_PROCESS_KEYS = ("name", "command", "module", "bag_play", "args", "params_file", "params", "remap", "env",
+_PROCESS_KEYS = ("name", "command", "module", "bag_play", "args", "params_file", "drivers", "params", "remap", "env",
                  "required", "respawn", "respawn_delay_s", "exit_when_done")
 _PLAYBACK_KEYS = tuple(f.name for f in fields(PlaybackOptions))
 _BAG_PLAY_KEYS = ("bag",) + _PLAYBACK_KEYS
@@ -127,6 +129,16 @@ def _env(where: str, value: Any) -> dict[str, str]:
     return env
 
 
+def _drivers(where: str, value: Any) -> tuple[str, ...]:
+    """``drivers:`` as a tuple of preset paths: one path, a list of them, or nothing ("" / null / [])."""
+    if value is None or value == "":
+        return ()
+    items = value if isinstance(value, list) else [value]
+    if not all(isinstance(v, str) for v in items):
+        raise ConfigError(f"{where}: drivers must be a driver preset path or a list of them, got {value!r}")
+    return tuple(v for v in items if v)
+
+
 @dataclass(frozen=True)
 class BagPlaySpec:
     """A ``skillformer-bag play`` process: the bag and the playback options."""
@@ -162,6 +174,9 @@ class ProcessSpec:
     args: tuple[str, ...] = ()
     #: ROS 2 parameters file, passed as ``--ros-args --params-file``
     params_file: str | None = None
+    #: driver presets (config/drivers/*.yaml: topics, encodings, QoS, stamp sources), each passed as one more
+    #: ``--params-file`` after ``params_file``, so they override that file's sensor inputs
+    drivers: tuple[str, ...] = ()
     #: ROS parameters, passed as ``-p name:=value``
     params: dict[str, Any] = field(default_factory=dict)
     #: topic remappings, passed as ``-r from:=to``
@@ -191,7 +206,7 @@ class ProcessSpec:
         if self.module is not None and (not isinstance(self.module, str) or not _MODULE_RE.match(self.module)):
             raise ConfigError(f"{where}: module must be a dotted Python module name, got {self.module!r}")
         if self.bag_play is not None:
-            extras = [k for k in ("params_file", "params", "remap") if getattr(self, k)]
+            extras = [k for k in ("params_file", "drivers", "params", "remap") if getattr(self, k)]
             if extras:
                 raise ConfigError(f"{where}: a bag_play process takes no {', '.join(extras)} "
                                   "(topic remapping is bag_play.remap)")
@@ -199,6 +214,8 @@ class ProcessSpec:
             raise ConfigError(f"{where}: args must be strings, got {list(self.args)!r}")
         if self.params_file is not None:
             _string(where, "params_file", self.params_file)
+        if not all(isinstance(d, str) and d for d in self.drivers):
+            raise ConfigError(f"{where}: drivers must be driver preset paths, got {list(self.drivers)!r}")
         for name, value in self.params.items():
             if not _PARAM_NAME_RE.match(name):
                 raise ConfigError(f"{where}: params: {name!r} is not a valid ROS parameter name")
@@ -243,6 +260,7 @@ class ProcessSpec:
             "bag_play": BagPlaySpec.from_mapping(where, raw["bag_play"]) if raw.get("bag_play") is not None else None,
             "args": tuple(str(a) for a in args),
             "params_file": raw.get("params_file"),
+            "drivers": _drivers(where, raw.get("drivers")),
             "params": _mapping(where, "params", raw.get("params")),
             "remap": _mapping(where, "remap", raw.get("remap")),
             "env": _env(where, raw.get("env")),

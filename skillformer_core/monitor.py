@@ -14,10 +14,13 @@ those, and a monitor given the stamps reports them as ``missing_estimated``.
 from __future__ import annotations
 
 import collections
+import dataclasses
 import enum
 from dataclasses import dataclass
+from typing import Mapping, Sequence
 
-__all__ = ["Health", "StreamStatus", "StreamMonitor", "SequenceGaps", "StampGaps", "is_backward_jump"]
+__all__ = ["Health", "Level", "StreamStatus", "StreamMonitor", "StreamVerdict", "stream_verdict", "summarize",
+           "with_upstream", "SequenceGaps", "StampGaps", "is_backward_jump"]
 
 
 class Health(str, enum.Enum):
@@ -36,6 +39,9 @@ class StreamStatus:
     age_s: float | None  # seconds since the last message; None if never received
     missing_estimated: int = 0  # frames missing from the stamp sequence (StampGaps); 0 without stamps
     period_ms: float | None = None  # the stream's nominal stamp period as estimated; None until known
+    last_rejection: str = ""  # why the latest rejected message was rejected ("" if none was)
+    #: where the health was judged: "" here, or the upstream node it was taken from (with_upstream)
+    judged_by: str = ""
 
 
 class StreamMonitor:
@@ -52,6 +58,7 @@ class StreamMonitor:
         self._times: collections.deque[float] = collections.deque()
         self._received = 0
         self._rejected = 0
+        self._last_rejection = ""
         self._last: float | None = None
         self.gaps = StampGaps()
 
@@ -64,9 +71,11 @@ class StreamMonitor:
         self._times.append(now_s)
         self._trim(now_s)
 
-    def reject(self) -> None:
-        """A malformed message arrived and was dropped."""
+    def reject(self, reason: str = "") -> None:
+        """A malformed message arrived and was dropped (``reason``: the error, for diagnostics)."""
         self._rejected += 1
+        if reason:
+            self._last_rejection = reason
 
     def _trim(self, now_s: float) -> None:
         while self._times and self._times[0] < now_s - self.window_s:
@@ -94,12 +103,97 @@ class StreamMonitor:
             age_s=None if self._last is None else now_s - self._last,
             missing_estimated=self.gaps.missing,
             period_ms=None if self.gaps.period_ns is None else self.gaps.period_ns / 1e6,
+            last_rejection=self._last_rejection,
         )
 
     def reset(self) -> None:
         self._times.clear()
         self._last = None
         self.gaps.restart()
+
+
+class Level(enum.IntEnum):
+    """Severity, with diagnostic_msgs/DiagnosticStatus's values."""
+
+    OK = 0
+    WARN = 1
+    ERROR = 2
+
+
+@dataclass(frozen=True)
+class StreamVerdict:
+    """One stream's severity and the reason, for a diagnostics summary that names the culprit."""
+
+    name: str
+    level: Level
+    reason: str  # "" when OK
+
+
+def stream_verdict(status: StreamStatus, *, sets_formed: int | None = None, sync_dropped: int = 0,
+                   sync_queued: int = 0, sync_out_of_order: int = 0, stamp_note: str = "",
+                   stamps_broken: bool = False, stamps_fell_back: bool = False, never_synced_hint: str = "",
+                   min_messages: int = 10) -> StreamVerdict:
+    """How healthy one input stream is, and why, from its monitor status and the synchronizer's counts.
+
+    ERROR when nothing can come of the stream: every message rejected (e.g. by its encoding), header
+    stamps that are zero or frozen with stamp source ``header``, or ``min_messages`` received and every
+    one dropped by the synchronizer (never part of a set). WARN when it is waiting, stale, running on
+    receipt time by the ``auto`` fallback, or has some messages rejected. ``sets_formed`` is the number
+    of sets the synchronizer emitted (None: this node does not synchronize).
+    """
+    name = status.name
+    if status.received == 0 and status.rejected > 0:
+        return StreamVerdict(name, Level.ERROR, f"every message rejected ({status.rejected}): {status.last_rejection}")
+    if status.health is Health.WAITING:
+        return StreamVerdict(name, Level.WARN, "waiting (nothing received yet)")
+    if stamps_broken:
+        return StreamVerdict(name, Level.ERROR, stamp_note or "zero or frozen header stamps")
+    if sets_formed == 0 and status.received >= min_messages and sync_dropped > 0 \
+            and sync_dropped + sync_queued >= status.received:
+        if sync_out_of_order >= status.received // 2:
+            cause = f"{sync_out_of_order} stamps not newer than the previous one (zero or frozen stamps?)"
+        else:
+            cause = never_synced_hint or "no partner message within the slop"
+        return StreamVerdict(name, Level.ERROR,
+                             f"never synchronized: {sync_dropped} of {status.received} dropped by the synchronizer, {cause}")
+    if status.health is Health.STALE:
+        age = "" if status.age_s is None else f", nothing for {status.age_s:.1f} s"
+        source = f" (reported by {status.judged_by})" if status.judged_by else ""
+        return StreamVerdict(name, Level.WARN, f"stale{age}{source}")
+    if stamps_fell_back:
+        return StreamVerdict(name, Level.WARN, stamp_note)
+    if status.rejected:
+        return StreamVerdict(name, Level.WARN, f"{status.rejected} message(s) rejected: {status.last_rejection}")
+    return StreamVerdict(name, Level.OK, "")
+
+
+def summarize(verdicts: Sequence[StreamVerdict]) -> tuple[Level, str]:
+    """The worst level and a message naming every stream that is not OK (worst first), or ``"ok"``."""
+    bad = sorted((v for v in verdicts if v.level is not Level.OK), key=lambda v: -int(v.level))
+    if not bad:
+        return Level.OK, "ok"
+    return bad[0].level, "; ".join(f"{v.name}: {v.reason}" for v in bad)
+
+
+def with_upstream(local: Sequence[StreamStatus], upstream: Mapping[str, Health], judged_by: str) -> tuple[StreamStatus, ...]:
+    """Per-stream statuses where the upstream node's word replaces a local judgement that cannot tell.
+
+    A node fed synchronized sets sees all three streams stop together when one sensor stops; the
+    synchronizer upstream saw each stream. For every stream that is not OK here, the upstream health is
+    taken (marked ``judged_by``); streams the upstream does not report keep the local status.
+    If the upstream calls every one of those streams OK, it cannot explain what is seen here (the sets
+    stopped for another reason), and the local statuses are returned unchanged.
+    """
+    troubled = [s for s in local if s.health is not Health.OK and s.name in upstream]
+    if not any(upstream[s.name] is not Health.OK for s in troubled):
+        return tuple(local)
+    out = []
+    for status in local:
+        theirs = upstream.get(status.name)
+        if status.health is not Health.OK and theirs is not None:
+            status = dataclasses.replace(status, health=theirs, judged_by=judged_by)
+        out.append(status)
+    return tuple(out)
 
 
 class SequenceGaps:

@@ -16,6 +16,9 @@ from typing import Any, Mapping, TypeVar
 import yaml
 
 from .errors import ConfigError
+from .images import RAW_ENCODINGS
+from .rates import RATE_ADAPTATIONS
+from .stamps import STAMP_SOURCES
 from .sync import SYNC_POLICIES
 
 __all__ = [
@@ -24,7 +27,9 @@ __all__ = [
     "DEFAULT_TACTILE_RIGHT_TOPIC",
     "SyncNodeConfig",
     "InferNodeConfig",
+    "SENSOR_INPUT_FIELDS",
     "load_ros_params",
+    "load_driver_preset",
 ]
 
 DEFAULT_RGB_TOPIC = "/camera/camera/color/image_raw"
@@ -114,6 +119,16 @@ class _SensorInputs:
     #: no policy wait, but up to one frame period of spread, and sets depend on arrival order; see
     #: skillformer_core.sync.LatestTimeSynchronizer and benchmarks/bench_sync_wait.py).
     sync_policy: str = "approximate"
+    #: Which stamp a stream is synchronized by: "header" (header.stamp), "receipt" (this node's clock when
+    #: the message arrived, like message_filters' allow_headerless), or "auto": the header, falling back to
+    #: receipt time, with a warning, for a stream whose stamps are zero (GelSight's own ROS 2 example never
+    #: stamps) or frozen. See skillformer_core.stamps.
+    rgb_stamp_source: str = "auto"
+    tactile_stamp_source: str = "auto"
+    #: Channel order of images whose encoding has none ("passthrough", or cv_bridge's "8UC3"): one of
+    #: rgb8, bgr8, rgba8, bgra8, mono8. cv_bridge passes an OpenCV frame through as it is, in BGR.
+    rgb_passthrough_encoding: str = "bgr8"
+    tactile_passthrough_encoding: str = "bgr8"
 
     def _check_inputs(self) -> None:
         for name in ("rgb_topic", "tactile_left_topic", "tactile_right_topic"):
@@ -123,6 +138,10 @@ class _SensorInputs:
         _check_choice("rgb_reliability", self.rgb_reliability, _RELIABILITY)
         _check_choice("tactile_reliability", self.tactile_reliability, _RELIABILITY)
         _check_choice("sync_policy", self.sync_policy, SYNC_POLICIES)
+        _check_choice("rgb_stamp_source", self.rgb_stamp_source, STAMP_SOURCES)
+        _check_choice("tactile_stamp_source", self.tactile_stamp_source, STAMP_SOURCES)
+        _check_choice("rgb_passthrough_encoding", self.rgb_passthrough_encoding, tuple(RAW_ENCODINGS))
+        _check_choice("tactile_passthrough_encoding", self.tactile_passthrough_encoding, tuple(RAW_ENCODINGS))
         if len({self.rgb_topic, self.tactile_left_topic, self.tactile_right_topic}) != 3:
             raise ConfigError("rgb_topic, tactile_left_topic and tactile_right_topic must be three different topics")
         if not 0.0 < self.slop_ms <= 10_000.0:
@@ -137,6 +156,16 @@ class _SensorInputs:
     def reliabilities(self) -> tuple[str, str, str]:
         """Subscription reliability of the (rgb, left, right) streams."""
         return (self.rgb_reliability, self.tactile_reliability, self.tactile_reliability)
+
+    @property
+    def stamp_sources(self) -> tuple[str, str, str]:
+        """Stamp source of the (rgb, left, right) streams."""
+        return (self.rgb_stamp_source, self.tactile_stamp_source, self.tactile_stamp_source)
+
+    @property
+    def passthrough_encodings(self) -> tuple[str, str, str]:
+        """Declared channel order of passthrough images of the (rgb, left, right) streams."""
+        return (self.rgb_passthrough_encoding, self.tactile_passthrough_encoding, self.tactile_passthrough_encoding)
 
     @property
     def slop_ns(self) -> int:
@@ -177,7 +206,7 @@ class SyncNodeConfig(_SensorInputs, _NodeConfig):
 
         return LiveSynchronizer(num_streams=3, queue_size=self.queue_size, max_interval_ns=self.slop_ns,
                                 age_penalty=self.age_penalty, min_interval_ns=self.min_interval_ns,
-                                policy=self.sync_policy)
+                                policy=self.sync_policy, stamp_sources=self.stamp_sources)
 
 
 @dataclass(frozen=True)
@@ -213,6 +242,20 @@ class InferNodeConfig(_SensorInputs, _NodeConfig):
     #: Inference precision: "fp32"; "bf16"; "mixed" = bf16 fusion transformer with fp32 frame
     #: encoders (fastest on CPUs with AVX512-BF16; see benchmarks/bench_online.py).
     precision: str = "fp32"
+    #: Sets arriving at another rate than the model's training tick rate (windows count ticks):
+    #: "resample" to the trained rate (skip surplus sets, or hold a set for the ticks it covers, down to
+    #: min_rate_ratio of the trained rate), "refuse" (publish no progress, say why), or "off" (estimate
+    #: every set as it comes, report the mismatch). See skillformer_core.rates.
+    rate_adaptation: str = "resample"
+    #: The model's training tick rate in Hz; 0 = from the checkpoint (assumed 25 Hz where it stores none).
+    trained_tick_rate_hz: float = 0.0
+    #: Relative rate difference within which every set is one tick (nothing is resampled).
+    rate_tolerance: float = 0.1
+    #: Slowest input, as a fraction of the trained rate, that is still resampled (slower is refused).
+    min_rate_ratio: float = 0.5
+    #: input_mode synced: the /diagnostics status of skillformer-sync whose per-stream health names the
+    #: stream that stopped when the sets stop ("" = do not listen).
+    upstream_status: str = "skillformer_sync: synchronizer"
 
     def __post_init__(self) -> None:
         self._check_inputs()
@@ -232,10 +275,46 @@ class InferNodeConfig(_SensorInputs, _NodeConfig):
         if self.device != "cpu" and not self.device.startswith("cuda"):
             raise ConfigError(f"device must be 'cpu' or 'cuda[:N]', got {self.device!r}")
         _check_choice("precision", self.precision, _PRECISIONS)
+        _check_choice("rate_adaptation", self.rate_adaptation, RATE_ADAPTATIONS)
+        if not 0.0 <= self.trained_tick_rate_hz <= 1000.0:
+            raise ConfigError(f"trained_tick_rate_hz must be 0 (from the checkpoint) or a rate in (0, 1000], "
+                              f"got {self.trained_tick_rate_hz}")
+        if not 0.0 <= self.rate_tolerance < 1.0:
+            raise ConfigError(f"rate_tolerance must be in [0, 1), got {self.rate_tolerance}")
+        if not 0.0 < self.min_rate_ratio <= 1.0:
+            raise ConfigError(f"min_rate_ratio must be in (0, 1], got {self.min_rate_ratio}")
 
     def sync_config(self) -> SyncNodeConfig:
         """The synchronizer settings for in_process mode (the shared sensor-input fields)."""
         return SyncNodeConfig(**{f.name: getattr(self, f.name) for f in fields(_SensorInputs)})
+
+
+#: The fields a driver preset (config/drivers/*.yaml) may set: what describes the sensor streams.
+SENSOR_INPUT_FIELDS = tuple(f.name for f in fields(_SensorInputs))
+
+
+def load_driver_preset(path: str | Path) -> dict[str, Any]:
+    """The sensor-input parameters of a driver preset (``/**: ros__parameters: {...}``), validated.
+
+    A preset describes how drivers publish (topics, transports, encodings, QoS, stamp source); the nodes
+    read it as a second ``--params-file``, and export / eval read it here. Keys other than the
+    :data:`SENSOR_INPUT_FIELDS` are refused, and the values are checked as the nodes check them.
+    """
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise ConfigError(f"Could not read driver preset {path}: {exc}") from exc
+    section = data.get("/**") if isinstance(data, dict) else None
+    if not isinstance(section, dict) or not isinstance(section.get("ros__parameters"), dict):
+        raise ConfigError(f"{path}: a driver preset needs a '/**: ros__parameters:' section")
+    values = dict(section["ros__parameters"])
+    extra = sorted(set(values) - set(SENSOR_INPUT_FIELDS))
+    if extra:
+        raise ConfigError(f"{path}: a driver preset sets only sensor inputs; not {extra} "
+                          f"(allowed: {list(SENSOR_INPUT_FIELDS)})")
+    SyncNodeConfig.from_mapping(values, source=str(path))  # same types and checks as the nodes
+    return values
 
 
 def load_ros_params(path: str | Path, node_name: str, cls: type[C]) -> C:

@@ -13,7 +13,12 @@ windows, event memory, skill tracking) plus the deployment concerns the paper do
 - restarts: every episode records why it began (:class:`EpisodeOrigin`); the first one began when the
   node started, so its event memory lacks anything that happened before, and the status says so;
 - bad input: a malformed frame raises a typed error *before* any state changes, so the caller can
-  log, count and drop it and the estimator is exactly as if the message never arrived.
+  log, count and drop it and the estimator is exactly as if the message never arrived;
+- sensor rates: the windows count ticks, so sets arriving at another rate than the model was trained at
+  are resampled to it (or refused) by :class:`~skillformer_core.rates.TickResampler`, and the status says
+  so (:meth:`InferenceRuntime.process_ticks`);
+- culprits: fed synchronized sets, this runtime sees all three streams stop together when one stops; the
+  synchronizer's own per-stream health (:meth:`InferenceRuntime.set_upstream`) then names the one.
 
 The ROS node only converts messages to arrays, calls :meth:`InferenceRuntime.process`, and converts
 the result back.
@@ -34,8 +39,9 @@ from .errors import ConfigError
 from .images import as_rgb_uint8
 from .model import load_checkpoint
 from .model.checkpoint import LoadedCheckpoint
-from .monitor import Health, StreamMonitor, StreamStatus, is_backward_jump
+from .monitor import Health, StreamMonitor, StreamStatus, is_backward_jump, with_upstream
 from .online import OnlineEstimator, TickResult, precision_dtypes
+from .rates import TickResampler, TrainedRate, held_stamps, trained_tick_rate
 from .tasks import TaskSpec, builtin_task, load_task
 
 __all__ = ["EpisodeOrigin", "RuntimeCounters", "RuntimeStatus", "InferenceRuntime", "resolve_task"]
@@ -68,6 +74,9 @@ class RuntimeCounters:
     events: int = 0  # events retained since start
     events_recovered: int = 0  # of which fired by a successor's evidence, not the skill's own threshold
     stale_skipped: int = 0  # observations not estimated because an input was stale
+    rate_skipped: int = 0  # sets that became no tick: the input is faster than the trained rate
+    rate_repeated: int = 0  # ticks that repeat a held set: the input is slower than the trained rate
+    rate_refused: int = 0  # sets not estimated: the input rate is refused (rate_adaptation / too slow)
 
 
 @dataclass(frozen=True)
@@ -87,8 +96,14 @@ class RuntimeStatus:
     episode_origin: EpisodeOrigin = EpisodeOrigin.NODE_START
     #: :meth:`InferenceRuntime.episode_note` at the time of the status ("" when nothing to say).
     episode_note: str = ""
-    #: Human-readable state worth reporting: stale inputs, then the episode note.
+    #: Human-readable state worth reporting: stale inputs, the rate note, then the episode note.
     messages: tuple[str, ...] = field(default_factory=tuple)
+    #: The model's training tick rate (and its source), the measured set rate and the resampler's state.
+    trained_rate: TrainedRate | None = None
+    input_rate_hz: float | None = None
+    rate_state: str = "measuring"
+    #: TickResampler.note ("" while the input runs at the trained rate).
+    rate_note: str = ""
 
 
 class InferenceRuntime:
@@ -103,6 +118,10 @@ class InferenceRuntime:
         stale_after_s: float = 0.5,
         clock_jump_tolerance_s: float = 0.5,
         precision: str = "fp32",
+        rate_adaptation: str = "resample",
+        trained_rate_hz: float | None = None,
+        rate_tolerance: float = 0.1,
+        min_rate_ratio: float = 0.5,
     ) -> None:
         self.checkpoint = checkpoint
         self.device = device
@@ -124,18 +143,27 @@ class InferenceRuntime:
         self.estimator = self._make_estimator(task)
         self.episode = 0
         self.episode_origin = EpisodeOrigin.NODE_START
+        self.trained_rate = trained_tick_rate(checkpoint.metadata, trained_rate_hz)
+        self.resampler = TickResampler(self.trained_rate.rate_hz, mode=rate_adaptation, tolerance=rate_tolerance,
+                                       min_ratio=min_rate_ratio)
+        self._upstream: dict[str, Health] = {}
+        self._upstream_at: float | None = None
+        self._upstream_name = ""
 
     @classmethod
     def load(cls, checkpoint_dir: str | Path, task: str, device: str = "cpu", num_threads: int | None = None,
              stream_names: Sequence[str] = ("rgb", "tactile_left", "tactile_right"),
-             stale_after_s: float = 0.5, precision: str = "fp32") -> "InferenceRuntime":
+             stale_after_s: float = 0.5, precision: str = "fp32", rate_adaptation: str = "resample",
+             trained_rate_hz: float | None = None, rate_tolerance: float = 0.1,
+             min_rate_ratio: float = 0.5) -> "InferenceRuntime":
         if not str(checkpoint_dir):
             raise ConfigError("checkpoint must be set to a checkpoint directory")
         if num_threads is not None:
             torch.set_num_threads(num_threads)
         loaded = load_checkpoint(checkpoint_dir)
         return cls(loaded, resolve_task(task), stream_names=stream_names, device=device,
-                   stale_after_s=stale_after_s, precision=precision)
+                   stale_after_s=stale_after_s, precision=precision, rate_adaptation=rate_adaptation,
+                   trained_rate_hz=trained_rate_hz, rate_tolerance=rate_tolerance, min_rate_ratio=min_rate_ratio)
 
     def _make_estimator(self, task: TaskSpec) -> OnlineEstimator:
         embeddings = self.checkpoint.embeddings_for(task)  # CheckpointError names the checkpoint and task
@@ -156,11 +184,22 @@ class InferenceRuntime:
         with self._health_lock:
             self.monitors[stream].record(now_s, stamp_ns)
 
-    def reject(self, stream: str) -> None:
-        """A bad ``stream`` message was dropped. Never waits for a tick being estimated."""
+    def reject(self, stream: str, reason: str = "") -> None:
+        """A bad ``stream`` message was dropped (``reason``: the error). Never waits for a tick being estimated."""
         with self._health_lock:
-            self.monitors[stream].reject()
+            self.monitors[stream].reject(reason)
             self.counters.bad_inputs += 1
+
+    def set_upstream(self, health: dict[str, Health], now_s: float, judged_by: str) -> None:
+        """The synchronizer's latest per-stream health (``judged_by``: its name), used by :meth:`status`
+        to name the stream that stopped when the synchronized sets stop (for ``upstream_fresh_s``)."""
+        with self._health_lock:
+            self._upstream = {k: v for k, v in health.items() if k in self.monitors}
+            self._upstream_at = now_s
+            self._upstream_name = judged_by
+
+    #: How long the upstream word counts (two of skillformer-sync's 1 s diagnostics periods, and a margin).
+    upstream_fresh_s = 3.0
 
     def stale_streams(self, now_s: float) -> list[str]:
         with self._health_lock:
@@ -169,7 +208,19 @@ class InferenceRuntime:
     # ------------------------------------------------------------------------------ estimation
     def process(self, rgb: np.ndarray, tactile_left: np.ndarray, tactile_right: np.ndarray,
                 stamps_ns: Sequence[int], now_s: float | None = None) -> TickResult | None:
-        """Estimate one synchronized tick. ``None`` when an input is stale at ``now_s`` (not estimated).
+        """:meth:`process_ticks`, returning the last tick's result (``None`` when no tick was estimated).
+
+        With input at the trained rate a set is exactly one tick; where sets are resampled, a set that
+        becomes two ticks returns only the second (a node wanting every tick calls :meth:`process_ticks`).
+        """
+        results = self.process_ticks(rgb, tactile_left, tactile_right, stamps_ns, now_s)
+        return results[-1] if results else None
+
+    def process_ticks(self, rgb: np.ndarray, tactile_left: np.ndarray, tactile_right: np.ndarray,
+                      stamps_ns: Sequence[int], now_s: float | None = None) -> list[TickResult]:
+        """Estimate the ticks one synchronized set becomes: usually one; none when an input is stale at
+        ``now_s``, the set falls between two ticks of the trained rate, or the input rate is refused;
+        two or more when the input is slower than the trained rate (the set is held, see :mod:`.rates`).
 
         ``now_s`` is the monotonic time the tick's data arrived; besides staleness it lets a forward
         clock jump be told from a pause (after a pause, stamps and arrival times advance together).
@@ -183,9 +234,21 @@ class InferenceRuntime:
         with self._lock:
             if now_s is not None and self.stale_streams(now_s):
                 self.counters.stale_skipped += 1
-                return None
+                return []
             newest = max(stamps)
-            if is_backward_jump(self._last_stamp_ns, newest, self._jump_ns):
+            backward = is_backward_jump(self._last_stamp_ns, newest, self._jump_ns)
+            if backward:
+                self.resampler.reset()
+            refused_before = self.resampler.refused
+            count = self.resampler.ticks_for(newest)
+            if count == 0:
+                if self.resampler.refused != refused_before:
+                    self.counters.rate_refused += 1
+                else:
+                    self.counters.rate_skipped += 1
+                return []
+            self.counters.rate_repeated += count - 1
+            if backward:
                 self.counters.clock_resets += 1
                 self._reset_locked(None, EpisodeOrigin.CLOCK_JUMP)
             elif now_s is not None and self._last_stamp_ns is not None and self._last_received_s is not None:
@@ -195,23 +258,27 @@ class InferenceRuntime:
                 ahead_ns = (newest - self._last_stamp_ns) - (now_s - self._last_received_s) * 1e9
                 if ahead_ns > max(self._jump_ns, (now_s - self._last_received_s) * 1e9):
                     self.counters.clock_jumps_forward += 1
-            result = self.estimator.step(*frames, stamps)
-            self._last_stamp_ns = newest
+            results = []
+            for k in range(count):  # a held set repeated: the same frames, its stamps + k ns (rates.held_stamps)
+                result = self.estimator.step(*frames, held_stamps(stamps, k))
+                self.counters.ticks += 1
+                self.counters.episode_ticks += 1
+                if result.event is not None:
+                    self.counters.events += 1
+                    self.counters.events_recovered += result.event.trigger == "successor"
+                self._latencies.append(result.latency_ms)
+                results.append(result)
+            self._last_stamp_ns = newest + count - 1
             self._last_received_s = now_s
-            self.counters.ticks += 1
-            self.counters.episode_ticks += 1
-            if result.event is not None:
-                self.counters.events += 1
-                self.counters.events_recovered += result.event.trigger == "successor"
-            self._latencies.append(result.latency_ms)
             if len(self._latencies) > 2000:
                 del self._latencies[:1000]
-            return result
+            return results
 
     # ------------------------------------------------------------------------------ planner commands
     def _new_episode_locked(self, origin: EpisodeOrigin) -> None:
         self._last_stamp_ns = None
         self._last_received_s = None
+        self.resampler.reset()
         self.counters.episode_ticks = 0
         self.episode += 1
         self.episode_origin = origin
@@ -258,10 +325,16 @@ class InferenceRuntime:
             with self._health_lock:
                 streams = tuple(mon.status(now_s) for mon in self.monitors.values())
                 counters = RuntimeCounters(**vars(self.counters))
+                if self._upstream and self._upstream_at is not None \
+                        and now_s - self._upstream_at <= self.upstream_fresh_s:
+                    streams = with_upstream(streams, self._upstream, self._upstream_name)
             stale = [s.name for s in streams if s.health is not Health.OK]
             lat = np.asarray(self._latencies[-500:], dtype=np.float64)
             tracker = self.estimator.tracker
             messages = tuple(f"{s.name} is {s.health.value}" for s in streams if s.health is not Health.OK)
+            rate_note = self.resampler.note
+            if rate_note:
+                messages += (rate_note,)
             note = self.episode_note()
             if note:
                 messages += (note,)
@@ -280,6 +353,10 @@ class InferenceRuntime:
                 episode_origin=self.episode_origin,
                 episode_note=note,
                 messages=messages,
+                trained_rate=self.trained_rate,
+                input_rate_hz=self.resampler.input_rate_hz,
+                rate_state=self.resampler.state,
+                rate_note=rate_note,
             )
 
     def episode_note(self) -> str:

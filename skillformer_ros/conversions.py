@@ -15,7 +15,14 @@ from builtin_interfaces.msg import Time
 from sensor_msgs.msg import CompressedImage, Image
 
 from skillformer_core.errors import ImageError
-from skillformer_core.images import image_from_compressed, image_from_raw, image_to_raw
+from skillformer_core.images import (
+    DEFAULT_PASSTHROUGH,
+    PASSTHROUGH_ENCODINGS,
+    image_from_compressed,
+    image_from_raw,
+    image_to_raw,
+    resolve_encoding,
+)
 from skillformer_core.tasks import ProgressType, TaskSpec
 
 __all__ = [
@@ -25,6 +32,7 @@ __all__ = [
     "rgb_to_image_msg",
     "progress_type_codes",
     "check_image_msg",
+    "declare_passthrough",
     "fill_synced_members",
     "synced_members",
 ]
@@ -44,16 +52,17 @@ def ns_to_stamp(stamp_ns: int) -> Time:
 
 
 def image_msg_to_rgb(msg: Image | CompressedImage, size: tuple[int, int] | None = None,
-                     where: str = "") -> np.ndarray:
+                     where: str = "", passthrough: str = DEFAULT_PASSTHROUGH) -> np.ndarray:
     """RGB uint8 ``(H, W, 3)`` from an Image or CompressedImage; ``size=(W, H)`` resizes (INTER_AREA).
 
-    Raises :class:`ImageError` naming ``where`` (the topic) and what is wrong.
+    ``passthrough`` is the declared channel order of a ``passthrough`` / ``8UCn`` image. Raises
+    :class:`ImageError` naming ``where`` (the topic) and what is wrong.
     """
     if isinstance(msg, CompressedImage):
         return image_from_compressed(bytes(msg.data), msg.format, size=size, where=where)
     if isinstance(msg, Image):
         return image_from_raw(bytes(msg.data), msg.width, msg.height, msg.encoding, step=msg.step or None,
-                              size=size, where=where)
+                              size=size, where=where, passthrough=passthrough)
     raise ImageError(f"{where}: expected sensor_msgs/Image or CompressedImage, got {type(msg).__name__}")
 
 
@@ -105,11 +114,22 @@ def progress_type_codes(task: TaskSpec) -> Sequence[int]:
     return [_PROGRESS_CODES[s.progress_type] for s in task.skills]
 
 
-def check_image_msg(msg: Image | CompressedImage, where: str = "") -> None:
+def declare_passthrough(msg: Image | CompressedImage, passthrough: str) -> None:
+    """Relabel a ``passthrough`` / ``8UCn`` Image with the plain encoding it is decoded as (in place).
+
+    The pixels are untouched; a SyncedObservation carrying the member then says how to decode it, for
+    any consumer and for a recording of the sets.
+    """
+    if isinstance(msg, Image) and msg.encoding in PASSTHROUGH_ENCODINGS:
+        msg.encoding = resolve_encoding(msg.encoding, passthrough)
+
+
+def check_image_msg(msg: Image | CompressedImage, where: str = "", passthrough: str = DEFAULT_PASSTHROUGH) -> None:
     """Cheap structural check of an image message without decoding it (used by the synchronizer).
 
-    Raises :class:`ImageError` for an unknown encoding/format, zero size, or a data length that does
-    not match ``step * height``.
+    Raises :class:`ImageError` for an unknown or refused encoding/format (YUV, 16-bit/depth; see
+    :func:`skillformer_core.images.resolve_encoding`), zero size, or a data length that does not match
+    ``step * height``.
     """
     from skillformer_core.images import channels_of, compressed_kind
 
@@ -118,7 +138,7 @@ def check_image_msg(msg: Image | CompressedImage, where: str = "") -> None:
         if len(msg.data) == 0:
             raise ImageError(f"{where}: empty CompressedImage data")
         return
-    channels = channels_of(msg.encoding, where)
+    channels = channels_of(msg.encoding, where, passthrough=passthrough)
     if msg.width == 0 or msg.height == 0:
         raise ImageError(f"{where}: image has zero size {msg.width}x{msg.height}")
     step = msg.step or msg.width * channels

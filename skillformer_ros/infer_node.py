@@ -14,7 +14,16 @@ and publishes:
 Services (under the node's namespace): ``~/reset_episode``, ``~/set_task``, ``~/set_active_skill``; and
 the planner may publish the active skill on ``active_skill_topic`` (std_msgs/String).
 
+Sets at another rate than the model was trained at are resampled to it (or refused, ``rate_adaptation``),
+and /diagnostics shows the input rates against the trained rate. Fed by skillformer-sync, the node takes
+the synchronizer's per-stream health from /diagnostics, so a stopped sensor is named, not all three.
+
 Run: ``skillformer-infer --ros-args --params-file config/nodes/infer.yaml -p checkpoint:=DIR``
+
+``skillformer-infer --lifecycle ...`` runs it as a managed (lifecycle) node: ``configure`` loads the
+model and connects the topics, ``activate`` starts estimating and publishing, ``deactivate`` stops,
+``cleanup`` releases the model (drive it with ``lifecycle_msgs/srv/ChangeState`` on
+``~/change_state``, as any ROS 2 lifecycle manager does).
 """
 
 from __future__ import annotations
@@ -29,6 +38,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from sensor_msgs.msg import CompressedImage, Image
 from std_msgs.msg import String
@@ -36,7 +46,7 @@ from std_msgs.msg import String
 from skillformer_core.errors import SkillformerError
 from skillformer_core.node_config import InferNodeConfig
 from skillformer_core.online import EventRecord, TickResult
-from skillformer_core.monitor import SequenceGaps
+from skillformer_core.monitor import Health, Level, SequenceGaps, stream_verdict, summarize
 from skillformer_core.queues import DropOldestQueue
 from skillformer_core.runtime import EpisodeOrigin, InferenceRuntime
 from skillformer_msgs.msg import SkillEvent, SkillProgress, SyncedObservation
@@ -44,6 +54,7 @@ from skillformer_msgs.srv import ResetEpisode, SetActiveSkill, SetTask
 
 from .conversions import (
     check_image_msg,
+    declare_passthrough,
     image_msg_to_rgb,
     ns_to_stamp,
     progress_type_codes,
@@ -53,7 +64,7 @@ from .conversions import (
 from .params import ConfigParameters
 from .qos import event_qos, output_qos, progress_qos, sensor_input_qos, synced_qos
 
-__all__ = ["InferNode", "main"]
+__all__ = ["InferNode", "LifecycleInferNode", "main"]
 
 _STREAMS = ("rgb", "tactile_left", "tactile_right")
 
@@ -66,21 +77,36 @@ class _Observation:
     received_s: float  # monotonic receive time of the set (end-to-end latency)
 
 
-class InferNode(Node):
-    """Thin rclpy shell: messages -> arrays -> InferenceRuntime -> messages."""
+class _InferShell:
+    """What both node kinds do: messages -> arrays -> InferenceRuntime -> messages (``self`` is the Node).
 
-    def __init__(self, node_name: str = "skillformer_infer", **kwargs: Any) -> None:
-        super().__init__(node_name, **kwargs)
+    :meth:`_setup` loads the model and creates every publisher, subscription, service and timer;
+    :meth:`_teardown` destroys them. ``_active`` gates estimating and publishing (a lifecycle node's
+    ``activate`` / ``deactivate``; a plain node is active from the start).
+    """
+
+    config: InferNodeConfig
+    runtime: InferenceRuntime
+    _active = False
+
+    def _declare(self) -> None:
         read_only = tuple(InferNodeConfig.__dataclass_fields__)
-        self._params = ConfigParameters(self, InferNodeConfig, read_only=read_only)
-        cfg = self.config = self._params.config
+        self._params = ConfigParameters(self, InferNodeConfig, read_only=read_only)  # type: ignore[arg-type]
+        self.config = self._params.config
+
+    def _setup(self) -> None:
+        cfg = self.config
+        self._entities: list[Any] = []
         self.runtime = InferenceRuntime.load(cfg.checkpoint, cfg.task, device=cfg.device,
                                              num_threads=cfg.num_threads, stale_after_s=cfg.stale_after_s,
-                                             precision=cfg.precision)
+                                             precision=cfg.precision, rate_adaptation=cfg.rate_adaptation,
+                                             trained_rate_hz=cfg.trained_tick_rate_hz or None,
+                                             rate_tolerance=cfg.rate_tolerance, min_rate_ratio=cfg.min_rate_ratio)
+        self._passthrough = cfg.passthrough_encodings
         self._queue: DropOldestQueue[_Observation] = DropOldestQueue(cfg.queue_size)
-        self._progress_pub = self.create_publisher(SkillProgress, cfg.progress_topic, progress_qos())
-        self._event_pub = self.create_publisher(SkillEvent, cfg.events_topic, event_qos())
-        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", output_qos())
+        self._progress_pub = self._keep(self.create_publisher(SkillProgress, cfg.progress_topic, progress_qos()))
+        self._event_pub = self._keep(self.create_publisher(SkillEvent, cfg.events_topic, event_qos()))
+        self._diag_pub = self._keep(self.create_publisher(DiagnosticArray, "/diagnostics", output_qos()))
         self._last_spread_ms = 0.0
         self._last_e2e_ms = 0.0
         self._published = 0
@@ -89,11 +115,16 @@ class InferNode(Node):
         self._forward_jumps_logged = 0
         self._synced_sequence = SequenceGaps()  # sets lost on the way from skillformer-sync
 
+        self._rate_logged = ""
+        self._stamp_logged = [False, False, False]
         inputs = MutuallyExclusiveCallbackGroup()
         if cfg.input_mode == "synced":
             self._topics = (cfg.synced_topic,) * 3
-            self.create_subscription(SyncedObservation, cfg.synced_topic, self._on_synced,
-                                     synced_qos(), callback_group=inputs)
+            self._keep(self.create_subscription(SyncedObservation, cfg.synced_topic, self._on_synced,
+                                                synced_qos(), callback_group=inputs))
+            if cfg.upstream_status:
+                self._keep(self.create_subscription(DiagnosticArray, "/diagnostics", self._on_upstream, 10,
+                                                    callback_group=inputs))
             self._sync = None
         else:
             sync_cfg = cfg.sync_config()
@@ -102,15 +133,17 @@ class InferNode(Node):
             transports = (cfg.rgb_transport, cfg.tactile_transport, cfg.tactile_transport)
             for stream, (topic, transport) in enumerate(zip(self._topics, transports)):
                 qos = sensor_input_qos(sync_cfg.reliabilities[stream])
-                self.create_subscription(CompressedImage if transport == "compressed" else Image, topic,
-                                         lambda msg, s=stream: self._on_member(s, msg), qos,
-                                         callback_group=inputs)
+                self._keep(self.create_subscription(CompressedImage if transport == "compressed" else Image, topic,
+                                                    lambda msg, s=stream: self._on_member(s, msg), qos,
+                                                    callback_group=inputs))
         control = MutuallyExclusiveCallbackGroup()
-        self.create_subscription(String, cfg.active_skill_topic, self._on_active_skill, 10, callback_group=control)
-        self.create_service(ResetEpisode, "~/reset_episode", self._srv_reset, callback_group=control)
-        self.create_service(SetTask, "~/set_task", self._srv_set_task, callback_group=control)
-        self.create_service(SetActiveSkill, "~/set_active_skill", self._srv_set_active, callback_group=control)
-        self.create_timer(cfg.diagnostics_period_s, self._publish_diagnostics, callback_group=control)
+        self._keep(self.create_subscription(String, cfg.active_skill_topic, self._on_active_skill, 10,
+                                            callback_group=control))
+        self._keep(self.create_service(ResetEpisode, "~/reset_episode", self._srv_reset, callback_group=control))
+        self._keep(self.create_service(SetTask, "~/set_task", self._srv_set_task, callback_group=control))
+        self._keep(self.create_service(SetActiveSkill, "~/set_active_skill", self._srv_set_active,
+                                       callback_group=control))
+        self._keep(self.create_timer(cfg.diagnostics_period_s, self._publish_diagnostics, callback_group=control))
 
         self._stop = threading.Event()
         self._worker = threading.Thread(target=self._run_worker, name="skillformer_infer", daemon=True)
@@ -118,20 +151,48 @@ class InferNode(Node):
         task = self.runtime.task
         self.get_logger().info(
             f"task {task.name} ({task.num_skills} skills, K={self.runtime.estimator.memory.capacity}) from "
-            f"{cfg.checkpoint}; input {cfg.input_mode}; publishing {cfg.progress_topic}, {cfg.events_topic}; "
+            f"{cfg.checkpoint}, trained at {self.runtime.trained_rate.describe()}; input {cfg.input_mode}; "
+            f"publishing {cfg.progress_topic}, {cfg.events_topic}; "
             "episode 0 began at node start with empty event memory (events before this start are unknown)"
         )
 
+    def _keep(self, entity: Any) -> Any:
+        self._entities.append(entity)
+        return entity
+
+    def _teardown(self) -> None:
+        """Stop the worker and destroy what :meth:`_setup` created (the model goes with the runtime)."""
+        self._active = False
+        stop = getattr(self, "_stop", None)
+        if stop is None:
+            return
+        stop.set()
+        self._queue.close()
+        self._worker.join(timeout=5.0)
+        for entity in reversed(self._entities):
+            kind = type(entity).__name__
+            destroy = {"Subscription": self.destroy_subscription, "Service": self.destroy_service,
+                       "Timer": self.destroy_timer}.get(kind, self.destroy_publisher)
+            try:
+                destroy(entity)
+            except Exception:  # noqa: BLE001 - already gone at shutdown
+                pass
+        self._entities.clear()
+        del self._stop
+        del self.runtime
+
     # ---------------------------------------------------------------- callbacks: enqueue only
     def _on_synced(self, msg: SyncedObservation) -> None:
+        if not self._active:
+            return
         now = time.monotonic()
         self._synced_sequence.observe(int(msg.sequence))
         try:
             members = synced_members(msg)
             for stream, member in enumerate(members):
-                check_image_msg(member, f"{self._topics[0]}.{_STREAMS[stream]}")
+                check_image_msg(member, f"{self._topics[0]}.{_STREAMS[stream]}", passthrough=self._passthrough[stream])
         except SkillformerError as exc:
-            self.runtime.reject("rgb")
+            self.runtime.reject("rgb", str(exc))
             self.get_logger().warning(f"dropping bad observation: {exc}", throttle_duration_sec=2.0)
             return
         for name in _STREAMS:
@@ -139,21 +200,42 @@ class InferNode(Node):
         stamps = tuple(int(s) for s in msg.stamps_ns)
         self._queue.put(_Observation(members, stamps, int(msg.spread_ns), now))  # type: ignore[arg-type]
 
+    def _on_upstream(self, msg: DiagnosticArray) -> None:
+        """skillformer-sync's per-stream health, to name the stream that stopped when the sets stop."""
+        for status in msg.status:
+            if status.name != self.config.upstream_status:
+                continue
+            values = {kv.key: kv.value for kv in status.values}
+            health = {}
+            for name in _STREAMS:
+                try:
+                    health[name] = Health(values.get(f"{name}.health", ""))
+                except ValueError:
+                    continue
+            self.runtime.set_upstream(health, time.monotonic(), status.name.split(":")[0])
+
     def _on_member(self, stream: int, msg: Image | CompressedImage) -> None:
+        if not self._active:
+            return
         now = time.monotonic()
+        receipt_ns = self.get_clock().now().nanoseconds
         try:
-            check_image_msg(msg, self._topics[stream])
+            check_image_msg(msg, self._topics[stream], passthrough=self._passthrough[stream])
         except SkillformerError as exc:
-            self.runtime.reject(_STREAMS[stream])
+            self.runtime.reject(_STREAMS[stream], str(exc))
             self.get_logger().warning(f"dropping bad message: {exc}", throttle_duration_sec=2.0)
             return
-        stamp_ns = stamp_to_ns(msg.header.stamp)
-        self.runtime.record(_STREAMS[stream], now, stamp_ns)
         assert self._sync is not None
         # A backward stamp jump restarts the synchronizer here and the episode in the runtime.
-        for synced in self._sync.add(stream, stamp_ns, msg):
+        sets = self._sync.add_message(stream, stamp_to_ns(msg.header.stamp), receipt_ns, msg)
+        self.runtime.record(_STREAMS[stream], now, self._sync.last_stamps()[stream])
+        for synced in sets:
             self._queue.put(_Observation(tuple(synced.payloads), tuple(synced.stamps_ns),  # type: ignore[arg-type]
                                          int(synced.spread_ns), now))
+        stamps = self._sync.stamps[stream]
+        if not self._stamp_logged[stream] and (stamps.fallback or stamps.broken):
+            self._stamp_logged[stream] = True
+            self.get_logger().warning(f"{self._topics[stream]}: {stamps.note}")
 
     def _on_active_skill(self, msg: String) -> None:
         try:
@@ -169,34 +251,38 @@ class InferNode(Node):
             obs = self._queue.get(timeout_s=0.1)
             if obs is None:
                 continue
+            if not self._active:
+                continue  # a lifecycle node deactivated meanwhile: nothing is estimated or published
             try:
                 self._process(obs)
             except SkillformerError as exc:
-                self.runtime.reject("rgb")
+                self.runtime.reject("rgb", str(exc))
                 self.get_logger().warning(f"dropping observation: {exc}", throttle_duration_sec=2.0)
             except Exception as exc:  # noqa: BLE001 - one bad tick must never kill the node
                 if self._stop.is_set():
                     return
-                self.runtime.reject("rgb")
+                self.runtime.reject("rgb", f"{type(exc).__name__}: {exc}")
                 self.get_logger().error(f"tick failed, dropped: {type(exc).__name__}: {exc}",
                                         throttle_duration_sec=2.0)
 
     def _process(self, obs: _Observation) -> None:
         est = self.runtime.estimator
         sizes = (est.rgb_size, est.tactile_size, est.tactile_size)
-        frames = [image_msg_to_rgb(member, size=size, where=f"{self._topics[i]}")
+        frames = [image_msg_to_rgb(member, size=size, where=f"{self._topics[i]}", passthrough=self._passthrough[i])
                   for i, (member, size) in enumerate(zip(obs.members, sizes))]
         # Freshness is judged when the set arrived: a complete set is supported even if it waited in the queue.
-        result = self.runtime.process(frames[0], frames[1], frames[2], obs.stamps_ns, now_s=obs.received_s)
+        results = self.runtime.process_ticks(frames[0], frames[1], frames[2], obs.stamps_ns, now_s=obs.received_s)
         self._log_clock_events()
-        if result is None:
-            return  # an input is stale: publish nothing we cannot support
-        self._last_spread_ms = obs.spread_ns / 1e6
-        self._progress_pub.publish(self._progress_msg(result, obs))
-        if result.event is not None:
-            self._event_pub.publish(self._event_msg(result.event))
-        self._published += 1
-        self._last_e2e_ms = (time.monotonic() - obs.received_s) * 1e3
+        # None: an input is stale, the set fell between two trained-rate ticks, or the rate is refused;
+        # two or more: the input is slower than the trained rate and this set is held for each tick.
+        for result in results:
+            self._last_spread_ms = obs.spread_ns / 1e6
+            self._progress_pub.publish(self._progress_msg(result, obs))
+            if result.event is not None:
+                self._event_pub.publish(self._event_msg(result.event))
+            self._published += 1
+        if results:
+            self._last_e2e_ms = (time.monotonic() - obs.received_s) * 1e3
 
     def _log_clock_events(self) -> None:
         """Say in the log what the runtime did about the stamps (it is counted on /diagnostics too)."""
@@ -205,6 +291,11 @@ class InferNode(Node):
             if self.runtime.episode_origin is EpisodeOrigin.CLOCK_JUMP:
                 self.get_logger().warning(
                     f"stamps jumped backwards: new episode {self.runtime.episode} with empty event memory")
+        rate_note = self.runtime.resampler.note
+        if rate_note != self._rate_logged:
+            self._rate_logged = rate_note
+            if rate_note:
+                self.get_logger().warning(rate_note)
         jumps = self.runtime.counters.clock_jumps_forward
         if jumps != self._forward_jumps_logged:
             self._forward_jumps_logged = jumps
@@ -295,23 +386,19 @@ class InferNode(Node):
         now = time.monotonic()
         status = self.runtime.status(now)
         diag = DiagnosticStatus(name=f"{self.get_name()}: inference", hardware_id="umi_tac")
-        stale = [s.name for s in status.streams if s.health.value != "ok"]
-        if stale:
-            diag.level = DiagnosticStatus.WARN if self._published == 0 else DiagnosticStatus.ERROR
-            diag.message = "stale input, progress paused: " + ", ".join(
-                f"{s.name} ({s.health.value})" for s in status.streams if s.name in stale)
-        else:
-            diag.level, diag.message = DiagnosticStatus.OK, "ok"
-        if status.episode_note:
-            diag.message += f"; {status.episode_note}"
-        if tuple(stale) != self._stale_reported:
+        level, message = self._summary(status, now)
+        diag.level = bytes([int(level)])
+        diag.message = message
+        stale = tuple(s.name for s in status.streams if s.health is not Health.OK)
+        if stale != self._stale_reported:
             # rclpy ties a severity to each call site, hence two calls rather than a chosen function.
             if stale:
-                self.get_logger().warning(diag.message)
+                self.get_logger().warning(message)
             else:
                 self.get_logger().info("all inputs fresh again, progress resumed")
-            self._stale_reported = tuple(stale)
+            self._stale_reported = stale
         c = status.counters
+        trained = status.trained_rate
         values = {
             "task": status.task,
             "active_skill": status.active_skill or "",
@@ -327,36 +414,123 @@ class InferNode(Node):
             "queue_drops": self._queue.dropped, "queue_len": len(self._queue),
             "latency_ms_p50": f"{status.latency_ms_p50:.2f}", "latency_ms_p99": f"{status.latency_ms_p99:.2f}",
             "end_to_end_ms_last": f"{self._last_e2e_ms:.2f}", "sync_spread_ms_last": f"{self._last_spread_ms:.2f}",
+            # input rates against the rate the model's windows were trained at
+            "trained_rate_hz": f"{trained.rate_hz:.2f}" if trained else "",
+            "trained_rate_source": trained.source if trained else "",
+            "input_rate_hz": "" if status.input_rate_hz is None else f"{status.input_rate_hz:.2f}",
+            "rate_state": status.rate_state, "rate_adaptation": self.config.rate_adaptation,
+            "rate_note": status.rate_note,
+            "rate_repeated": c.rate_repeated, "rate_skipped": c.rate_skipped, "rate_refused": c.rate_refused,
         }
         for s in status.streams:
             values[f"{s.name}.health"] = s.health.value
             values[f"{s.name}.rate_hz"] = f"{s.rate_hz:.2f}"
             values[f"{s.name}.rejected"] = s.rejected
+            if s.judged_by:
+                values[f"{s.name}.judged_by"] = s.judged_by
         if self._sync is not None:  # in_process: this node sees every sensor frame
             for s in status.streams:
                 values[f"{s.name}.missing_estimated"] = s.missing_estimated
-            for name, dropped in zip(_STREAMS, self._sync.dropped):
+            for name, dropped, stamps in zip(_STREAMS, self._sync.dropped, self._sync.stamps):
                 values[f"{name}.sync_dropped"] = dropped
+                values[f"{name}.stamps"] = stamps.using
+                values[f"{name}.stamp_fault"] = stamps.fault.value if stamps.fault else ""
         diag.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()
         array.status = [diag]
         self._diag_pub.publish(array)
 
+    def _summary(self, status: Any, now: float) -> tuple[Level, str]:
+        """Level and message naming each culprit stream and why, then the rate and the episode note."""
+        if self._sync is not None:  # in_process: every stream judged as skillformer-sync judges it
+            verdicts = self._sync.verdicts(list(status.streams), self.config.slop_ns)
+        else:  # synced: the streams' health, where it came from skillformer-sync's own word
+            verdicts = [stream_verdict(s) for s in status.streams]
+        level, text = summarize(verdicts)
+        parts: list[str] = []
+        if any(s.health is not Health.OK for s in status.streams):
+            # Stale after progress was published: the planner is not getting what it relied on.
+            level = max(level, Level.WARN if self._published == 0 else Level.ERROR)
+            parts.append(f"stale input, progress paused: {text}")
+        elif level is not Level.OK:
+            parts.append(text)
+        if status.rate_note:
+            parts.append(status.rate_note)
+            if status.rate_state == "refused":
+                level = Level.ERROR
+            elif status.rate_state == "unadapted":
+                level = max(level, Level.WARN)
+        if status.episode_note:
+            parts.append(status.episode_note)
+        return level, "; ".join(parts) if parts else "ok"
+
+
+class InferNode(_InferShell, Node):
+    """The inference node, estimating and publishing from the start."""
+
+    def __init__(self, node_name: str = "skillformer_infer", **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        self._declare()
+        self._setup()
+        self._active = True
+
     def destroy_node(self) -> None:
-        self._stop.set()
-        self._queue.close()
-        self._worker.join(timeout=5.0)
+        self._teardown()
+        super().destroy_node()
+
+
+class LifecycleInferNode(_InferShell, LifecycleNode):
+    """The inference node as a managed node: configure = load the model, activate = publish."""
+
+    def __init__(self, node_name: str = "skillformer_infer", **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        self._declare()
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            self._setup()
+        except SkillformerError as exc:
+            self.get_logger().error(f"configure failed: {exc}")
+            return TransitionCallbackReturn.FAILURE
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._active = True
+        self.get_logger().info("activated: estimating and publishing")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._active = False
+        self._queue.clear()
+        self.get_logger().info("deactivated: no longer estimating or publishing")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._teardown()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._teardown()
+        return TransitionCallbackReturn.SUCCESS
+
+    def destroy_node(self) -> None:
+        self._teardown()
         super().destroy_node()
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = list(sys.argv if argv is None else argv)
+    # --lifecycle before --ros-args: a managed node (configure = load the model, activate = publish).
+    ros_start = args.index("--ros-args") if "--ros-args" in args else len(args)
+    lifecycle = "--lifecycle" in args[:ros_start]
+    if lifecycle:
+        args.remove("--lifecycle")
     rclpy.init(args=args)
     node = None
     code = 0
     try:
-        node = InferNode()
+        node = LifecycleInferNode() if lifecycle else InferNode()
         # One executor thread. Its callbacks only enqueue (they never wait for a tick: the runtime's sensor
         # bookkeeping has a lock of its own), so one thread keeps up; rclpy's MultiThreadedExecutor with
         # two threads competed with the worker for the GIL and, with the synchronizer in process, lost

@@ -41,6 +41,7 @@ from typing import IO, Any, Sequence
 
 from skillformer_core.errors import ConfigError, SkillformerError
 from skillformer_core.launch_spec import LaunchSpec, ProcessSpec, load_launch_spec
+from skillformer_core.node_config import load_driver_preset
 
 from .cli.play_cmd import play_args
 from .cli.stop_signals import stop_on_signals
@@ -105,6 +106,8 @@ def process_argv(proc: ProcessSpec, python: str = sys.executable) -> list[str]:
     ros_args: list[str] = []
     if proc.params_file is not None:
         ros_args += ["--params-file", proc.params_file]
+    for preset in proc.drivers:
+        ros_args += ["--params-file", preset]  # after the node's file: the preset's sensor inputs win
     for name, value in proc.params.items():
         ros_args += ["-p", f"{name}:={ros_param_value(value)}"]
     for source, target in proc.remap.items():
@@ -129,10 +132,16 @@ def check_launch_paths(spec: LaunchSpec, cwd: str | Path | None = None) -> None:
     """Every params_file and bag exists (relative paths are taken from ``cwd``), before anything starts."""
     root = Path.cwd() if cwd is None else Path(cwd)
     for proc in spec.processes:
-        for what, value in (("params_file", proc.params_file), ("bag_play.bag", proc.bag_play and proc.bag_play.bag)):
+        for what, value in (("params_file", proc.params_file), ("bag_play.bag", proc.bag_play and proc.bag_play.bag),
+                            *(("drivers", d) for d in proc.drivers)):
             if value and not (root / value).exists():
                 raise ConfigError(f"{spec.source}: process {proc.name!r}: {what} {value} does not exist "
                                   f"(relative paths are taken from {root})")
+        for preset in proc.drivers:
+            try:
+                load_driver_preset(root / preset)  # a typo in a preset fails the launch before anything starts
+            except ConfigError as exc:
+                raise ConfigError(f"{spec.source}: process {proc.name!r}: {exc}") from None
 
 
 @dataclass

@@ -1,8 +1,11 @@
 """skillformer-sync: align the wrist camera with the two GelSight Mini streams.
 
-Subscribes to the D455 colour topic and the two tactile topics, feeds their header stamps into the
+Subscribes to the D455 colour topic and the two tactile topics, feeds their stamps into the
 core's :class:`~skillformer_core.sync.ApproximateTimeSynchronizer` (the same class offline export uses,
-so both see the same triples) and publishes ``skillformer_msgs/SyncedObservation``. Subscription
+so both see the same triples) and publishes ``skillformer_msgs/SyncedObservation``. Each stream's stamp
+is its header stamp or its receipt time, per its stamp source (``auto``: receipt time for a driver that
+never stamps; :mod:`skillformer_core.stamps`); a ``passthrough`` member is relabelled with its declared
+channel order, so the set says how to decode it. Subscription
 callbacks only check the message and run the O(1) synchronizer step; publishing a set happens on a
 worker thread behind a bounded drop-oldest queue. Members are passed through as received (raw or
 compressed), never re-encoded, so the consumer decodes exactly as the offline exporter does.
@@ -25,13 +28,13 @@ from sensor_msgs.msg import CompressedImage, Image
 
 from skillformer_core.errors import ImageError
 from skillformer_core.live_sync import LiveSynchronizer
-from skillformer_core.monitor import Health, StreamMonitor
+from skillformer_core.monitor import StreamMonitor, summarize
 from skillformer_core.node_config import SyncNodeConfig
 from skillformer_core.queues import DropOldestQueue
 from skillformer_core.sync import SyncedSet
 from skillformer_msgs.msg import SyncedObservation
 
-from .conversions import check_image_msg, fill_synced_members, stamp_to_ns
+from .conversions import check_image_msg, declare_passthrough, fill_synced_members, stamp_to_ns
 from .params import ConfigParameters
 from .qos import output_qos, sensor_input_qos, synced_qos
 
@@ -63,6 +66,9 @@ class SyncNode(Node):
             for stream, (topic, transport) in enumerate(zip(topics, transports))
         ]
         self._topics = topics
+        self._passthrough = cfg.passthrough_encodings
+        self._slop_ns = cfg.slop_ns
+        self._stamp_logged = [False, False, False]
         self.create_timer(1.0, self._publish_diagnostics)
         self._stop = threading.Event()
         self._worker = threading.Thread(target=self._run_worker, name="sync_publisher", daemon=True)
@@ -77,19 +83,25 @@ class SyncNode(Node):
 
     def _on_image(self, stream: int, msg: Image | CompressedImage) -> None:
         where = self._topics[stream]
+        receipt_ns = self.get_clock().now().nanoseconds
         try:
-            check_image_msg(msg, where)
+            check_image_msg(msg, where, passthrough=self._passthrough[stream])
         except ImageError as exc:
-            self._monitors[stream].reject()
+            self._monitors[stream].reject(str(exc))
             self.get_logger().warning(f"dropping bad message: {exc}", throttle_duration_sec=2.0)
             return
-        stamp_ns = stamp_to_ns(msg.header.stamp)
-        self._monitors[stream].record(time.monotonic(), stamp_ns)
+        declare_passthrough(msg, self._passthrough[stream])
+        stamps = self._sync.stamps[stream]
         resets = self._sync.clock_resets
-        for synced in self._sync.add(stream, stamp_ns, msg):
+        sets = self._sync.add_message(stream, stamp_to_ns(msg.header.stamp), receipt_ns, msg)
+        self._monitors[stream].record(time.monotonic(), self._sync.last_stamps()[stream])
+        for synced in sets:
             self._out.put(synced)
         if self._sync.clock_resets != resets:
             self.get_logger().warning(f"{where}: stamp jumped backwards; synchronizer restarted")
+        if stamps.note and not self._stamp_logged[stream] and (stamps.fallback or stamps.broken):
+            self._stamp_logged[stream] = True
+            self.get_logger().warning(f"{where}: {stamps.note}")
 
     # -- worker: convert and publish ------------------------------------------------------------------
     def _run_worker(self) -> None:
@@ -122,15 +134,19 @@ class SyncNode(Node):
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()
         status = DiagnosticStatus(name=f"{self.get_name()}: synchronizer", hardware_id="umi_tac")
-        worst = DiagnosticStatus.OK
         values = [KeyValue(key="sets_published", value=str(self._sequence)),
                   KeyValue(key="output_queue_drops", value=str(self._out.dropped)),
                   KeyValue(key="clock_resets", value=str(self._sync.clock_resets))]
-        for stream, monitor in enumerate(self._monitors):
-            st = monitor.status(now)
-            if st.health is not Health.OK:
-                worst = DiagnosticStatus.WARN
+        statuses = [monitor.status(now) for monitor in self._monitors]
+        verdicts = self._sync.verdicts(statuses, self._slop_ns)
+        for stream, (st, verdict) in enumerate(zip(statuses, verdicts)):
+            stamps = self._sync.stamps[stream]
             values += [KeyValue(key=f"{st.name}.health", value=st.health.value),
+                       KeyValue(key=f"{st.name}.level", value=verdict.level.name),
+                       KeyValue(key=f"{st.name}.reason", value=verdict.reason),
+                       KeyValue(key=f"{st.name}.stamp_source", value=stamps.source),
+                       KeyValue(key=f"{st.name}.stamps", value=stamps.using),
+                       KeyValue(key=f"{st.name}.stamp_fault", value=stamps.fault.value if stamps.fault else ""),
                        KeyValue(key=f"{st.name}.rate_hz", value=f"{st.rate_hz:.2f}"),
                        KeyValue(key=f"{st.name}.received", value=str(st.received)),
                        KeyValue(key=f"{st.name}.rejected", value=str(st.rejected)),
@@ -139,8 +155,9 @@ class SyncNode(Node):
                        KeyValue(key=f"{st.name}.sync_dropped", value=str(self._sync.dropped[stream])),
                        KeyValue(key=f"{st.name}.min_interval_violations",
                                 value=str(self._sync.bound_violations[stream]))]
-        status.level = worst
-        status.message = "ok" if worst == DiagnosticStatus.OK else "a sensor stream is waiting or stale"
+        level, message = summarize(verdicts)
+        status.level = bytes([int(level)])
+        status.message = message
         status.values = values
         array.status = [status]
         self._diag_pub.publish(array)

@@ -1,12 +1,18 @@
 # skillformer-launch config/launch/robot.yaml --set task=bottle_capping checkpoint=checkpoints/cpu_bottle_capping
 #
 # The online pipeline next to the real UMI-Tac drivers (started separately): synchronizer, inference
-# node and the example planner. Edit the topic names (or pass --set sync.params.rgb_topic=/my/cam).
+# node and the example planner. How the drivers publish (topics, encodings, QoS, stamp source) comes from
+# the driver presets in config/drivers/; GelSight's own ROS 2 example (/gsmini_rawimg_<i>, passthrough,
+# never stamped, 20 Hz) instead of the community drivers:
+#   skillformer-launch config/launch/robot.yaml \
+#       --set 'drivers=[config/drivers/realsense_ros.yaml, config/drivers/gsrobotics.yaml]'
+# A single topic can still be changed: --set sync.params.rgb_topic=/my/cam (a -p wins over every file).
 name: robot
 
 arguments:
   task: lamp_replacement
   checkpoint: checkpoints/cpu_lamp_replacement
+  drivers: [config/drivers/realsense_ros.yaml, config/drivers/gelsight_community.yaml]
 
 env:
   ROS_AUTOMATIC_DISCOVERY_RANGE: LOCALHOST   # remove to let other machines see /skill_progress
@@ -15,15 +21,13 @@ processes:
   - name: sync
     command: skillformer-sync
     params_file: config/nodes/sync.yaml
-    params:
-      rgb_topic: /camera/camera/color/image_raw
-      tactile_left_topic: /gsmini_left/image_raw
-      tactile_right_topic: /gsmini_right/image_raw
+    drivers: "${drivers}"
     required: true
 
   - name: infer
     command: skillformer-infer
     params_file: config/nodes/infer.yaml
+    drivers: "${drivers}"                   # the same presets: passthrough order, rates and in_process inputs
     params: {checkpoint: "${checkpoint}", task: "${task}"}
     required: true
 

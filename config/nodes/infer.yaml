@@ -17,6 +17,10 @@ skillformer_infer:
     rgb_min_interval_ms: 25.0     # in_process mode only; see config/nodes/sync.yaml
     tactile_min_interval_ms: 10.0
     sync_policy: approximate      # approximate (ApproximateTime) | latest (no policy wait, larger spread)
+    rgb_stamp_source: auto        # header | receipt (arrival time) | auto (header; receipt if zero or frozen)
+    tactile_stamp_source: auto
+    rgb_passthrough_encoding: bgr8     # channel order of 'passthrough' / 8UC3 images (cv_bridge: BGR)
+    tactile_passthrough_encoding: bgr8
     queue_size: 2                 # observations waiting for the model; older ones are dropped and counted
     progress_topic: /skill_progress
     events_topic: /skill_events
@@ -26,3 +30,8 @@ skillformer_infer:
     num_threads: 1                # 1 beat 2 end to end on a 2-core machine shared with sync + drivers
     device: cpu
     precision: fp32               # fp32 | bf16 | mixed (bf16 fusion, fp32 encoders)
+    rate_adaptation: resample     # sets at another rate than trained: resample | refuse | off
+    trained_tick_rate_hz: 0.0     # 0 = from the checkpoint (assumed 25 Hz where it stores none)
+    rate_tolerance: 0.1           # within 10% of the trained rate every set is one tick
+    min_rate_ratio: 0.5           # slower than half the trained rate is refused
+    upstream_status: "skillformer_sync: synchronizer"   # synced mode: names the stream that stopped

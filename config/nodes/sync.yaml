@@ -16,5 +16,9 @@ skillformer_sync:
     rgb_min_interval_ms: 25.0     # stamp-gap lower bounds: sets go out sooner (0 = none); see SyncNodeConfig
     tactile_min_interval_ms: 10.0
     sync_policy: approximate      # approximate (ApproximateTime) | latest (no policy wait, larger spread)
+    rgb_stamp_source: auto        # header | receipt (arrival time) | auto (header; receipt if zero or frozen)
+    tactile_stamp_source: auto
+    rgb_passthrough_encoding: bgr8     # channel order of 'passthrough' / 8UC3 images (cv_bridge: BGR)
+    tactile_passthrough_encoding: bgr8
     output_topic: /skillformer/synced_observation
     output_queue_size: 4

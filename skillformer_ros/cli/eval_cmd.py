@@ -8,7 +8,10 @@
 
 ``--data`` is an export root (``index.json``, see ``skillformer-bag export``) or a rosbag2 directory /
 a folder of them; bags are exported first (to a temporary directory, or ``--export-dir``) at the
-model's input sizes with the export defaults. ``--split`` defaults to ``test`` for an export root and
+model's input sizes with the export defaults and the sensor-input options (``--drivers PRESET``, topics,
+stamp sources, passthrough encodings, as the nodes take them), and resampled to the model's training tick
+rate as skillformer-infer does (``--rate-adaptation``); episodes of an export root at another tick rate
+are refused with the rates named. ``--split`` defaults to ``test`` for an export root and
 to every given bag otherwise. Episodes are replayed tick by tick through the same online estimator the
 inference node runs, so the numbers are the ones the robot would get. The Markdown table is printed
 at the end; ``--json`` prints the aggregates as one JSON line instead.
@@ -23,7 +26,9 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-__all__ = ["add_parser", "run", "load_episodes"]
+from .inputs import add_input_options, input_options
+
+__all__ = ["add_parser", "run", "load_episodes", "check_episode_rates"]
 
 _SPLITS = ("train", "test", "all")
 
@@ -62,6 +67,12 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="keep the episodes exported from bags here (default: a temporary directory)")
     p.add_argument("--json", action="store_true", help="print the aggregates as one JSON line on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--rate-adaptation", choices=("resample", "refuse", "off"), default="resample",
+                   help="bags whose sets come at another rate than the model was trained at: resample them to "
+                        "it (default), refuse, or score them as they are (off)")
+    p.add_argument("--trained-tick-rate-hz", type=float, default=None, metavar="HZ",
+                   help="the model's training tick rate where the checkpoint does not store it (default 25)")
+    add_input_options(p)
     p.set_defaults(run=run)
     return p
 
@@ -84,8 +95,11 @@ def load_episodes(
     tactile_size: tuple[int, int],
     task: Any = None,
     progress: bool = True,
+    inputs: dict[str, Any] | None = None,
+    tick_rate_hz: float | None = None,
 ) -> list[Any]:
-    """Episodes of an export root, or of bags exported into ``export_root`` first."""
+    """Episodes of an export root, or of bags exported into ``export_root`` first (with the sensor-input
+    options ``inputs`` and resampled to ``tick_rate_hz`` when given)."""
     from skillformer_core.dataset import INDEX_FILENAME, EpisodeData, open_dataset, split_of
     from skillformer_core.errors import DatasetError
 
@@ -97,7 +111,7 @@ def load_episodes(
     from skillformer_core.bagio import find_bags
     from skillformer_core.export import ExportConfig, export_bag
 
-    config = ExportConfig(rgb_size=rgb_size, tactile_size=tactile_size)
+    config = ExportConfig(rgb_size=rgb_size, tactile_size=tactile_size, tick_rate_hz=tick_rate_hz, **(inputs or {}))
     episodes = []
     bags = find_bags([data])
     for i, bag in enumerate(bags):
@@ -107,6 +121,20 @@ def load_episodes(
     if split in ("train", "test"):
         episodes = [e for e in episodes if split_of(e.episode, config.test_fraction) == split]
     return episodes
+
+
+def check_episode_rates(episodes: list[Any], trained_hz: float, what: str, tolerance: float = 0.1) -> None:
+    """Refuse episodes whose tick rate differs from the model's training rate by more than ``tolerance``."""
+    from skillformer_core.errors import DatasetError
+
+    off = [(e.episode, float(e.meta.get("tick_rate_hz", 0.0))) for e in episodes]
+    off = [(name, rate) for name, rate in off if rate > 0 and abs(rate / trained_hz - 1.0) > tolerance]
+    if off:
+        shown = ", ".join(f"{name} at {rate:.1f} Hz" for name, rate in off[:3]) + (" ..." if len(off) > 3 else "")
+        raise DatasetError(
+            f"{what}: {len(off)} episode(s) tick at another rate than the model was trained at "
+            f"({trained_hz:g} Hz): {shown}; evaluate the bags themselves (they are resampled as the live node "
+            f"does), export them with --tick-rate-hz {trained_hz:g}, or pass --rate-adaptation off")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -130,8 +158,17 @@ def run(args: argparse.Namespace) -> int:
 
     with tempfile.TemporaryDirectory(prefix="skillformer-eval-") as tmp:
         export_root = Path(args.export_dir) if args.export_dir else Path(tmp)
+        from skillformer_core.dataset import INDEX_FILENAME
+        from skillformer_core.rates import trained_tick_rate
+
+        trained = trained_tick_rate(resolved.metadata, args.trained_tick_rate_hz)
+        is_root = (Path(args.data) / INDEX_FILENAME).is_file()
         episodes = load_episodes(args.data, args.split, export_root, sizes[0], sizes[1], task=task,
-                                 progress=not args.quiet)
+                                 progress=not args.quiet, inputs=input_options(args),
+                                 tick_rate_hz=trained.rate_hz if args.rate_adaptation == "resample" else None)
+        # Resampled bags tick at the trained rate; an export root, or bags under "refuse", are checked.
+        if args.rate_adaptation == "refuse" or (is_root and args.rate_adaptation == "resample"):
+            check_episode_rates(episodes, trained.rate_hz, str(args.data))
         if args.max_episodes is not None:
             episodes = episodes[: args.max_episodes]
         if not episodes:

@@ -16,8 +16,9 @@ import sys
 from typing import Any
 
 from skillformer_core.export import DEFAULT_EXPORT_SYNC, ExportConfig, export_bags
-from skillformer_core.node_config import DEFAULT_RGB_TOPIC, DEFAULT_TACTILE_LEFT_TOPIC, DEFAULT_TACTILE_RIGHT_TOPIC
 from skillformer_core.sync import SYNC_POLICIES, SyncConfig
+
+from .inputs import add_input_options, input_options
 
 __all__ = ["add_parser", "run", "config_from_args", "parse_size"]
 
@@ -58,10 +59,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--sync-policy", choices=SYNC_POLICIES, default=DEFAULT_EXPORT_SYNC.policy,
                    help="approximate (ApproximateTime, default) or latest (sets in the recording's arrival "
                         "order, as the nodes' sync_policy: latest forms them)")
-    p.add_argument("--rgb-topic", default=DEFAULT_RGB_TOPIC,
-                   help="camera topic; '<topic>/compressed' is used when only that was recorded")
-    p.add_argument("--tactile-left-topic", default=DEFAULT_TACTILE_LEFT_TOPIC)
-    p.add_argument("--tactile-right-topic", default=DEFAULT_TACTILE_RIGHT_TOPIC)
+    p.add_argument("--tick-rate-hz", type=float, default=None, metavar="HZ",
+                   help="resample the synchronized sets to this tick rate, as skillformer-infer does for a model "
+                        "trained at it (default: every set is one tick)")
+    add_input_options(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the report as JSON on stdout")
     p.set_defaults(run=run)
@@ -71,9 +72,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 def config_from_args(args: argparse.Namespace) -> ExportConfig:
     """The validated export settings the flags describe (ConfigError/SyncError naming the bad one)."""
     return ExportConfig(
-        rgb_topic=args.rgb_topic,
-        tactile_left_topic=args.tactile_left_topic,
-        tactile_right_topic=args.tactile_right_topic,
+        **input_options(args),
+        tick_rate_hz=getattr(args, "tick_rate_hz", None),
         rgb_size=args.rgb_size,
         tactile_size=args.tactile_size,
         ramp_frames=args.ramp_frames,

@@ -4,8 +4,8 @@
 
     skillformer-bag info bags/lamp_replacement_0000 [--json]
 
-Rates are measured from the log (receive) times and, for image topics, from the header stamps. The
-bag is scanned once; pixels are not decoded.
+Rates are measured from the log (receive) times and, for image topics, from the header stamps; zero,
+frozen or out-of-order header stamps are named as such. The bag is scanned once; pixels are not decoded.
 """
 
 from __future__ import annotations
@@ -53,8 +53,10 @@ def format_info(info: dict[str, Any]) -> str:
     rows = [("topic", "type", "count", "Hz (log)", "Hz (stamp)")]
     for t in info["topics"]:
         stamp_rate = _rate(t.get("stamp_rate_hz")) if "stamp_rate_hz" in t else ""
-        if t.get("stamps_monotonic") is False:
-            stamp_rate += " (out of order)"
+        if t.get("stamp_fault"):  # no rate to give: say what the stamps are and what export does with them
+            stamp_rate = f"{t['stamps']}: synchronized by log time (stamp source auto)"
+        elif t.get("stamps", "ok") != "ok":
+            stamp_rate += f" ({t['stamps']})"
         rows.append((t["name"], t["type"], str(t["count"]), _rate(t["rate_hz"]), stamp_rate))
     widths = [max(len(r[i]) for r in rows) for i in range(5)]
     for r in rows:

@@ -348,7 +348,7 @@ def bad_message_bag(tmp_path: Path, bad: bytes, topic_type: str = IMAGE_TYPE) ->
 @pytest.mark.parametrize(
     "bad, message",
     [
-        (encode_image_cdr(T0, "", 2, 2, "yuv422", 6, bytes(12)), "unknown image encoding 'yuv422'"),
+        (encode_image_cdr(T0, "", 2, 2, "yuv422", 6, bytes(12)), "image encoding 'yuv422' is packed YUV"),
         (encode_image_cdr(T0, "", 2, 3, "rgb8", 6, bytes(12)), "step 6 < width\\*channels"),
         (encode_image_cdr(T0, "", 3, 2, "rgb8", 6, bytes(18))[:-10], "field 'data' needs 18 bytes"),
     ],

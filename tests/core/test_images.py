@@ -91,8 +91,9 @@ def test_decode_with_size_matches_decode_then_resize(encoding: str) -> None:
 @pytest.mark.parametrize(
     "kwargs, message",
     [
-        ({"encoding": "yuv422"}, "unknown image encoding 'yuv422'"),
-        ({"encoding": "16UC1"}, "unknown image encoding"),
+        ({"encoding": "yuv422"}, "image encoding 'yuv422' is packed YUV"),
+        ({"encoding": "bogus"}, "unknown image encoding 'bogus'"),
+        ({"encoding": "16UC1"}, "16-bit, signed or float image"),
         ({"width": 0}, "zero-size image: width=0"),
         ({"height": 0}, "zero-size image: height=0"),
         ({"step": 10}, "step 10 < width\\*channels"),
@@ -233,3 +234,34 @@ def test_automatic_reduction_equals_explicit() -> None:
     np.testing.assert_array_equal(wide, image_from_compressed(blob, "jpeg", reduce=4, size=(100, 75)))
     # Without a size nothing is reduced.
     assert image_from_compressed(blob, "jpeg").shape == (480, 640, 3)
+
+
+# -- encodings real drivers publish -------------------------------------------------------------------
+def test_passthrough_decodes_in_the_declared_channel_order() -> None:
+    from skillformer_core.images import resolve_encoding
+
+    rgb = np.random.default_rng(3).integers(0, 255, (6, 8, 3), dtype=np.uint8)
+    bgr_bytes = np.ascontiguousarray(rgb[..., ::-1]).tobytes()  # what cv_bridge passes through for an OpenCV frame
+    for encoding in ("passthrough", "8UC3"):
+        assert np.array_equal(image_from_raw(bgr_bytes, 8, 6, encoding), rgb)  # default declared order: bgr8
+        assert np.array_equal(image_from_raw(rgb.tobytes(), 8, 6, encoding, passthrough="rgb8"), rgb)
+    assert resolve_encoding("8UC1", "bgr8") == "mono8" and resolve_encoding("8UC4", "rgb8") == "rgba8"
+    assert resolve_encoding("8UC4", "bgr8") == "bgra8"
+
+
+def test_passthrough_with_the_wrong_declared_order_names_it() -> None:
+    with pytest.raises(ImageError, match=r"'passthrough' decoded as the declared 'mono8'"):
+        image_from_raw(bytes(8 * 6 * 3), 8, 6, "passthrough", passthrough="mono8")
+    with pytest.raises(ImageError, match="need a declared channel order"):
+        image_from_raw(bytes(8 * 6 * 3), 8, 6, "passthrough", passthrough="yuv422")
+
+
+@pytest.mark.parametrize("encoding, says", [
+    ("yuv422", "packed YUV"), ("yuyv", "packed YUV"), ("uyvy", "packed YUV"), ("yuv422_yuy2", "packed YUV"),
+    ("mono16", "16-bit"), ("16UC1", "depth"), ("32FC1", "float"), ("rgb16", "16-bit"),
+    ("bayer_rggb8", "Bayer"),
+])
+def test_yuv_depth_and_16_bit_are_refused_with_the_reason(encoding: str, says: str) -> None:
+    with pytest.raises(ImageError, match=says) as info:
+        image_from_raw(bytes(8 * 6 * 2), 8, 6, encoding, where="/cam")
+    assert str(info.value).startswith(f"/cam: image encoding {encoding!r}")
