@@ -148,14 +148,14 @@ def stream_verdict(status: StreamStatus, *, sets_formed: int | None = None, sync
         return StreamVerdict(name, Level.WARN, "waiting (nothing received yet)")
     if stamps_broken:
         return StreamVerdict(name, Level.ERROR, stamp_note or "zero or frozen header stamps")
-    if sets_formed == 0 and status.received >= min_messages and sync_dropped > 0 \
-            and sync_dropped + sync_queued >= status.received:
+    if sets_formed == 0 and status.received >= min_messages and sync_dropped + sync_queued >= status.received:
         if sync_out_of_order >= status.received // 2:
             cause = f"{sync_out_of_order} stamps not newer than the previous one (zero or frozen stamps?)"
         else:
             cause = never_synced_hint or "no partner message within the slop"
         return StreamVerdict(name, Level.ERROR,
-                             f"never synchronized: {sync_dropped} of {status.received} dropped by the synchronizer, {cause}")
+                             f"never synchronized: none of {status.received} messages in a set "
+                             f"({sync_dropped} dropped, {sync_queued} queued), {cause}")
     if status.health is Health.STALE:
         age = "" if status.age_s is None else f", nothing for {status.age_s:.1f} s"
         source = f" (reported by {status.judged_by})" if status.judged_by else ""

@@ -22,11 +22,12 @@ def _param_args(params: dict[str, Any]) -> list[str]:
 
 @contextlib.contextmanager
 def node_process(module: str, log_path: Path, params: dict[str, Any] | None = None,
-                 params_file: Path | None = None) -> Iterator[subprocess.Popen]:
-    """``python -m module --ros-args ...``; output to ``log_path``; SIGINT then kill at exit."""
-    cmd = [sys.executable, "-m", module, "--ros-args"]
-    if params_file is not None:
-        cmd += ["--params-file", str(params_file)]
+                 params_file: Path | None = None, args: tuple[str, ...] = (),
+                 params_files: tuple[Path, ...] = ()) -> Iterator[subprocess.Popen]:
+    """``python -m module [args] --ros-args ...``; output to ``log_path``; SIGINT then kill at exit."""
+    cmd = [sys.executable, "-m", module, *args, "--ros-args"]
+    for path in ((params_file,) if params_file is not None else ()) + tuple(params_files):
+        cmd += ["--params-file", str(path)]
     cmd += _param_args(params or {})
     log = open(log_path, "w")
     proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
