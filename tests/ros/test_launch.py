@@ -272,3 +272,24 @@ def test_launch_plays_a_bag_to_the_planner_example(tmp_path: Path) -> None:
     assert [r["tick"] for r in records] == list(range(6))
     assert records[5]["progress"] == pytest.approx([1.0, 0.0])
     assert "[launch] shutting down: required process planner exited with code 0" in out
+
+
+def test_driver_presets_follow_the_params_file_and_are_checked_before_start(tmp_path: Path) -> None:
+    root = Path(__file__).resolve().parents[2]
+    from skillformer_core.launch_spec import load_launch_spec
+
+    spec = load_launch_spec(root / "config/launch/robot.yaml",
+                            ["drivers=[config/drivers/realsense_ros.yaml, config/drivers/gsrobotics.yaml]"])
+    sync = next(p for p in spec.processes if p.name == "sync")
+    assert sync.drivers == ("config/drivers/realsense_ros.yaml", "config/drivers/gsrobotics.yaml")
+    argv = process_argv(sync)
+    ros = argv[argv.index("--ros-args") + 1:]
+    assert ros == ["--params-file", "config/nodes/sync.yaml", "--params-file", "config/drivers/realsense_ros.yaml",
+                   "--params-file", "config/drivers/gsrobotics.yaml"]
+    check_launch_paths(spec, root)  # the shipped presets are valid
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("/**:\n  ros__parameters:\n    tactile_left_topic: /gsmini_rawimg_0\n    checkpoint: x\n")
+    spec = launch_spec_from_dict({"name": "t", "processes": [
+        {"name": "sync", "command": "skillformer-sync", "drivers": str(bad)}]}, "t.yaml")
+    with pytest.raises(ConfigError, match=r"a driver preset sets only sensor inputs; not \['checkpoint'\]"):
+        check_launch_paths(spec, tmp_path)
