@@ -129,6 +129,11 @@ class EncoderConfig:
     #: transformers config dict of the backbone (clip / dinov2 / faf). Filled in from ``weights_dir`` when
     #: the model is built, so a checkpoint can rebuild the architecture without the weights directory.
     backbone_config: dict[str, Any] | None = field(default=None, hash=False)
+    #: conv only: start from weights shipped in this repository (``skillformer_core/model/weights/<name>
+    #: .safetensors``, e.g. the pretrained tactile encoder of docs/tactile_pretraining.md) instead of a
+    #: random init. ``init_weights_sha256`` must be the file's SHA-256: loading refuses any other file.
+    init_weights: str | None = None
+    init_weights_sha256: str | None = None
 
     def __post_init__(self) -> None:
         owner = "EncoderConfig"
@@ -169,6 +174,17 @@ class EncoderConfig:
             raise ConfigError(f"{owner}.backbone_config must be a mapping or None, got {type(self.backbone_config).__name__}")
         if self.backbone_config is not None:
             object.__setattr__(self, "backbone_config", dict(self.backbone_config))
+        if self.init_weights is not None or self.init_weights_sha256 is not None:
+            from .shipped_weights import SHA256_HEX, WEIGHTS_NAME
+
+            if self.kind != "conv":
+                raise ConfigError(f"{owner}.init_weights is for kind='conv', got kind={self.kind!r}")
+            if not isinstance(self.init_weights, str) or not WEIGHTS_NAME.match(self.init_weights):
+                raise ConfigError(f"{owner}.init_weights must name shipped weights ({WEIGHTS_NAME.pattern}) "
+                                  f"when init_weights_sha256 is set, got {self.init_weights!r}")
+            if not isinstance(self.init_weights_sha256, str) or not SHA256_HEX.match(self.init_weights_sha256):
+                raise ConfigError(f"{owner}.init_weights_sha256 must be the 64 lower-case hex digits of the "
+                                  f"file's SHA-256 when init_weights is set, got {self.init_weights_sha256!r}")
         if self.kind in _HF_KINDS and self.weights_dir is None and self.backbone_config is None:
             raise ConfigError(
                 f"{owner}.weights_dir is required for kind={self.kind!r} (a local directory; no model hub is used), "
@@ -177,8 +193,8 @@ class EncoderConfig:
 
     @property
     def pretrained(self) -> bool:
-        """True when the encoder starts from pretrained weights (everything except conv)."""
-        return self.kind != "conv"
+        """True when the encoder starts from pretrained weights (everything except a conv from scratch)."""
+        return self.kind != "conv" or self.init_weights is not None
 
     def to_dict(self) -> dict[str, Any]:
         return fields_to_dict(self)

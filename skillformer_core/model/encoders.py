@@ -218,6 +218,23 @@ class ConvEncoder(FrameEncoder):
             frames = (frames - background.to(frames.dtype) + 0.5).clamp(0.0, 1.0)
         return super().forward(frames)
 
+    def load_init_weights_(self) -> None:
+        """Load the shipped weights ``config.init_weights`` names (SHA-256 checked; every tensor, exactly).
+
+        Only when the model is built for training: a checkpoint stores these weights inline like any
+        others (~1.2 MB in fp32, so it stays loadable on its own) and is rebuilt without the shipped file."""
+        from .shipped_weights import conv_architecture, load_shipped_weights
+
+        assert self.config.init_weights is not None and self.config.init_weights_sha256 is not None
+        state = load_shipped_weights(self.config.init_weights, self.config.init_weights_sha256,
+                                     conv_architecture(self.config))
+        dtype = next(iter(self.state_dict().values())).dtype
+        state = {k: v.to(dtype) if v.is_floating_point() else v for k, v in state.items()}
+        missing, unexpected = self.load_state_dict(state, strict=False)
+        if missing or unexpected:
+            raise CheckpointError(f"shipped encoder weights {self.config.init_weights!r} do not fit this conv "
+                                  f"encoder: missing {sorted(missing)[:6]}, unexpected {sorted(unexpected)[:6]}")
+
     def encode(self, pixels: Tensor) -> Tensor:
         coords = self.coords.to(pixels.dtype).expand(pixels.shape[0], -1, -1, -1)  # (N, 2, H, W), no copy
         x = self.stages(torch.cat([pixels, coords], dim=1))  # (N, C, H / 2^S, W / 2^S)
@@ -405,6 +422,8 @@ def build_encoder(config: EncoderConfig, load_pretrained: bool = True) -> FrameE
     encoder: FrameEncoder
     if config.kind == "conv":
         encoder = ConvEncoder(config)
+        if load_pretrained and config.init_weights is not None:
+            encoder.load_init_weights_()
     elif config.kind == "clip":
         encoder = CLIPVisionEncoder(config, load_pretrained)
     elif config.kind == "dinov2":

@@ -215,6 +215,11 @@ class GelSightRenderer:
     def _oriented(self, contact: ContactState) -> ContactState:
         return contact.mirrored() if self.side == "right" else contact
 
+    def _profile(self, contact: ContactState) -> np.ndarray:
+        """The unit height profile ``(R, R)`` of what ``contact`` presses into the gel (a task object's
+        :func:`imprint_profile`; the generic indenters of :mod:`.tactile_corpus` override this)."""
+        return imprint_profile(contact.shape)  # type: ignore[arg-type]
+
     def _imprint(self, contact: ContactState, force: float) -> tuple[np.ndarray, tuple[int, int], np.ndarray]:
         """The contact's unit profile warped into the frame, cropped to its support.
 
@@ -222,7 +227,7 @@ class GelSightRenderer:
         contact centre (x, y) in frame pixels. Only this region needs shading.
         """
         width, height = self.size
-        profile = imprint_profile(contact.shape)  # type: ignore[arg-type]
+        profile = self._profile(contact)
         grow = 0.6 + 0.4 * math.sqrt(min(force, 1.3))  # the contact patch spreads with load
         scale = grow * contact.scale * self._k * _REF_H / _PROFILE_RES  # frame px per canvas px
         cos, sin = math.cos(contact.angle_rad) * scale, math.sin(contact.angle_rad) * scale

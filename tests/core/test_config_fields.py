@@ -23,11 +23,14 @@ import skillformer_core
 from skillformer_core.model.config import EncoderConfig, ModelConfig, TextConfig
 from skillformer_core.model.rewind import RewindConfig
 from skillformer_core.synth.generate import SynthOptions
+from skillformer_core.synth.tactile_corpus import CorpusConfig
+from skillformer_core.training.tactile_pretraining import PretrainConfig
 from skillformer_core.training.config import EvalConfig, RewindTrainConfig, TrainConfig, train_config_from_dict
 
 CONV_BG = EncoderConfig(kind="conv", weights_dir="/tmp/unused", image_size=(48, 32), channels=(8, 16, 24),
                         norm_groups=4, freeze=True, background_subtraction=True,
-                        backbone_config={"hidden_size": 8})
+                        backbone_config={"hidden_size": 8}, init_weights="some_weights_v1",
+                        init_weights_sha256="0123456789abcdef" * 4)
 TEXT = TextConfig(kind="clip", weights_dir="/tmp/clip", max_length=33)
 MODEL = ModelConfig(
     d_model=48, n_heads=3, n_layers=3, ff_mult=2, dropout=0.25, rgb_horizon=3, rgb_stride=5,
@@ -40,6 +43,12 @@ REWIND = RewindConfig(image_encoder=EncoderConfig(kind="conv", channels=(8, 8), 
                                                   image_size=(32, 24)),
                       text=TEXT, text_dim=512, d_model=40, n_heads=5, n_layers=3, ff_mult=3, dropout=0.3,
                       max_frames=9)
+CORPUS = CorpusConfig(seed=5, sensors=3, frames_per_sensor=17, size=(32, 24), no_contact_fraction=0.3,
+                      pair_fraction=0.4, raw_fraction=0.5, jpeg_quality=70, variants_per_family=2,
+                      families=("ring", "sphere"))
+PRETRAIN = PretrainConfig(corpus=CORPUS, encoder=dataclasses.replace(CONV_BG, freeze=False), steps=7, batch_size=5,
+                          lr=1e-3, weight_decay=0.3, warmup_steps=2, family_weight=0.25, seed=4, num_threads=2,
+                          log_every=3)
 SYNTH = SynthOptions(storage="sqlite3", rgb_size=(320, 240), rgb_rate_hz=15.0, rgb_topic="/cam/image",
                      compressed_rgb=True, tactile_size=(160, 120), tactile_rate_hz=20.0, tactile_encoding="rgb8",
                      tactile_left_topic="/gs/l", tactile_right_topic="/gs/r", compressed_tactile=True,
@@ -75,6 +84,9 @@ CASES: dict[str, tuple[Any, Callable[[Any], Any], tuple[str, ...]]] = {
     "ModelConfig": (MODEL, ModelConfig.from_dict, ("use_tactile",)),
     "RewindConfig": (REWIND, RewindConfig.from_dict, ()),
     "SynthOptions": (SYNTH, SynthOptions.from_dict, ()),
+    "CorpusConfig": (CORPUS, CorpusConfig.from_dict, ()),
+    # The pretrained encoder is trainable (freeze is the one field it must keep at its default).
+    "PretrainConfig": (PRETRAIN, PretrainConfig.from_dict, ()),
     # ``source`` is informative (where the YAML came from) and not part of the serialised form.
     "TrainConfig": (_train(), lambda d: train_config_from_dict(d, source="configs/x.yaml"), ()),
 }
@@ -103,7 +115,8 @@ def test_every_field_round_trips(name: str) -> None:
         assert same == [], f"{name}: fields left at their default in the test case: {same}"
 
 
-@pytest.mark.parametrize("name", ["EncoderConfig", "TextConfig", "ModelConfig", "RewindConfig", "SynthOptions"])
+@pytest.mark.parametrize("name", ["EncoderConfig", "TextConfig", "ModelConfig", "RewindConfig", "SynthOptions",
+                                  "CorpusConfig", "PretrainConfig"])
 def test_to_dict_holds_exactly_the_fields(name: str) -> None:
     config = CASES[name][0]
     assert sorted(config.to_dict()) == sorted(f.name for f in dataclasses.fields(type(config)))
