@@ -12,6 +12,8 @@ setup(
     version="0.1.0",
     description="SkillFormer: skill-conditioned visuotactile progress and event estimation for ROS 2 Jazzy",
     packages=find_packages(include=["skillformer_core", "skillformer_core.*", "skillformer_ros", "skillformer_ros.*"]),
+    # Encoder weights shipped with the code (skillformer_core/model/shipped_weights.py).
+    package_data={"skillformer_core.model": ["weights/*.safetensors"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/skillformer_ros"]),
         ("share/skillformer_ros", ["package.xml"]),

@@ -73,6 +73,10 @@ CHECKPOINT_VERSION = 2
 #: :func:`migrate_v1_document`) and refused otherwise; :func:`migrate_checkpoint` rewrites one for good.
 #: Model fields added while version 1 was current, with the behaviour of the code before them (certain).
 _V1_MODEL_FIELDS_ADDED = {"output_activation": "tanh"}
+#: Encoder fields added while version 2 was current, with the value every checkpoint written before them
+#: had. Certain, and harmless either way: they name the weights training *started* from, while a
+#: checkpoint always holds the weights it runs with, so they never change what a stored model computes.
+_V2_ENCODER_FIELDS_ADDED = {"init_weights": None, "init_weights_sha256": None}
 CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"
 EMBEDDINGS_FILE = "skill_embeddings.safetensors"
@@ -365,6 +369,7 @@ def read_checkpoint_config(path: str | Path) -> dict[str, Any]:
     document = _read_document(path)
     if document["version"] == 1:
         document = migrate_v1_document(document, config_path)
+    _complete_added_encoder_fields(document)
     missing = incomplete_config_fields(document["model_type"], document["model_config"])
     if missing:
         raise CheckpointError(
@@ -372,6 +377,25 @@ def read_checkpoint_config(path: str | Path) -> dict[str, Any]:
             "(a default filled in here could run the model differently from how it was trained)"
         )
     return document
+
+
+def _complete_added_encoder_fields(document: dict[str, Any]) -> None:
+    """Fill in :data:`_V2_ENCODER_FIELDS_ADDED` where an encoder config (of the model, and of the training
+    config copy in the metadata) predates them."""
+    names = ("image_encoder", "rgb_encoder", "tactile_encoder")
+    configs = [document.get("model_config")]
+    metadata = document.get("metadata")
+    train_config = metadata.get("train_config") if isinstance(metadata, dict) else None
+    if isinstance(train_config, dict):
+        configs.append(train_config.get("model"))
+    for config_dict in configs:
+        if not isinstance(config_dict, dict):
+            continue
+        for name in names:
+            encoder = config_dict.get(name)
+            if isinstance(encoder, dict):
+                for field_name, before in _V2_ENCODER_FIELDS_ADDED.items():
+                    encoder.setdefault(field_name, before)
 
 
 def _config_classes(model_type: str) -> tuple[type, dict[str, type]]:
@@ -471,6 +495,7 @@ def migrate_checkpoint(path: str | Path, background_subtraction: bool | None = N
         read_checkpoint_config(path)  # complete, or CheckpointError
         return False
     document = migrate_v1_document(raw, config_path, background_subtraction)
+    _complete_added_encoder_fields(document)
     missing = incomplete_config_fields(document["model_type"], document["model_config"])
     if missing:  # checked before anything is written
         raise CheckpointError(f"{config_path}: cannot migrate: model_config lacks {', '.join(missing)}")
