@@ -103,8 +103,10 @@ class Rig:
     def accounted(self) -> None:
         """Every set that reached the inference node is published or counted (<= 1 in the worker)."""
         v = {k: int(x) for k, x in self.values("inference").items() if x.lstrip("-").isdigit()}
-        counted = v["published"] + v["queue_drops"] + v["stale_skipped"] + v["bad_inputs"] + v["queue_len"]
-        assert 0 <= v["observations_received"] - counted <= 1, v
+        # A set resampled to the trained rate is published as many times as the ticks it became.
+        counted = (v["published"] - v["rate_repeated"] + v["rate_skipped"] + v["rate_refused"] + v["queue_drops"]
+                   + v["stale_skipped"] + v["bad_inputs"] + v["queue_len"])
+        assert 0 <= v["observations_received"] - counted <= 1, self.values("inference")
 
     def log(self, name: str) -> str:
         return (self.tmp_path / f"{name}.log").read_text()

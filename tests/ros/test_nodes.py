@@ -116,7 +116,8 @@ def _stamp_ns(msg: SkillProgress) -> int:
 
 def _unaccounted(values: dict[str, str]) -> int:
     """Observations received but neither published, dropped, skipped as stale, refused nor queued."""
-    accounted = (int(values["published"]) + int(values["queue_drops"]) + int(values["stale_skipped"])
+    accounted = (int(values["published"]) - int(values["rate_repeated"]) + int(values["rate_skipped"])
+                 + int(values["rate_refused"]) + int(values["queue_drops"]) + int(values["stale_skipped"])
                  + int(values["bad_inputs"]) + int(values["queue_len"]))
     return int(values["observations_received"]) - accounted
 
