@@ -43,6 +43,7 @@ def test_trainer_final_evaluation_equals_eval_of_the_saved_checkpoint(tmp_path: 
                          skill_embeddings=trainer.embedding_table, memory_capacity=trainer.capacity)
     loaded = load_checkpoint(result.model_dir)
     assert loaded.config.tactile_encoder.background_subtraction is background_subtraction
+    assert loaded.metadata["tick_rate_hz"] == 25.0  # what the live node resamples other rates to
 
     out = tmp_path / "eval"
     assert main(["eval", "--checkpoint", str(result.model_dir), "--data", str(export), "--split", "test",
