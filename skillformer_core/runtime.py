@@ -144,7 +144,10 @@ class InferenceRuntime:
         self.episode = 0
         self.episode_origin = EpisodeOrigin.NODE_START
         self.trained_rate = trained_tick_rate(checkpoint.metadata, trained_rate_hz)
-        self.resampler = TickResampler(self.trained_rate.rate_hz, mode=rate_adaptation, tolerance=rate_tolerance,
+        # A checkpoint that does not record its rate gives no grounds to resample: its sets are used as
+        # they come (the diagnostics still show the input rate against the assumed one).
+        adaptation = "off" if self.trained_rate.source == "assumed" else rate_adaptation
+        self.resampler = TickResampler(self.trained_rate.rate_hz, mode=adaptation, tolerance=rate_tolerance,
                                        min_ratio=min_rate_ratio)
         self._upstream: dict[str, Health] = {}
         self._upstream_at: float | None = None

@@ -49,7 +49,7 @@ def tiny_checkpoint(path: Path, seed: int = 0, **overrides) -> Path:
         emb = torch.randn(task.num_skills, config.text_dim, generator=gen)
         embeddings.append(SkillEmbeddings(task=name, skill_names=task.skill_names,
                                           embeddings=emb / emb.norm(dim=1, keepdim=True)))
-    save_checkpoint(path, model, skill_embeddings=embeddings, metadata={"purpose": "tests"})
+    save_checkpoint(path, model, skill_embeddings=embeddings, metadata={"purpose": "tests", "tick_rate_hz": 25.0})
     return path
 
 

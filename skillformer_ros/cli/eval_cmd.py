@@ -162,12 +162,18 @@ def run(args: argparse.Namespace) -> int:
         from skillformer_core.rates import trained_tick_rate
 
         trained = trained_tick_rate(resolved.metadata, args.trained_tick_rate_hz)
+        adaptation = args.rate_adaptation
+        if trained.source == "assumed" and adaptation != "off":
+            # Nothing to resample to: the checkpoint predates metadata.tick_rate_hz.
+            print(f"skillformer-bag eval: {args.checkpoint} does not record the tick rate it was trained at; "
+                  "episodes are scored at their own rate (--trained-tick-rate-hz HZ to adapt them)", file=sys.stderr)
+            adaptation = "off"
         is_root = (Path(args.data) / INDEX_FILENAME).is_file()
         episodes = load_episodes(args.data, args.split, export_root, sizes[0], sizes[1], task=task,
                                  progress=not args.quiet, inputs=input_options(args),
-                                 tick_rate_hz=trained.rate_hz if args.rate_adaptation == "resample" else None)
+                                 tick_rate_hz=trained.rate_hz if adaptation == "resample" else None)
         # Resampled bags tick at the trained rate; an export root, or bags under "refuse", are checked.
-        if args.rate_adaptation == "refuse" or (is_root and args.rate_adaptation == "resample"):
+        if adaptation == "refuse" or (is_root and adaptation == "resample"):
             check_episode_rates(episodes, trained.rate_hz, str(args.data))
         if args.max_episodes is not None:
             episodes = episodes[: args.max_episodes]

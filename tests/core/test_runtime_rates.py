@@ -39,7 +39,7 @@ def test_20hz_sets_give_25hz_ticks_and_the_status_says_so(loaded) -> None:
     assert sum(counts) == runtime.counters.ticks == 80 + runtime.counters.rate_repeated
     assert runtime.counters.rate_repeated == pytest.approx((80 - 8) / 4, abs=1)  # every 4th set held once
     status = runtime.status(0.0)
-    assert status.trained_rate.rate_hz == 25.0 and status.trained_rate.source == "assumed"
+    assert status.trained_rate.rate_hz == 25.0 and status.trained_rate.source == "checkpoint"
     assert status.input_rate_hz == pytest.approx(20.0) and status.rate_state == "resampling"
     assert status.rate_note == "input sets at 20.0 Hz, trained at 25 Hz: resampled to 25 Hz (repeating held sets)"
     assert status.rate_note in status.messages
@@ -87,3 +87,18 @@ def test_every_message_rejected_is_an_error_with_the_reason() -> None:
     verdict = stream_verdict(monitor.status(1.0))
     assert verdict.level is Level.ERROR
     assert verdict.reason == "every message rejected (3): /gs: image encoding 'yuv422' is packed YUV"
+
+
+def test_a_checkpoint_without_its_rate_is_not_resampled(tmp_path) -> None:
+    # Older checkpoints do not record the rate they were trained at: 25 Hz is only assumed, which is no
+    # ground for repeating or skipping sets, so each set is one tick.
+    path = tiny_checkpoint(tmp_path / "old")
+    import json
+
+    document = json.loads((path / "config.json").read_text())
+    del document["metadata"]["tick_rate_hz"]
+    (path / "config.json").write_text(json.dumps(document))
+    runtime = InferenceRuntime(load_checkpoint(path), builtin_task("lamp_replacement"))
+    counts = _run(runtime, 20.0, 2.0)
+    assert counts == [1] * 40 and runtime.counters.rate_repeated == 0
+    assert runtime.status(0.0).trained_rate.source == "assumed"
