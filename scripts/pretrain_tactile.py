@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from skillformer_core.errors import ConfigError  # noqa: E402
 from skillformer_core.model.encoders import build_encoder  # noqa: E402
 from skillformer_core.model.shipped_weights import conv_architecture, write_shipped_weights  # noqa: E402
-from skillformer_core.synth.tactile_corpus import CorpusConfig, TactileCorpus, generate_corpus  # noqa: E402
+from skillformer_core.synth.tactile_corpus import CORPUS_VERSION, CorpusConfig, TactileCorpus, generate_corpus  # noqa: E402
 from skillformer_core.training.tactile_pretraining import (  # noqa: E402
     DEFAULT_TACTILE_ENCODER,
     PretrainConfig,
@@ -38,6 +38,7 @@ from skillformer_core.training.tactile_pretraining.probe import corpus_probes, t
 from skillformer_core.training.tactile_pretraining.task_frames import (  # noqa: E402
     concat_task_frames,
     load_task_frames,
+    render_task_frames,
 )
 
 #: Held-out probe corpora: seeds never used for pretraining (seed 0), so other sensors and indenter variants.
@@ -72,9 +73,10 @@ def cmd_train(args: argparse.Namespace) -> None:
     print(f"pretraining: {config.steps} steps of {config.batch_size} in {result.seconds:.0f} s")
     summary = {"config": config.to_dict(), "seconds": round(result.seconds, 1), "log": result.log}
     if args.ship:
-        provenance = {"command": " ".join(sys.argv), "pretrain_config": config.to_dict(),
-                      "seconds": round(result.seconds, 1), "final_losses": result.log[-1],
-                      "torch": torch.__version__}
+        # Only what the run determines (no name, path or wall time): the same command writes the same bytes.
+        final = {k: v for k, v in result.log[-1].items() if k != "seconds"}
+        provenance = {"made_by": "scripts/pretrain_tactile.py train", "pretrain_config": config.to_dict(),
+                      "corpus_version": CORPUS_VERSION, "final_losses": final, "torch": torch.__version__}
         path, sha = write_shipped_weights(result.encoder.state_dict(), args.ship, conv_architecture(config.encoder),
                                           provenance)
         summary["shipped"] = {"name": args.ship, "path": str(path), "sha256": sha, "bytes": path.stat().st_size}
@@ -83,15 +85,22 @@ def cmd_train(args: argparse.Namespace) -> None:
 
 
 def _table(rows: dict[str, dict[str, dict]], metrics: list[str]) -> str:
+    """Markdown: one row per probe, one column per encoder (R^2 or accuracy), chance, test target std."""
     names = list(rows)
-    lines = ["| probe | " + " | ".join(names) + " | chance |", "| --- |" + " --- |" * (len(names) + 1)]
+    lines = ["| probe | " + " | ".join(names) + " | chance | test target std |",
+             "| --- |" + " --- |" * (len(names) + 2)]
+
+    def cell(score: dict | None) -> str:
+        return "–" if score is None else "n/a" if score["score"] != score["score"] else f"{score['score']:.3f}"
+
     for metric in metrics:
         scores = [rows[n].get(metric) for n in names]
         if all(s is None for s in scores):
             continue
         first = next(s for s in scores if s is not None)
-        lines.append(f"| {metric} | " + " | ".join("–" if s is None else f"{s['score']:.3f}" for s in scores)
-                     + f" | {first['chance']:.3f} |")
+        std = first.get("target_std", float("nan"))
+        lines.append(f"| {metric} | " + " | ".join(cell(s) for s in scores) + f" | {first['chance']:.3f} | "
+                     + ("" if std != std else f"{std:.3g}") + " |")
     return "\n".join(lines)
 
 
@@ -124,16 +133,20 @@ def cmd_probe(args: argparse.Namespace) -> None:
     sets = []
     for task in TASKS:
         root = Path(args.data) / task
-        if not (root / "index.json").is_file():
-            print(f"no export at {root}: skipped")
-            continue
-        frames = load_task_frames(root, max_episodes=args.max_episodes, tick_stride=args.tick_stride)
+        if (root / "index.json").is_file():
+            frames = load_task_frames(root, max_episodes=args.max_episodes, tick_stride=args.tick_stride)
+            source = f"exported, {root}"
+            print(f"{task}: {len(frames.episodes)} exported episodes, {len(frames)} frames; exported frames "
+                  f"reproduced byte for byte by the corpus chain: {frames.reproduced}/{frames.checked}")
+        else:  # nothing exported here: the task generator's frames, rendered in memory through the same chain
+            frames = render_task_frames(task, args.render_seed, args.render_episodes)
+            source = f"rendered in memory, seed {args.render_seed}"
+            print(f"{task}: no export at {root}; {len(frames.episodes)} episodes rendered in memory "
+                  f"(seed {args.render_seed}), {len(frames)} frames")
         sets.append(frames)
         fit_eps = np.arange(0, len(frames.episodes), 2)  # even episodes fit, odd ones test
-        report["tasks"][task] = {"episodes": len(frames.episodes), "frames": len(frames),
+        report["tasks"][task] = {"episodes": len(frames.episodes), "frames": len(frames), "source": source,
                                  "reproduced": [frames.reproduced, frames.checked], "probes": {}}
-        print(f"{task}: {len(frames.episodes)} episodes, {len(frames)} frames; exported frames reproduced byte for "
-              f"byte by the corpus chain: {frames.reproduced}/{frames.checked}")
         for name in names:
             x = features(name, frames.frames, frames.backgrounds)
             report["tasks"][task]["probes"][name] = {k: vars(v) for k, v in task_probes(x, frames, fit_eps).items()}
@@ -142,7 +155,8 @@ def cmd_probe(args: argparse.Namespace) -> None:
     if len(sets) > 1:
         pooled = concat_task_frames(sets)
         fit_eps = np.arange(0, len(pooled.episodes), 2)
-        report["tasks"]["all tasks (shape)"] = {"episodes": len(pooled.episodes), "frames": len(pooled), "probes": {}}
+        report["tasks"]["all tasks (shape)"] = {"episodes": len(pooled.episodes), "frames": len(pooled),
+                                                "source": "the sets above", "probes": {}}
         for name in names:
             probes = task_probes(features(name, pooled.frames, pooled.backgrounds), pooled, fit_eps)
             report["tasks"]["all tasks (shape)"]["probes"][name] = {"shape": vars(probes["shape"])}
@@ -150,7 +164,7 @@ def cmd_probe(args: argparse.Namespace) -> None:
     lines = ["## Held-out corpus (fit: seed 101, test: seed 202)", "",
              _table(report["corpus"], ["contact", "force", "shear", "twist", "offset", "family", "slip", "slip_jump"])]
     for task, entry in report["tasks"].items():
-        lines += ["", f"## {task} ({entry['episodes']} episodes, {entry['frames']} frames)", "",
+        lines += ["", f"## {task} ({entry['episodes']} episodes, {entry['frames']} frames; {entry['source']})", "",
                   _table(entry["probes"], ["contact", "force", "shear", "twist", "offset", "shape"])]
     (out / "probe_report.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
@@ -178,6 +192,9 @@ def main() -> None:
     probe.add_argument("--data", default="data/export", help="export roots <data>/<task> (read only)")
     probe.add_argument("--max-episodes", type=int, default=20)
     probe.add_argument("--tick-stride", type=int, default=2)
+    probe.add_argument("--render-seed", type=int, default=9100,
+                       help="seed of the task episodes rendered in memory for tasks without an export")
+    probe.add_argument("--render-episodes", type=int, default=12)
     probe.set_defaults(func=cmd_probe)
     args = parser.parse_args()
     args.func(args)

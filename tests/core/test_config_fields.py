@@ -47,7 +47,7 @@ CORPUS = CorpusConfig(seed=5, sensors=3, frames_per_sensor=17, size=(32, 24), no
                       pair_fraction=0.4, raw_fraction=0.5, jpeg_quality=70, variants_per_family=2,
                       families=("ring", "sphere"))
 PRETRAIN = PretrainConfig(corpus=CORPUS, encoder=dataclasses.replace(CONV_BG, freeze=False), steps=7, batch_size=5,
-                          lr=1e-3, weight_decay=0.3, warmup_steps=2, family_weight=0.25, seed=4, num_threads=2,
+                          lr=1e-3, weight_decay=0.3, warmup_steps=2, regression_weights=(1, 2, 3, 4, 5, 6), family_weight=0.25, seed=4, num_threads=2,
                           log_every=3)
 SYNTH = SynthOptions(storage="sqlite3", rgb_size=(320, 240), rgb_rate_hz=15.0, rgb_topic="/cam/image",
                      compressed_rgb=True, tactile_size=(160, 120), tactile_rate_hz=20.0, tactile_encoding="rgb8",

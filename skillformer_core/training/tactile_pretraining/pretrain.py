@@ -70,6 +70,10 @@ class PretrainConfig:
     lr: float = 2e-3
     weight_decay: float = 1e-4
     warmup_steps: int = 100
+    #: Weight of each regression target (REGRESSION_TARGETS order) in the regression loss. Shear and
+    #: torsion are the subtle cues of the tasks (twisting, sliding, slip): weighted up against the easy
+    #: force and position.
+    regression_weights: tuple[float, ...] = (1.0, 3.0, 3.0, 3.0, 1.0, 1.0)
     #: Weight of the family cross-entropy against the contact and regression losses.
     family_weight: float = 0.5
     seed: int = 0
@@ -95,12 +99,18 @@ class PretrainConfig:
                 raise ConfigError(f"{owner}.{name} must be a finite number >= 0, got {value!r}")
         if self.lr <= 0:
             raise ConfigError(f"{owner}.lr must be > 0, got {self.lr!r}")
+        weights = self.regression_weights
+        if (not isinstance(weights, (tuple, list)) or len(weights) != len(REGRESSION_TARGETS)
+                or any(isinstance(w, bool) or not isinstance(w, (int, float)) or not w >= 0 for w in weights)):
+            raise ConfigError(f"{owner}.regression_weights must be {len(REGRESSION_TARGETS)} numbers >= 0 "
+                              f"({', '.join(REGRESSION_TARGETS)}), got {weights!r}")
+        object.__setattr__(self, "regression_weights", tuple(float(w) for w in weights))
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {}
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
-            out[f.name] = value.to_dict() if hasattr(value, "to_dict") else value
+            out[f.name] = value.to_dict() if hasattr(value, "to_dict") else list(value) if isinstance(value, tuple) else value
         return out
 
     @classmethod
@@ -116,6 +126,8 @@ class PretrainConfig:
             values["corpus"] = CorpusConfig.from_dict(values["corpus"])
         if "encoder" in values:
             values["encoder"] = EncoderConfig.from_dict(values["encoder"])
+        if isinstance(values.get("regression_weights"), list):
+            values["regression_weights"] = tuple(values["regression_weights"])
         return cls(**values)
 
 
@@ -149,7 +161,7 @@ class PretrainResult:
 
 
 def _losses(encoder: ConvEncoder, head: ContactHead, corpus: TactileCorpus, index: np.ndarray,
-            family_weight: float, device: torch.device) -> tuple[Tensor, dict[str, float]]:
+            config: PretrainConfig, device: torch.device) -> tuple[Tensor, dict[str, float]]:
     frames = frames_to_tensor(corpus.frames[index], device)
     background = frames_to_tensor(corpus.frame_backgrounds(index), device)
     contact_logit, reg, fam_logit = head(encoder(frames, background=background))
@@ -159,9 +171,10 @@ def _losses(encoder: ConvEncoder, head: ContactHead, corpus: TactileCorpus, inde
     parts = {"contact": float(loss_contact.detach())}
     if bool(contact.any()):
         target = head.standardise(torch.from_numpy(regression_targets(corpus, index)).to(device))
-        loss_reg = F.mse_loss(reg[contact], target[contact])
+        weights = torch.tensor(config.regression_weights, device=device)
+        loss_reg = ((reg[contact] - target[contact]) ** 2 * weights).sum(1).mean() / weights.sum()
         loss_fam = F.cross_entropy(fam_logit[contact], torch.from_numpy(corpus.family[index]).to(device)[contact])
-        total = total + loss_reg + family_weight * loss_fam
+        total = total + loss_reg + config.family_weight * loss_fam
         parts.update(regression=float(loss_reg.detach()), family=float(loss_fam.detach()))
     parts["total"] = float(total.detach())
     return total, parts
@@ -204,7 +217,7 @@ def pretrain_encoder(config: PretrainConfig, corpus: TactileCorpus,
     start = time.perf_counter()
     for step in range(config.steps):
         index = np.sort(rng.choice(len(corpus), size=config.batch_size, replace=False))
-        loss, parts = _losses(encoder, head, corpus, index, config.family_weight, device)
+        loss, parts = _losses(encoder, head, corpus, index, config, device)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(params, 1.0)

@@ -1,10 +1,12 @@
 """Linear probes of frozen features: how well a *linear* read-out decodes a quantity from them.
 
-Regression: ridge regression on standardised features, the penalty chosen on a 20% validation part of
-the fitting set, refitted on all of it, scored as R^2 on the test set (0 = predicting the fit set's mean,
-1 = exact). Classification: multinomial logistic regression (L-BFGS, L2 penalty chosen the same way),
-scored as accuracy on the test set, beside the majority-class rate. Fit and test sets are disjoint by
-construction in the callers (other sensors and seeds, or other episodes).
+Regression: ridge regression on standardised features, the penalty chosen on a validation part of the
+fitting set (20% of its groups -- sensors or episodes -- so that correlated frames of one group never
+sit on both sides), refitted on all of it, scored as R^2 on the test set (0 = predicting the fit set's
+mean, 1 = exact; undefined, NaN, when the test target is constant). Classification: multinomial
+logistic regression (L-BFGS, L2 penalty chosen the same way), scored as accuracy on the test set,
+beside the majority-class rate. Fit and test sets are disjoint by construction in the callers (other
+sensors and seeds, or other episodes).
 """
 
 from __future__ import annotations
@@ -28,6 +30,8 @@ class ProbeScore:
     chance: float
     n_fit: int
     n_test: int
+    #: Regression only: the test target's standard deviation (mean over its columns), for scale.
+    target_std: float = float("nan")
 
 
 def standardise(fit: np.ndarray, test: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -44,31 +48,42 @@ def _ridge(x: np.ndarray, y: np.ndarray, lam: float) -> tuple[np.ndarray, np.nda
 
 def _r2(y: np.ndarray, pred: np.ndarray, reference_mean: np.ndarray) -> float:
     ss_res = ((y - pred) ** 2).sum(0)
-    ss_tot = ((y - reference_mean) ** 2).sum(0)
-    return float(np.mean(1.0 - ss_res / np.maximum(ss_tot, 1e-12)))
+    ss_tot = ((y - y.mean(0)) ** 2).sum(0)
+    if (ss_tot <= 1e-9 * len(y)).any():  # a constant target: R^2 says nothing
+        return float("nan")
+    ss_ref = ((y - reference_mean) ** 2).sum(0)
+    return float(np.mean(1.0 - ss_res / ss_ref))
 
 
-def _split(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    order = np.random.default_rng(seed).permutation(n)
-    cut = max(1, int(0.8 * n))
-    return order[:cut], order[cut:]
+def _split(n: int, seed: int, groups: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(fit, validation) indices: 80/20 of the frames, or of the groups when given."""
+    rng = np.random.default_rng(seed)
+    if groups is None or len(np.unique(groups)) < 3:
+        order = rng.permutation(n)
+        cut = max(1, int(0.8 * n))
+        return order[:cut], order[cut:]
+    unique = rng.permutation(np.unique(groups))
+    held = np.isin(groups, unique[: max(1, len(unique) // 5)])
+    return np.flatnonzero(~held), np.flatnonzero(held)
 
 
 def ridge_r2(x_fit: np.ndarray, y_fit: np.ndarray, x_test: np.ndarray, y_test: np.ndarray,
-             seed: int = 0) -> ProbeScore:
+             seed: int = 0, groups: np.ndarray | None = None) -> ProbeScore:
     """Test R^2 of a ridge regression (averaged over the columns of ``y``)."""
     x_fit, x_test = standardise(x_fit.astype(np.float64), x_test.astype(np.float64))
     y_fit = y_fit.reshape(len(y_fit), -1).astype(np.float64)
     y_test = y_test.reshape(len(y_test), -1).astype(np.float64)
-    inner, val = _split(len(x_fit), seed)
+    inner, val = _split(len(x_fit), seed, groups)
 
     def validation_r2(lam: float) -> float:
         w, b = _ridge(x_fit[inner], y_fit[inner], lam)
-        return _r2(y_fit[val], x_fit[val] @ w + b, y_fit[inner].mean(0))
+        score = _r2(y_fit[val], x_fit[val] @ w + b, y_fit[inner].mean(0))
+        return -np.inf if np.isnan(score) else score
 
     best = max(_RIDGE_GRID, key=validation_r2)
     w, b = _ridge(x_fit, y_fit, best)
-    return ProbeScore(_r2(y_test, x_test @ w + b, y_fit.mean(0)), 0.0, len(x_fit), len(x_test))
+    return ProbeScore(_r2(y_test, x_test @ w + b, y_fit.mean(0)), 0.0, len(x_fit), len(x_test),
+                      float(y_test.std(0).mean()) if len(y_test) else float("nan"))
 
 
 def _logistic(x: np.ndarray, y: np.ndarray, classes: int, l2: float) -> torch.nn.Linear:
@@ -93,14 +108,14 @@ def _accuracy(model: torch.nn.Linear, x: np.ndarray, y: np.ndarray) -> float:
 
 
 def logistic_accuracy(x_fit: np.ndarray, y_fit: np.ndarray, x_test: np.ndarray, y_test: np.ndarray,
-                      seed: int = 0) -> ProbeScore:
+                      seed: int = 0, groups: np.ndarray | None = None) -> ProbeScore:
     """Test accuracy of a multinomial logistic regression; chance = the fit set's majority class on test."""
     x_fit, x_test = standardise(x_fit.astype(np.float64), x_test.astype(np.float64))
     labels = np.unique(y_fit)
     remap = {int(v): i for i, v in enumerate(labels)}
     yf = np.array([remap[int(v)] for v in y_fit], np.int64)
     yt = np.array([remap.get(int(v), -1) for v in y_test], np.int64)
-    inner, val = _split(len(x_fit), seed)
+    inner, val = _split(len(x_fit), seed, groups)
     best = max(_LOGISTIC_GRID, key=lambda l2: _accuracy(_logistic(x_fit[inner], yf[inner], len(labels), l2),
                                                         x_fit[val], yf[val]))
     model = _logistic(x_fit, yf, len(labels), best)
@@ -110,44 +125,48 @@ def logistic_accuracy(x_fit: np.ndarray, y_fit: np.ndarray, x_test: np.ndarray, 
 
 # ------------------------------------------------------------------------------------- probe suites
 def _regressions(fit_x: np.ndarray, test_x: np.ndarray, fit: dict, test: dict, mask_fit: np.ndarray,
-                 mask_test: np.ndarray) -> dict[str, ProbeScore]:
-    out = {}
-    for name in ("force", "shear", "twist", "offset"):
-        out[name] = ridge_r2(fit_x[mask_fit], fit[name][mask_fit], test_x[mask_test], test[name][mask_test])
-    return out
+                 mask_test: np.ndarray, groups: np.ndarray) -> dict[str, ProbeScore]:
+    return {name: ridge_r2(fit_x[mask_fit], fit[name][mask_fit], test_x[mask_test], test[name][mask_test],
+                           groups=groups[mask_fit])
+            for name in ("force", "shear", "twist", "offset")}
 
 
 def corpus_probes(fit_x: np.ndarray, fit_corpus, test_x: np.ndarray, test_corpus) -> dict[str, ProbeScore]:
     """Probes on two corpora (fit on one, test on the other): contact (all frames); force, shear (x and y),
     twist, offset and the indenter family on contact frames; slip vs stick and the contact-point jump
-    from the feature difference of each temporal pair."""
+    from the feature difference of each temporal pair. Validation groups: the fit corpus's sensors."""
     labels = [{"force": c.force, "shear": c.shear, "twist": c.twist, "offset": c.offset} for c in (fit_corpus, test_corpus)]
-    out = {"contact": logistic_accuracy(fit_x, fit_corpus.contact.astype(np.int64), test_x,
-                                        test_corpus.contact.astype(np.int64))}
-    out.update(_regressions(fit_x, test_x, labels[0], labels[1], fit_corpus.contact, test_corpus.contact))
-    out["family"] = logistic_accuracy(fit_x[fit_corpus.contact], fit_corpus.family[fit_corpus.contact],
-                                      test_x[test_corpus.contact], test_corpus.family[test_corpus.contact])
+    groups = fit_corpus.sensor
+    contact_fit, contact_test = fit_corpus.contact, test_corpus.contact
+    out = {"contact": logistic_accuracy(fit_x, contact_fit.astype(np.int64), test_x, contact_test.astype(np.int64),
+                                        groups=groups)}
+    out.update(_regressions(fit_x, test_x, labels[0], labels[1], contact_fit, contact_test, groups))
+    out["family"] = logistic_accuracy(fit_x[contact_fit], fit_corpus.family[contact_fit], test_x[contact_test],
+                                      test_corpus.family[contact_test], groups=groups[contact_fit])
     d_fit = fit_x[fit_corpus.pair_second] - fit_x[fit_corpus.pair_first]
     d_test = test_x[test_corpus.pair_second] - test_x[test_corpus.pair_first]
+    pair_groups = groups[fit_corpus.pair_first]
     out["slip"] = logistic_accuracy(d_fit, fit_corpus.pair_slip.astype(np.int64), d_test,
-                                    test_corpus.pair_slip.astype(np.int64))
-    out["slip_jump"] = ridge_r2(d_fit, fit_corpus.pair_offset_delta, d_test, test_corpus.pair_offset_delta)
+                                    test_corpus.pair_slip.astype(np.int64), groups=pair_groups)
+    out["slip_jump"] = ridge_r2(d_fit, fit_corpus.pair_offset_delta, d_test, test_corpus.pair_offset_delta,
+                                groups=pair_groups)
     return out
 
 
 def task_probes(x: np.ndarray, frames, fit_episodes: np.ndarray) -> dict[str, ProbeScore]:
     """Probes on labelled task frames, fit on the episodes ``fit_episodes`` (indices) and tested on the
     others: contact, then force, shear, twist and offset on contact frames, and the contact shape when the
-    fit episodes hold more than one."""
+    fit episodes hold more than one. Validation groups: episodes."""
     fit = np.isin(frames.episode, fit_episodes)
     test = ~fit
     labels = [{"force": frames.force[m], "shear": frames.shear[m], "twist": frames.twist[m], "offset": frames.offset[m]}
               for m in (fit, test)]
+    groups = frames.episode[fit]
     out = {"contact": logistic_accuracy(x[fit], frames.contact[fit].astype(np.int64), x[test],
-                                        frames.contact[test].astype(np.int64))}
-    out.update(_regressions(x[fit], x[test], labels[0], labels[1], frames.contact[fit], frames.contact[test]))
+                                        frames.contact[test].astype(np.int64), groups=groups)}
+    out.update(_regressions(x[fit], x[test], labels[0], labels[1], frames.contact[fit], frames.contact[test], groups))
     shapes = np.unique(frames.shape[fit & frames.contact])
     if len(shapes) > 1:
         fm, tm = fit & frames.contact, test & frames.contact
-        out["shape"] = logistic_accuracy(x[fm], frames.shape[fm], x[tm], frames.shape[tm])
+        out["shape"] = logistic_accuracy(x[fm], frames.shape[fm], x[tm], frames.shape[tm], groups=frames.episode[fm])
     return out

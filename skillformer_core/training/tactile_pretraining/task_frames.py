@@ -26,7 +26,7 @@ from ...synth.generate import RenderedEpisode, SynthOptions
 from ...synth.tactile_corpus import export_chain
 from ...synth.world import CONTACT_SHAPES
 
-__all__ = ["TaskFrames", "load_task_frames", "concat_task_frames"]
+__all__ = ["TaskFrames", "load_task_frames", "render_task_frames", "concat_task_frames"]
 
 _SIDES = (("tactile_left", 1), ("tactile_right", 2))
 
@@ -129,3 +129,44 @@ def concat_task_frames(parts: list[TaskFrames]) -> TaskFrames:
     return TaskFrames(episodes=names, episode=np.concatenate(episode),
                       reproduced=sum(p.reproduced for p in parts), checked=sum(p.checked for p in parts),
                       **{f: np.concatenate([getattr(p, f) for p in parts]) for f in fields})
+
+
+def render_task_frames(task: str, seed: int, episodes: int, frame_stride: int = 3,
+                       options: SynthOptions | None = None, size: tuple[int, int] = (64, 48)) -> TaskFrames:
+    """Labelled tactile frames of ``episodes`` task episodes rendered in memory by the task generator
+    (nothing is written), every ``frame_stride``-th sensor frame, through the export's chain
+    (:func:`export_chain`, proven byte-identical to exported frames by :func:`load_task_frames`).
+
+    For tasks with no export at hand; ``options`` default to the paper-scale set's (JPEG topics)."""
+    options = options if options is not None else SynthOptions.paper_scale()
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("episode", "frames", "backgrounds", "side", "contact",
+                                                          "shape", "force", "shear", "twist", "offset")}
+    names = []
+    for e in range(episodes):
+        rendered = RenderedEpisode(task, e, seed, options)
+        names.append(rendered.name)
+        for side, (stream, _) in enumerate(_SIDES):
+            schedule, renderer = rendered.schedules[stream], rendered.gelsights[stream]
+
+            def frame(i: int) -> tuple[np.ndarray, object]:
+                state = rendered.script.contact_state(float(schedule.capture_s[i]))
+                image = renderer.render(state, frame_index=i)
+                return export_chain(image, size, options.compressed_tactile, options.jpeg_quality), state
+
+            background, _ = frame(0)
+            picked = range(0, len(schedule), frame_stride)
+            frames, states = zip(*(frame(i) for i in picked))
+            shown = [s.mirrored() if side == 1 else s for s in states]
+            parts["frames"].append(np.stack(frames))
+            parts["backgrounds"].append(np.repeat(background[None], len(frames), axis=0))
+            parts["episode"].append(np.full(len(frames), e, np.int64))
+            parts["side"].append(np.full(len(frames), side, np.int64))
+            parts["contact"].append(np.array([s.in_contact for s in shown], bool))
+            parts["shape"].append(np.array([CONTACT_SHAPES.index(s.shape) if s.in_contact else -1 for s in shown],
+                                           np.int64))
+            parts["force"].append(np.array([s.force for s in shown], np.float32))
+            parts["shear"].append(np.array([s.shear_px for s in shown], np.float32).reshape(-1, 2))
+            parts["twist"].append(np.array([s.twist_rad for s in shown], np.float32))
+            parts["offset"].append(np.array([s.offset_px for s in shown], np.float32).reshape(-1, 2))
+    cat = {k: np.concatenate(v) for k, v in parts.items()}
+    return TaskFrames(episodes=names, reproduced=0, checked=0, **cat)

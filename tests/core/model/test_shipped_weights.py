@@ -30,7 +30,7 @@ TINY = EncoderConfig(kind="conv", image_size=(64, 48), channels=(8, 16), norm_gr
 #: The pretrained tactile encoder this repository ships (docs/tactile_pretraining.md). A shipped file is
 #: never rewritten: if this fails, new weights were written under the old name.
 SHIPPED_NAME = "gelsight_contact_conv_v1"
-SHIPPED_SHA256 = "SHA_PLACEHOLDER"
+SHIPPED_SHA256 = "44ab5175ac42d55a4f7bbcc0386102b61c667a7908942be0402ee7547fca3396"
 
 
 @pytest.fixture

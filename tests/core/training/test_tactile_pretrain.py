@@ -102,3 +102,17 @@ def test_exported_task_frames_get_the_rendered_contact(tmp_path: Path) -> None:
     both = frames.contact[left] & frames.contact[right]
     assert np.corrcoef(frames.shear[left][both, 0], -frames.shear[right][both, 0])[0, 1] > 0.8
     assert np.corrcoef(frames.shear[left][both, 1], frames.shear[right][both, 1])[0, 1] > 0.8
+
+
+def test_task_frames_rendered_in_memory_are_labelled() -> None:
+    from skillformer_core.synth.world import CONTACT_SHAPES
+    from skillformer_core.training.tactile_pretraining.task_frames import render_task_frames
+
+    options = SynthOptions(rgb_size=(64, 48), tactile_size=(128, 96), compressed_tactile=True,
+                           motion_time_scale=0.4, min_repeats=2, max_repeats=2)
+    frames = render_task_frames("blind_cube_search", seed=3, episodes=1, frame_stride=8, options=options)
+    assert frames.frames.shape[1:] == (48, 64, 3) and len(frames) == len(frames.backgrounds)
+    touched = {CONTACT_SHAPES[s] for s in np.unique(frames.shape[frames.contact])}
+    assert touched and touched <= {"cube", "cylinder", "pentagonal_prism"}
+    diff = np.abs(frames.frames.astype(int) - frames.backgrounds.astype(int)).mean(axis=(1, 2, 3))
+    assert np.median(diff[frames.contact]) > np.median(diff[~frames.contact])
