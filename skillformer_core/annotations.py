@@ -48,6 +48,7 @@ __all__ = [
     "ANNOTATION_FILENAME",
     "SkillInstance",
     "EpisodeAnnotation",
+    "annotation_problems",
     "validate_annotation",
     "load_annotation",
     "save_annotation",
@@ -135,34 +136,43 @@ class EpisodeAnnotation:
                    clock=str(data.get("clock", "rgb")))
 
 
-def validate_annotation(annotation: EpisodeAnnotation, task: TaskSpec, source: str = "<annotation>") -> None:
-    """Raise :class:`AnnotationError` naming the first inconsistency with ``task``."""
+def annotation_problems(annotation: EpisodeAnnotation, task: TaskSpec, source: str = "<annotation>") -> list[str]:
+    """Every inconsistency of ``annotation`` with ``task`` (the rules of the module docstring), each
+    naming the file, the skill instance and the field; empty when the annotation is valid."""
+    problems: list[str] = []
     if annotation.task != task.name:
-        raise AnnotationError(f"{source}: annotation is for task {annotation.task!r}, expected {task.name!r}")
+        problems.append(f"{source}: annotation is for task {annotation.task!r}, expected {task.name!r}")
     seen: set[str] = set()
     previous: SkillInstance | None = None
     for i, inst in enumerate(annotation.skills):
         where = f"{source}: skills[{i}] ({inst.skill!r})"
-        if inst.skill not in task.skill_names:
-            raise AnnotationError(f"{where}: unknown skill; task {task.name!r} has {list(task.skill_names)}")
-        spec = task.skill(inst.skill)
-        if inst.progress_type is not spec.progress_type:
-            raise AnnotationError(
-                f"{where}: progress_type {inst.progress_type.value!r} but the task says {spec.progress_type.value!r}"
-            )
         if inst.end_ns < inst.start_ns:
-            raise AnnotationError(f"{where}: end_ns {inst.end_ns} < start_ns {inst.start_ns}")
-        if inst.outcome == -1 and spec.progress_type is not ProgressType.CONDITIONAL:
-            raise AnnotationError(f"{where}: outcome -1 is only allowed for conditional skills")
+            problems.append(f"{where}: end_ns {inst.end_ns} < start_ns {inst.start_ns}")
+        if inst.skill not in task.skill_names:
+            problems.append(f"{where}: unknown skill; task {task.name!r} has {list(task.skill_names)}")
+        else:
+            spec = task.skill(inst.skill)
+            if inst.progress_type is not spec.progress_type:
+                problems.append(f"{where}: progress_type {inst.progress_type.value!r} but the task says "
+                                f"{spec.progress_type.value!r}")
+            if inst.outcome == -1 and spec.progress_type is not ProgressType.CONDITIONAL:
+                problems.append(f"{where}: outcome -1 is only allowed for conditional skills")
         if inst.skill in seen:
-            raise AnnotationError(f"{where}: skill appears more than once in the episode")
+            problems.append(f"{where}: skill appears more than once in the episode")
         seen.add(inst.skill)
         if previous is not None and inst.start_ns < previous.end_ns:
-            raise AnnotationError(
-                f"{where}: starts at {inst.start_ns} before the previous skill {previous.skill!r} "
-                f"ends at {previous.end_ns} (overlap or out of order)"
-            )
+            problems.append(f"{where}: starts at {inst.start_ns} before the previous skill {previous.skill!r} "
+                            f"ends at {previous.end_ns} (overlap or out of order)")
         previous = inst
+    return problems
+
+
+def validate_annotation(annotation: EpisodeAnnotation, task: TaskSpec, source: str = "<annotation>") -> None:
+    """Raise :class:`AnnotationError` naming every inconsistency with ``task`` (:func:`annotation_problems`)."""
+    problems = annotation_problems(annotation, task, source)
+    if problems:
+        more = f" (and {len(problems) - 1} more: " + "; ".join(problems[1:]) + ")" if len(problems) > 1 else ""
+        raise AnnotationError(problems[0] + more)
 
 
 def load_annotation(path: str | Path, task: TaskSpec | None = None) -> EpisodeAnnotation:

@@ -22,7 +22,7 @@ import struct
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Iterator, Mapping, Sequence
+from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
 
@@ -638,20 +638,28 @@ def bag_duration_s(path: str | Path) -> float:
 def find_bags(paths: Iterable[str | Path]) -> list[Path]:
     """Bag directories among ``paths``: each path is a bag, or a folder searched recursively for bags.
 
-    Hidden directories (``.name``, e.g. a writer's temporary directory) are skipped; the result is
-    sorted within each given folder and free of duplicates.
+    Hidden directories (``.name``, e.g. a writer's temporary directory) are skipped; symbolic links to
+    bags or to folders of bags are followed (a folder of links is a common way to pick recordings), each
+    real directory once, so a link cycle ends; the result is sorted within each given folder and free of
+    duplicates (the same bag reached twice is listed once).
     """
     found: list[Path] = []
     seen: set[Path] = set()
     for raw in paths:
         path = Path(raw)
         if not path.exists():
-            raise BagError(f"{path} does not exist")
+            raise BagError(f"{path} does not exist" + (" (a broken symbolic link)" if path.is_symlink() else ""))
         if is_bag_dir(path):
             candidates = [path]
         elif path.is_dir():
             candidates = []
-            for root, dirs, _files in os.walk(path):
+            visited: set[str] = set()
+            for root, dirs, _files in os.walk(path, followlinks=True):
+                real = os.path.realpath(root)
+                if real in visited:  # a link back up the tree, or two links to one folder
+                    dirs[:] = []
+                    continue
+                visited.add(real)
                 dirs[:] = sorted(d for d in dirs if not d.startswith("."))
                 here = Path(root)
                 if here != path and is_bag_dir(here):
@@ -922,15 +930,27 @@ class BagReader:
                                "is not an integer (corrupt storage file)")
             yield conn.topic, conn.msgtype, int(log_time_ns), data
 
-    def images(self, topics: Sequence[str]) -> Iterator[ImageRecord]:
-        """Image messages of ``topics`` in log-time (receive) order, as light :class:`ImageRecord` s."""
+    def images(self, topics: Sequence[str],
+               on_bad: Callable[[str, int, str], None] | None = None) -> Iterator[ImageRecord]:
+        """Image messages of ``topics`` in log-time (receive) order, as light :class:`ImageRecord` s.
+
+        A message whose header cannot be read (truncated, unknown CDR encapsulation) raises
+        :class:`BagError`; with ``on_bad`` it is reported as ``on_bad(topic, index, reason)`` and skipped
+        instead (indices still count it, so they stay the message's position in its topic).
+        """
         types = self.check_image_topics(topics)
         index = dict.fromkeys(types, 0)
         bag = str(self.path)
         for topic, msgtype, log_time_ns, data in self.messages(list(types)):
             i = index[topic]
             index[topic] = i + 1
-            stamp = _header_stamp(data, f"{bag}: topic {topic} message {i}")
+            try:
+                stamp = _header_stamp(data, f"{bag}: topic {topic} message {i}")
+            except BagError as exc:
+                if on_bad is None:
+                    raise
+                on_bad(topic, i, str(exc).split(f"message {i}: ", 1)[-1])
+                continue
             yield ImageRecord(bag, topic, i, msgtype, stamp, log_time_ns, data)
 
 

@@ -51,7 +51,7 @@ from .metrics import (
 )
 from .online import EpisodeRun, EventRecord, OnlineEstimator, run_episode
 from .perturbations import Perturbation
-from .tasks import TaskSpec, builtin_task
+from .tasks import TaskSpec, resolve_task
 
 __all__ = [
     "EpisodeEval",
@@ -153,10 +153,42 @@ class EvalReport:
     model_config: dict[str, Any] = field(default_factory=dict)
     checkpoint_metadata: dict[str, Any] = field(default_factory=dict)
     environment: dict[str, Any] = field(default_factory=dict)
+    #: MCAP files the per-tick predictions were written to (``skillformer-bag eval --mcap``).
+    prediction_mcaps: list[str] = field(default_factory=list)
 
     @property
     def skill_names(self) -> tuple[str, ...]:
         return self.task.skill_names
+
+    def constant_predictions(self) -> dict[str, Any]:
+        """(episode, skill) pairs whose prediction is (nearly) constant while the target moves.
+
+        Such a pair has no Pearson r (:data:`~skillformer_core.metrics.NEAR_CONSTANT_STD`); ``per_skill``
+        counts them, ``episodes`` lists them with the prediction's std, ``all_skills`` says whether the
+        model's output did not follow the input for any skill, and ``message`` is the warning the report
+        and the CLI print ("" when there is none)."""
+        from .metrics import NEAR_CONSTANT_STD
+
+        flagged = [(e.episode, name, e.metrics[name].prediction_std) for e in self.episodes
+                   for name in self.skill_names if e.metrics[name].near_constant]
+        moving = sum(1 for e in self.episodes for name in self.skill_names
+                     if e.metrics[name].near_constant or not math.isnan(e.metrics[name].pearson_r))
+        per_skill = {name: sum(1 for _, s, _ in flagged if s == name) for name in self.skill_names}
+        message = ""
+        if flagged:
+            worst = ", ".join(f"{s} ({n} of {len(self.episodes)})" for s, n in per_skill.items() if n)
+            message = (f"{len(flagged)} of {moving} (episode, skill) pairs whose target moves have a (nearly) constant "
+                       f"prediction (std < {NEAR_CONSTANT_STD:g}): {worst}; their Pearson r is left out. The model's "
+                       "output does not follow its input there (undertrained, or a broken input stream?).")
+        return {
+            "threshold_std": NEAR_CONSTANT_STD,
+            "pairs": len(flagged),
+            "pairs_with_moving_target": moving,
+            "all_skills": bool(flagged) and len(flagged) == moving,
+            "per_skill": per_skill,
+            "episodes": [{"episode": ep, "skill": name, "prediction_std": std} for ep, name, std in flagged],
+            "message": message,
+        }
 
     @property
     def pairs(self) -> list[SkillMetrics]:
@@ -236,6 +268,8 @@ class EvalReport:
             "latency": self.latency,
             "error_by_phase": self.error_by_phase(),
             "tracking": _nan_to_none(self.tracking()),
+            "constant_predictions": self.constant_predictions(),
+            "prediction_mcaps": list(self.prediction_mcaps),
             "episodes": [e.to_dict() for e in self.episodes],
         }
 
@@ -250,6 +284,9 @@ class EvalReport:
         ]
         if self.checkpoint:
             lines.append(f"- checkpoint: `{self.checkpoint}`")
+        constant = self.constant_predictions()
+        if constant["pairs"]:
+            lines += ["", f"> **Warning: near-constant predictions.** {constant['message']}"]
         lines += ["", "Cells are mean ± std over episodes; Overall is over all (episode, skill) pairs.", ""]
         lines += _metric_table(self.skill_names, [(None, self.aggregate)])
         lines += ["", "## Detection", ""]
@@ -470,12 +507,12 @@ def _task_of(task: TaskSpec | str | None, episodes: Sequence[Any]) -> TaskSpec:
     if isinstance(task, TaskSpec):
         return task
     if isinstance(task, str):
-        return builtin_task(task)
+        return resolve_task(task)
     names = {getattr(e, "task", None) for e in episodes}
     names.discard(None)
     if len(names) != 1:
         raise ConfigError(f"cannot infer the task from the episodes (tasks {sorted(map(str, names))}); pass task=")
-    return builtin_task(str(names.pop()))
+    return resolve_task(str(names.pop()))
 
 
 def evaluate(

@@ -16,6 +16,14 @@ One bag becomes one episode (:mod:`.dataset` has the format). The pipeline of :f
    (the newest member of each set);
 5. the episode is written to ``<root>/.<episode>.tmp`` and renamed, so a failure or Ctrl-C leaves none.
 
+Bad frames (a truncated message, a refused encoding, a data length that does not match the image, a
+JPEG that does not decode) are handled as the live nodes handle them: a message that fails the
+structural check skillformer-sync makes on arrival is dropped before synchronization, and a set whose
+member does not decode is dropped as skillformer-infer drops it. ``on_bad_frame`` decides what that
+means for the episode: ``fail`` (default) exports nothing and names every bad frame of the recording
+(topic, message index, reason); ``skip`` keeps the episode and lists every dropped frame and set in
+its metadata (``bad_frames``).
+
 :func:`export_bags` runs that over many recordings in a process pool, skips episodes already exported
 with the same settings (resume), and rewrites ``index.json`` atomically with a deterministic split.
 """
@@ -32,24 +40,29 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from .annotations import active_skill_indices, load_annotation, progress_targets, validate_annotation
-from .bagio import BagReader, bag_duration_s, find_bags
+from .bagio import BagReader, CompressedImageMsg, bag_duration_s, find_bags
 from .dataset import (
     EPISODE_FILENAME,
     EpisodeData,
+    SplitRule,
     check_episode_id,
     scan_episodes,
     write_episode,
     write_index,
 )
-from .errors import BagError, ConfigError, DatasetError, SkillformerError
-from .images import DEFAULT_PASSTHROUGH, RAW_ENCODINGS
+from .errors import BagError, ConfigError, DatasetError, ImageError, SkillformerError, TaskError
+from .images import DEFAULT_PASSTHROUGH, RAW_ENCODINGS, channels_of, compressed_kind
 from .node_config import DEFAULT_RGB_TOPIC, DEFAULT_TACTILE_LEFT_TOPIC, DEFAULT_TACTILE_RIGHT_TOPIC
 from .rates import TickResampler, held_stamps
 from .stamps import StreamStamps, check_stamp_source, stamp_quality
 from .sync import SyncConfig
-from .tasks import TaskSpec, builtin_task
+from .tasks import TaskSpec, builtin_task, builtin_task_names, resolve_task
 
-__all__ = ["ExportConfig", "ExportReport", "export_bag", "export_bags", "DEFAULT_EXPORT_SYNC"]
+__all__ = ["ExportConfig", "ExportReport", "export_bag", "export_bags", "DEFAULT_EXPORT_SYNC", "BAD_FRAME_POLICIES",
+           "check_record"]
+
+#: ExportConfig.on_bad_frame values.
+BAD_FRAME_POLICIES = ("fail", "skip")
 
 #: Offline defaults equal the live sync node's (config/nodes/sync.yaml): slop 40 ms, queue 30.
 DEFAULT_EXPORT_SYNC = SyncConfig(queue_size=30, max_interval_ns=40_000_000, age_penalty=0.0)
@@ -100,6 +113,9 @@ class ExportConfig:
     #: resample the synchronized sets to this tick rate (a model's training rate), as the inference node
     #: does with rate_adaptation resample; None: every set is one tick
     tick_rate_hz: float | None = None
+    #: what a bad frame does to its episode: "fail" (export nothing, name every bad frame) or "skip"
+    #: (drop it as the live nodes do and record it in the episode's ``bad_frames``)
+    on_bad_frame: str = "fail"
 
     def __post_init__(self) -> None:
         for name in ("rgb_topic", "tactile_left_topic", "tactile_right_topic"):
@@ -127,6 +143,8 @@ class ExportConfig:
                 raise ConfigError(f"{name} must be one of {sorted(RAW_ENCODINGS)}, got {getattr(self, name)!r}")
         if self.tick_rate_hz is not None:
             TickResampler(self.tick_rate_hz)  # ConfigError for a rate out of range
+        if self.on_bad_frame not in BAD_FRAME_POLICIES:
+            raise ConfigError(f"on_bad_frame must be one of {', '.join(BAD_FRAME_POLICIES)}, got {self.on_bad_frame!r}")
 
     @property
     def stamp_sources(self) -> tuple[str, str, str]:
@@ -184,12 +202,16 @@ class ExportReport:
         return self.recording_s / self.seconds if self.seconds > 0 else 0.0
 
 
-def _resolve_task(task: TaskSpec | str | None, annotation_task: str) -> TaskSpec:
-    if task is None:
+def _resolve_task(task: TaskSpec | str | None, annotation_task: str, source: str = "") -> TaskSpec:
+    """The given task (a TaskSpec, a built-in name or a task YAML path), else the annotation's task, which
+    must then be a built-in one (a task of your own is given as its YAML file)."""
+    if task is not None:
+        return resolve_task(task)
+    if annotation_task in builtin_task_names():
         return builtin_task(annotation_task)
-    if isinstance(task, str):
-        return builtin_task(task)
-    return task
+    raise TaskError(f"{source}: the annotation names task {annotation_task!r}, which is not a built-in task "
+                    f"({', '.join(builtin_task_names())}); give its task YAML file (--task path/to/"
+                    f"{annotation_task}.yaml)")
 
 
 def _spread_summary(stamps: np.ndarray) -> dict[str, float]:
@@ -213,8 +235,43 @@ def _resolve_topics(bag: BagReader, topics: Sequence[str]) -> list[str]:
     return resolved
 
 
+def check_record(record: Any, passthrough: str = DEFAULT_PASSTHROUGH) -> None:
+    """The structural check the live synchronizer makes on arrival, without decoding pixels: the CDR
+    parses, the encoding / format is one that is decoded, the size is not zero and the data length fits.
+    :class:`BagError` naming the bag, topic and message index otherwise."""
+    msg = record.message()
+    try:
+        if isinstance(msg, CompressedImageMsg):
+            compressed_kind(msg.format, record.where)
+            if len(msg.data) == 0:
+                raise ImageError(f"{record.where}: empty CompressedImage data")
+            return
+        channels = channels_of(msg.encoding, record.where, passthrough=passthrough)
+        if msg.width == 0 or msg.height == 0:
+            raise ImageError(f"{record.where}: image has zero size {msg.width}x{msg.height}")
+        step = msg.step or msg.width * channels
+        if step < msg.width * channels:
+            raise ImageError(f"{record.where}: step {step} < width*channels {msg.width * channels}")
+        if len(msg.data) != step * msg.height:
+            raise ImageError(f"{record.where}: data length {len(msg.data)} != step*height {step * msg.height}")
+    except ImageError as exc:
+        raise BagError(str(exc)) from None
+
+
+def _bad_frame_reason(exc: Exception, record: Any) -> str:
+    """The error without the ``<bag>: topic T message i:`` prefix (the entry names them already)."""
+    text = str(exc)
+    marker = f"message {record.index}: "
+    return text.split(marker, 1)[1] if marker in text else text
+
+
 def _synchronize(bag: BagReader, config: ExportConfig) -> tuple[list[np.ndarray], np.ndarray, dict[str, Any]]:
-    """Frames (rgb, left, right) as (T, H, W, 3) arrays, member stamps (T, 3), sync record."""
+    """Frames (rgb, left, right) as (T, H, W, 3) arrays, member stamps (T, 3), sync record.
+
+    Bad frames are dropped as the live nodes drop them and listed in ``record["bad_frames"]`` (each with
+    topic, index, stream, reason and ``dropped``: ``message`` before synchronization, or ``set`` when a
+    synchronized set is dropped because this member does not decode); the caller applies the policy.
+    """
     topics = _resolve_topics(bag, config.topics)
     types = bag.check_image_topics(topics)
     stream_of = {topic: i for i, topic in enumerate(topics)}
@@ -226,31 +283,55 @@ def _synchronize(bag: BagReader, config: ExportConfig) -> tuple[list[np.ndarray]
     choosers = [StreamStamps(name, source) for name, source in zip(STREAMS, config.stamp_sources)]
     headers: list[list[int]] = [[], [], []]
     resampler = None if config.tick_rate_hz is None else TickResampler(config.tick_rate_hz)
+    bad: list[dict[str, Any]] = []
+    sets_dropped = 0
+
+    def bad_message(topic: str, index: int, reason: str) -> None:
+        bad.append({"topic": topic, "index": index, "stream": STREAMS[stream_of[topic]], "reason": reason,
+                    "dropped": "message"})
 
     def take(sets: list) -> None:
+        nonlocal sets_dropped
         # Decode only now: the members of emitted sets, straight to the export size.
         for s in sets:
             repeat = 1 if resampler is None else resampler.ticks_for(max(s.stamps_ns))
             if repeat == 0:
                 continue
-            members = [record.decode(size=sizes[i], passthrough=passthrough[i]) for i, record in enumerate(s.payloads)]
+            members = []
+            for i, record in enumerate(s.payloads):
+                try:
+                    members.append(record.decode(size=sizes[i], passthrough=passthrough[i]))
+                except (BagError, ImageError) as exc:  # the set is dropped, as skillformer-infer drops it
+                    bad.append({"topic": record.topic, "index": record.index, "stream": STREAMS[i],
+                                "reason": _bad_frame_reason(exc, record), "dropped": "set"})
+            if len(members) != len(s.payloads):
+                sets_dropped += 1
+                continue
             for k in range(repeat):  # a held set (input slower than tick_rate_hz): the same frames again
                 for i, frame in enumerate(members):
                     frames[i].append(frame)
                 stamps.append(held_stamps(s.stamps_ns, k))
 
     first_log_ns = last_log_ns = None
-    for record in bag.images(topics):
+    for record in bag.images(topics, on_bad=bad_message):
         if first_log_ns is None:
             first_log_ns = record.log_time_ns
         last_log_ns = record.log_time_ns
         stream = stream_of[record.topic]
+        try:
+            check_record(record, passthrough[stream])
+        except BagError as exc:  # refused on arrival, as skillformer-sync refuses it
+            bad_message(record.topic, record.index, _bad_frame_reason(exc, record))
+            continue
         headers[stream].append(record.stamp_ns)
         take(sync.add(stream, choosers[stream].choose(record.stamp_ns, record.log_time_ns), record))
     take(sync.flush())
     stats = sync.stats()
     if not stamps:
-        raise DatasetError(f"{bag.path}: no synchronized sets from {topics}: {_why_no_sets(topics, choosers, headers, stats, config, resampler)}")
+        if bad and config.on_bad_frame == "fail":
+            raise BagError(_bad_frames_error(bag.path, bad))
+        why = _why_no_sets(topics, choosers, headers, stats, config, resampler, bad)
+        raise DatasetError(f"{bag.path}: no synchronized sets from {topics}: {why}")
     stamp_array = np.asarray(stamps, dtype=np.int64)  # (T, 3)
     arrays = [np.stack(f) for f in frames]  # 3 x (T, H, W, 3)
     record = {
@@ -261,25 +342,41 @@ def _synchronize(bag: BagReader, config: ExportConfig) -> tuple[list[np.ndarray]
         "stamps": {STREAMS[i]: choosers[i].using for i in range(3)},
         "stamp_faults": {STREAMS[i]: choosers[i].fault.value for i in range(3) if choosers[i].fault is not None},
         **({"resampled": resampler.stats()} if resampler is not None else {}),
+        "bad_frames": {"count": len(bad), "messages_dropped": sum(b["dropped"] == "message" for b in bad),
+                       "sets_dropped": sets_dropped, "frames": bad},
         "spread": _spread_summary(stamp_array),
         "recording_s": ((last_log_ns - first_log_ns) / _NS_PER_S) if first_log_ns is not None else 0.0,
     }
     return arrays, stamp_array, record
 
 
+def _bad_frames_error(bag: Path | str, bad: Sequence[dict[str, Any]]) -> str:
+    """Every bad frame of a recording, for the ``fail`` policy's error."""
+    listed = "; ".join(f"{b['topic']} message {b['index']}: {b['reason']}" for b in bad)
+    return (f"{bag}: {len(bad)} bad frame(s), so the episode is not exported (--on-bad-frame skip drops them as "
+            f"the live nodes do and records them in the episode): {listed}")
+
+
 def _why_no_sets(topics: Sequence[str], choosers: Sequence[StreamStamps], headers: Sequence[Sequence[int]],
-                 stats: dict[str, Any], config: ExportConfig, resampler: TickResampler | None) -> str:
+                 stats: dict[str, Any], config: ExportConfig, resampler: TickResampler | None,
+                 bad: Sequence[dict[str, Any]] = ()) -> str:
     """Why a recording formed no set, naming the stream: zero / frozen stamps before any slop question."""
     reasons = []
     for i, topic in enumerate(topics):
         quality = stamp_quality(headers[i])
-        if not headers[i]:
+        rejected = [b for b in bad if b["topic"] == topic]
+        if not headers[i] and rejected:
+            reasons.append(f"every message of {topic} is bad ({len(rejected)}; the first: {rejected[0]['reason']})")
+        elif not headers[i]:
             reasons.append(f"{topic} has no messages")
         elif choosers[i].broken:
             reasons.append(f"{topic} has {quality.label} and its stamp source is 'header'; use auto or receipt "
                            "(the log time stands in for the stamp)")
     if resampler is not None and resampler.refused:
         reasons.append(resampler.note)
+    if not reasons and bad:
+        reasons.append(f"{len(bad)} bad frame(s) were dropped ({sum(b['dropped'] == 'set' for b in bad)} of them "
+                       "with their synchronized set)")
     if not reasons:
         reasons.append(f"received {stats['received']}, slop {config.sync.max_interval_ns} ns, stamps "
                        f"{[c.using for c in choosers]}: no three messages lie within the slop (check the topics, "
@@ -291,11 +388,14 @@ def _export_one(bag_dir: Path, out_root: Path, task: TaskSpec | str | None, conf
                 overwrite: bool) -> dict[str, Any]:
     started = time.perf_counter()
     annotation = load_annotation(bag_dir)
-    task_spec = _resolve_task(task, annotation.task)
+    task_spec = _resolve_task(task, annotation.task, str(bag_dir / "annotations.json"))
     validate_annotation(annotation, task_spec, source=str(bag_dir / "annotations.json"))
     episode = check_episode_id(annotation.episode, str(bag_dir / "annotations.json"))
     with BagReader(bag_dir) as bag:
         (rgb, left, right), stamps, sync_record = _synchronize(bag, config)
+    bad_frames = {"policy": config.on_bad_frame, **sync_record.pop("bad_frames")}
+    if bad_frames["count"] and config.on_bad_frame == "fail":
+        raise BagError(_bad_frames_error(bag_dir, bad_frames["frames"]))
     ticks = stamps.max(axis=1)  # (T,) the set stamp: newest member
     targets = progress_targets(annotation, task_spec, ticks, config.ramp_frames,
                                conditional_ramp=config.conditional_targets == "ramp")
@@ -314,6 +414,7 @@ def _export_one(bag_dir: Path, out_root: Path, task: TaskSpec | str | None, conf
         "ramp_frames": config.ramp_frames,
         "annotation": annotation.to_dict(),
         "sync": sync_record,
+        "bad_frames": bad_frames,
         "export_config": config.fingerprint(),
     }
     arrays = {
@@ -333,6 +434,7 @@ def _export_one(bag_dir: Path, out_root: Path, task: TaskSpec | str | None, conf
         "num_ticks": num_ticks,
         "recording_s": sync_record["recording_s"],
         "export_s": time.perf_counter() - started,
+        "bad_frames": bad_frames["frames"],
     }
 
 
@@ -361,6 +463,8 @@ def _is_current(out_root: Path, episode: str, bag_dir: Path, config: ExportConfi
         data = EpisodeData.open(path)
     except DatasetError:
         return False  # incomplete or damaged: export again
+    if config.on_bad_frame == "fail" and (data.meta.get("bad_frames") or {}).get("count"):
+        return False  # exported with bad frames skipped: under "fail" it is exported (and refused) again
     if data.meta.get("source_bag") != str(bag_dir.resolve()):
         raise DatasetError(
             f"{path}: episode {episode!r} was exported from {data.meta.get('source_bag')}, "
@@ -383,6 +487,7 @@ def export_bags(
     config: ExportConfig | None = None,
     progress: bool = True,
     parallel_min_recording_s: float = 60.0,
+    split: SplitRule | None = None,
 ) -> ExportReport:
     """Export many recordings (bag directories, or folders of them) into one dataset root.
 
@@ -390,12 +495,17 @@ def export_bags(
     replaced. Worker processes are only started when the pending recordings total at least
     ``parallel_min_recording_s`` seconds: a worker costs ~0.7 s to start (interpreter + imports), about
     what exporting 30 s of recording takes, so below that one process is faster. Bags that fail with a :class:`SkillformerError` are reported and the rest still exported;
-    ``index.json`` is rewritten atomically from every complete episode in the root, and then, if any bag
-    failed, a :class:`DatasetError` lists them.
+    ``index.json`` is rewritten atomically from every complete episode in the root, split by ``split``
+    (default: the hash split at ``config.test_fraction``; named test episodes must each match an episode
+    of the root or of the bags), and then, if any bag failed, a :class:`DatasetError` lists them.
+    ``task`` (a TaskSpec, a built-in name or a task YAML path) is resolved once, before anything starts.
     """
     from tqdm import tqdm
 
     config = config or ExportConfig()
+    split = split if split is not None else SplitRule(config.test_fraction)
+    if task is not None:
+        task = resolve_task(task)
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ConfigError(f"workers must be an integer >= 1, got {workers!r}")
     started = time.perf_counter()
@@ -417,6 +527,7 @@ def export_bags(
             skipped.append(episode)
         else:
             pending.append(bag_dir)
+    split.check_matches(sorted(set(owner) | {m["episode"] for m in scan_episodes(out_root)}))
 
     exported: list[dict[str, Any]] = []
     failed: list[tuple[str, str]] = []
@@ -454,7 +565,7 @@ def export_bags(
     finally:
         bar.close()
         # Whatever happened, the index describes exactly the complete episodes now in the root.
-        write_index(out_root, scan_episodes(out_root), config.test_fraction)
+        write_index(out_root, scan_episodes(out_root), rule=split)
 
     report = ExportReport(out_root, sorted(exported, key=lambda r: r["episode"]), skipped, failed,
                           time.perf_counter() - started)

@@ -8,7 +8,10 @@ skills yields ``S`` predicted curves ``p_hat (T,)`` to compare with their target
 * **Pearson r** between ``p_hat`` and ``p`` over the ticks. It is undefined when either curve is
   constant (zero variance: e.g. a skill that was never executed has an all-zero target, or a model that
   outputs one value); the pair then gets ``NaN`` and is left out of every mean. The test is exact
-  (``max == min``), computed in float64.
+  (``max == min``), computed in float64. A prediction that is *nearly* constant (population std below
+  :data:`NEAR_CONSTANT_STD` = 1e-3 progress units over the episode) while its target moves is flagged
+  ``near_constant`` and its Pearson r is left out too: a correlation of a curve that barely moves measures its noise, not
+  the model (a model whose output is stuck at one value can show r = 0.58 from a 2e-4 wiggle).
 * **Delay@0.9**: ``|t_hat - t|`` where ``t`` is the first tick with ``|p| >= 0.9`` and ``t_hat`` the first
   tick with ``|p_hat| >= 0.9``, in ticks and in seconds (ticks divided by the episode's tick rate,
   ``(T - 1) / (last stamp - first stamp)``). Absolute values, so a failed conditional skill (target -1)
@@ -43,6 +46,7 @@ __all__ = [
     "error_by_phase",
     "DELAY_THRESHOLD",
     "METRIC_NAMES",
+    "NEAR_CONSTANT_STD",
     "SkillMetrics",
     "Summary",
     "Aggregate",
@@ -60,6 +64,9 @@ __all__ = [
 DELAY_THRESHOLD = 0.9
 #: The scalar metrics of a pair, in table order.
 METRIC_NAMES = ("delay_ticks", "delay_s", "mse", "mae", "pearson_r")
+#: A predicted curve whose population std over the episode is below this (progress units) is flagged
+#: ``near_constant`` and gets no Pearson r.
+NEAR_CONSTANT_STD = 1e-3
 
 
 @dataclass(frozen=True)
@@ -77,6 +84,8 @@ class SkillMetrics:
     delay_s: float
     delay_censored: bool  # target crossed, prediction never did: delay = T - target_cross_tick
     false_detection: bool  # target never crossed, prediction did
+    prediction_std: float = math.nan  # population std of the predicted curve over the episode
+    near_constant: bool = False  # prediction_std < NEAR_CONSTANT_STD, target not constant: r left out
 
     @property
     def lag_ticks(self) -> int | None:
@@ -219,18 +228,23 @@ def skill_metrics(
     else:
         delay = float(abs(t_pred - t_target))
     delay_s = delay / rate_hz if rate_hz and not math.isnan(rate_hz) else math.nan
+    spread = float(p_hat.std())
+    # Only where the target moves: a flat prediction of a flat target (a skill never executed) is right.
+    near_constant = spread < NEAR_CONSTANT_STD and bool(p.max() != p.min())
     return SkillMetrics(
         skill=skill,
         num_ticks=num_ticks,
         mse=float(np.mean(error * error)),
         mae=float(np.mean(np.abs(error))),
-        pearson_r=pearson_r(p_hat, p),
+        pearson_r=math.nan if near_constant else pearson_r(p_hat, p),
         target_cross_tick=t_target,
         predicted_cross_tick=t_pred,
         delay_ticks=delay,
         delay_s=delay_s,
         delay_censored=censored,
         false_detection=t_target is None and t_pred is not None,
+        prediction_std=spread,
+        near_constant=near_constant,
     )
 
 

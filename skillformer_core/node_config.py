@@ -219,8 +219,9 @@ class InferNodeConfig(_SensorInputs, _NodeConfig):
 
     #: Checkpoint directory (config.json + model.safetensors). Required.
     checkpoint: str = ""
-    #: Task to estimate (a task of the checkpoint; a builtin name or a task YAML path).
-    task: str = "lamp_replacement"
+    #: Task to estimate: "" = the task the checkpoint was trained on (its stored task graph); else a
+    #: built-in name or a task YAML path, checked against the checkpoint's skill vocabulary at start.
+    task: str = ""
     #: "synced": subscribe to skillformer-sync's output; "in_process": run the synchronizer inside this node.
     input_mode: str = "synced"
     synced_topic: str = "/skillformer/synced_observation"
@@ -262,8 +263,9 @@ class InferNodeConfig(_SensorInputs, _NodeConfig):
         for name in ("synced_topic", "progress_topic", "events_topic", "active_skill_topic"):
             _check_topic(name, getattr(self, name))
         _check_choice("input_mode", self.input_mode, ("synced", "in_process"))
-        if not self.task:
-            raise ConfigError("task must be non-empty")
+        if not isinstance(self.task, str):
+            raise ConfigError(f"task must be a string (a built-in name, a task YAML path, or '' for the "
+                              f"checkpoint's own task), got {self.task!r}")
         if self.queue_size < 1:
             raise ConfigError(f"queue_size must be >= 1, got {self.queue_size}")
         if self.stale_after_s <= 0:

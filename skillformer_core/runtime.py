@@ -42,16 +42,16 @@ from .model.checkpoint import LoadedCheckpoint
 from .monitor import Health, StreamMonitor, StreamStatus, is_backward_jump, with_upstream
 from .online import OnlineEstimator, TickResult, precision_dtypes
 from .rates import TickResampler, TrainedRate, held_stamps, trained_tick_rate
-from .tasks import TaskSpec, builtin_task, load_task
+from .tasks import TaskSpec, checkpoint_task, resolve_task
 
-__all__ = ["EpisodeOrigin", "RuntimeCounters", "RuntimeStatus", "InferenceRuntime", "resolve_task"]
+__all__ = ["EpisodeOrigin", "RuntimeCounters", "RuntimeStatus", "InferenceRuntime", "resolve_task", "task_for"]
 
 
-def resolve_task(name_or_path: str) -> TaskSpec:
-    """A builtin task name (``lamp_replacement``) or a path to a task YAML."""
-    if name_or_path.endswith((".yaml", ".yml")) or "/" in name_or_path:
-        return load_task(Path(name_or_path))
-    return builtin_task(name_or_path)
+def task_for(checkpoint: LoadedCheckpoint, task: str | TaskSpec | None = None) -> TaskSpec:
+    """``task`` (a built-in name or a task YAML path) checked against what ``checkpoint`` was trained on,
+    or, when ``task`` is empty, the task graph stored in the checkpoint (:func:`~.tasks.checkpoint_task`)."""
+    vocabularies = {name: emb.skill_names for name, emb in checkpoint.skill_embeddings.items()}
+    return checkpoint_task(checkpoint.metadata, vocabularies, task or None, source=f"checkpoint {checkpoint.path}")
 
 
 class EpisodeOrigin(str, enum.Enum):
@@ -154,7 +154,8 @@ class InferenceRuntime:
         self._upstream_name = ""
 
     @classmethod
-    def load(cls, checkpoint_dir: str | Path, task: str, device: str = "cpu", num_threads: int | None = None,
+    def load(cls, checkpoint_dir: str | Path, task: str | None = None, device: str = "cpu",
+             num_threads: int | None = None,
              stream_names: Sequence[str] = ("rgb", "tactile_left", "tactile_right"),
              stale_after_s: float = 0.5, precision: str = "fp32", rate_adaptation: str = "resample",
              trained_rate_hz: float | None = None, rate_tolerance: float = 0.1,
@@ -164,7 +165,8 @@ class InferenceRuntime:
         if num_threads is not None:
             torch.set_num_threads(num_threads)
         loaded = load_checkpoint(checkpoint_dir)
-        return cls(loaded, resolve_task(task), stream_names=stream_names, device=device,
+        # No task given: the one the checkpoint was trained on (its stored graph).
+        return cls(loaded, task_for(loaded, task), stream_names=stream_names, device=device,
                    stale_after_s=stale_after_s, precision=precision, rate_adaptation=rate_adaptation,
                    trained_rate_hz=trained_rate_hz, rate_tolerance=rate_tolerance, min_rate_ratio=min_rate_ratio)
 
@@ -301,8 +303,11 @@ class InferenceRuntime:
             return self._reset_locked(start_skill or None, EpisodeOrigin.RESET)
 
     def set_task(self, name_or_path: str) -> TaskSpec:
-        """Switch task (implies a reset). Raises TaskError / CheckpointError and keeps the old task."""
-        task = resolve_task(name_or_path)
+        """Switch task (implies a reset). Raises TaskError / CheckpointError and keeps the old task.
+
+        ``name_or_path``: a built-in name, a task YAML path, or the name of the checkpoint's own task;
+        "" goes back to the checkpoint's own task."""
+        task = task_for(self.checkpoint, name_or_path)
         estimator = self._make_estimator(task)
         with self._lock:
             self.estimator = estimator

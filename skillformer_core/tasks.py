@@ -35,7 +35,7 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import yaml
 
@@ -51,6 +51,8 @@ __all__ = [
     "task_from_dict",
     "builtin_task",
     "builtin_task_names",
+    "resolve_task",
+    "checkpoint_task",
 ]
 
 #: Directory holding the shipped task definitions.
@@ -276,3 +278,80 @@ def builtin_task(name: str) -> TaskSpec:
     if not path.is_file():
         raise TaskError(f"no built-in task {name!r}; available: {', '.join(builtin_task_names())}")
     return load_task(path)
+
+
+def _looks_like_path(name: str) -> bool:
+    return name.endswith((".yaml", ".yml")) or "/" in name or "\\" in name
+
+
+def resolve_task(name_or_path: str | Path | TaskSpec) -> TaskSpec:
+    """A task given as a built-in name (``lamp_replacement``) or as the path of a task YAML file.
+
+    This is what every tool's ``task`` option means (export, train, eval, infer, launch). A built-in
+    name wins over a file of the same name in the working directory; anything that looks like a path
+    (a ``.yaml`` / ``.yml`` suffix or a directory separator) or names an existing file is loaded as a
+    file, so a missing file is reported as such rather than as an unknown name.
+    """
+    if isinstance(name_or_path, TaskSpec):
+        return name_or_path
+    name = str(name_or_path)
+    if not name:
+        raise TaskError("task must be a built-in task name or a task YAML file, got ''")
+    if name in builtin_task_names():
+        return builtin_task(name)
+    path = Path(name)
+    if _looks_like_path(name) or path.is_file():
+        if not path.is_file():
+            raise TaskError(f"task file {path} does not exist (a task is a built-in name: "
+                            f"{', '.join(builtin_task_names())}, or the path of a task YAML file)")
+        return load_task(path)
+    raise TaskError(f"task {name!r} is neither a built-in task ({', '.join(builtin_task_names())}) nor a task "
+                    "YAML file")
+
+
+def checkpoint_task(metadata: Mapping[str, Any], vocabularies: Mapping[str, Sequence[str]],
+                    requested: str | Path | TaskSpec | None = None, source: str = "checkpoint") -> TaskSpec:
+    """The task a model runs on: ``requested``, or the task graph the checkpoint was trained on.
+
+    ``metadata`` is the checkpoint's metadata (the trainer stores the whole graph as
+    ``metadata.task_spec`` and its name as ``metadata.task``); ``vocabularies`` maps each task the
+    checkpoint has skill embeddings for to its skill names. Without ``requested`` the stored graph is
+    used (a checkpoint from before ``task_spec`` falls back to the built-in task it names). A requested
+    task is resolved like any task option -- the name of the stored task also resolves to the stored
+    graph -- and must have exactly the skills the checkpoint embedded for a task of that name; otherwise
+    a :class:`TaskError` names both vocabularies.
+    """
+    stored: TaskSpec | None = None
+    raw = metadata.get("task_spec") if isinstance(metadata, Mapping) else None
+    if raw is not None:
+        try:
+            stored = task_from_dict(raw, source=f"{source}: metadata.task_spec")
+        except TaskError as exc:
+            raise TaskError(f"{source}: the stored task graph is invalid: {exc}") from None
+    stored_name = stored.name if stored is not None else metadata.get("task")
+    if requested is None or requested == "":
+        if stored is not None:
+            task = stored
+        elif isinstance(stored_name, str) and stored_name in builtin_task_names():
+            task = builtin_task(stored_name)
+        else:
+            known = ", ".join(sorted(vocabularies)) or "none"
+            raise TaskError(f"{source} does not record the task it was trained on (no metadata.task_spec); "
+                            f"give the task (a built-in name or a task YAML file) explicitly; it has skill "
+                            f"embeddings for: {known}")
+    elif stored is not None and not isinstance(requested, TaskSpec) and str(requested) == stored.name:
+        task = stored
+    else:
+        task = resolve_task(requested)
+    if task.name not in vocabularies:
+        stored_list = "; ".join(f"{name}: {list(names)}" for name, names in sorted(vocabularies.items()))
+        raise TaskError(f"{source} was not trained on task {task.name!r} (skills {list(task.skill_names)}); "
+                        f"it has skill embeddings for {stored_list or 'no task'}")
+    names = tuple(vocabularies[task.name])
+    if names != task.skill_names:
+        missing = [n for n in task.skill_names if n not in names]
+        extra = [n for n in names if n not in task.skill_names]
+        detail = f"missing {missing}, extra {extra}" if missing or extra else "the same skills in another order"
+        raise TaskError(f"task {task.name!r} has skills {list(task.skill_names)}, but {source} was trained on "
+                        f"{list(names)} ({detail})")
+    return task

@@ -1,4 +1,8 @@
-# skillformer-launch config/launch/robot.yaml --set task=bottle_capping checkpoint=checkpoints/cpu_bottle_capping
+# skillformer-launch config/launch/robot.yaml --set checkpoint=checkpoints/cpu_bottle_capping
+# skillformer-launch config/launch/robot.yaml --set checkpoint=artifacts/runs/my_task/model   # your own model
+#
+# task "" runs the task the checkpoint was trained on (its stored task graph); --set task=NAME_OR_YAML
+# picks another one of its tasks (a built-in name or a task YAML path, checked against its skills).
 #
 # The online pipeline next to the real UMI-Tac drivers (started separately): synchronizer, inference
 # node and the example planner. How the drivers publish (topics, encodings, QoS, stamp source) comes from
@@ -10,7 +14,7 @@
 name: robot
 
 arguments:
-  task: lamp_replacement
+  task: ""
   checkpoint: checkpoints/cpu_lamp_replacement
   drivers: [config/drivers/realsense_ros.yaml, config/drivers/gelsight_community.yaml]
 

@@ -2,8 +2,8 @@
 # skillformer_core.node_config.InferNodeConfig; unknown keys and bad values are refused at start.
 skillformer_infer:
   ros__parameters:
-    checkpoint: artifacts/checkpoints/cpu_lamp_replacement
-    task: lamp_replacement
+    checkpoint: checkpoints/cpu_lamp_replacement   # a shipped checkpoint, or <run>/model of skillformer-train
+    task: ""                      # "" = the task the checkpoint was trained on; or a built-in name / task YAML path
     input_mode: synced            # synced (from skillformer-sync) | in_process (synchronize here)
     synced_topic: /skillformer/synced_observation
     rgb_topic: /camera/camera/color/image_raw

@@ -5,10 +5,13 @@ dict of the model package, or ``kind: rewind`` for the ReWiND baseline) and the 
 settings. Ablations are a few lines on top of the full model's file::
 
     # config/train/cpu_lamp_replacement_h2.yaml
-    base: cpu_lamp_replacement.yaml         # relative to this file
+    base: cpu_lamp_replacement.yaml         # next to this file, else in config/train/
     model: {tactile_horizon: 2, tactile_stride: 4}
 
-``base`` files are deep-merged: mappings merge key by key (recursively), every other value (lists
+A relative ``base`` is looked up next to the file that names it, then among the shipped configs in
+``config/train/``, so a copy of a shipped config elsewhere still finds its ``_base_cpu.yaml``.
+:func:`init_config_dict` (``skillformer-train --init-config``) writes a config for a new task and data
+folder that needs no base at all. ``base`` files are deep-merged: mappings merge key by key (recursively), every other value (lists
 included) is replaced by the overriding file's. Unknown keys are errors naming the key and the file
 that holds it; values are validated by the dataclasses below, whose errors name the field and value.
 
@@ -28,7 +31,8 @@ from typing import Any, Mapping
 import yaml
 
 from ..errors import ConfigError
-from ..tasks import TaskSpec, builtin_task, builtin_task_names, load_task
+from ..tasks import TaskSpec
+from ..tasks import resolve_task as _resolve_task
 
 __all__ = [
     "SCHEDULES",
@@ -40,7 +44,10 @@ __all__ = [
     "TRAIN_CONFIGS_DIR",
     "load_train_config",
     "resolve_config_path",
+    "resolve_base",
     "load_config_dict",
+    "init_config_dict",
+    "DEFAULT_INIT_TEMPLATE",
     "deep_merge",
     "train_config_from_dict",
 ]
@@ -300,12 +307,8 @@ class TrainConfig:
 
 
 def resolve_task(task: str) -> TaskSpec:
-    if task in builtin_task_names():
-        return builtin_task(task)
-    path = Path(task)
-    if path.suffix in (".yaml", ".yml") or path.exists():
-        return load_task(path)
-    raise ConfigError(f"task {task!r} is neither a built-in task ({', '.join(builtin_task_names())}) nor a file")
+    """The config's task: a built-in name or a task YAML path (:func:`skillformer_core.tasks.resolve_task`)."""
+    return _resolve_task(task)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -374,8 +377,20 @@ def load_config_dict(path: str | Path, _chain: tuple[Path, ...] = ()) -> dict[st
         return data
     if not isinstance(base, str) or not base:
         raise ConfigError(f"{path}: base must be a file name, got {base!r}")
-    base_path = Path(base) if Path(base).is_absolute() else path.parent / base
-    return deep_merge(load_config_dict(base_path, (*_chain, resolved)), data)
+    return deep_merge(load_config_dict(resolve_base(path, base), (*_chain, resolved)), data)
+
+
+def resolve_base(including: Path, base: str) -> Path:
+    """Where ``base:`` of the file ``including`` points: absolute as given; relative next to ``including``,
+    else among the shipped configs (``config/train/``); ConfigError naming both places when in neither."""
+    candidate = Path(base)
+    if candidate.is_absolute():
+        return candidate
+    for folder in (including.parent, TRAIN_CONFIGS_DIR):
+        if (folder / candidate).is_file():
+            return folder / candidate
+    raise ConfigError(f"{including}: base {base!r} is neither next to it ({including.parent / candidate}) nor a "
+                      f"shipped config ({TRAIN_CONFIGS_DIR / candidate})")
 
 
 def _parse_model(raw: Mapping[str, Any], source: str) -> tuple[str, Any]:
@@ -458,6 +473,40 @@ def resolve_config_path(name: str | Path) -> Path:
         return shipped
     available = sorted(p.stem for p in TRAIN_CONFIGS_DIR.glob("*.yaml") if not p.name.startswith("_"))
     raise ConfigError(f"no training config {str(name)!r}: not a file, and not one of {', '.join(available)}")
+
+
+#: What ``skillformer-train --init-config`` starts from: the CPU default model and optimisation.
+DEFAULT_INIT_TEMPLATE = "_base_cpu"
+
+
+def init_config_dict(task: str, data: str | Path, out: str | Path, template: str | Path = DEFAULT_INIT_TEMPLATE,
+                     overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """A self-contained training config (no ``base``) for ``task`` on the export ``data``, run into ``out``.
+
+    ``template`` is a training YAML or the stem of a shipped one (default: the CPU default model,
+    ``config/train/_base_cpu.yaml``); its whole ``base`` chain is merged in, its own task, data and out are
+    replaced, and ``overrides`` are deep-merged last. The task is resolved (a built-in name or a task YAML
+    path, relative to the working directory like ``data`` and ``out``) and the model gets at least the
+    task's ``memory_slots`` event slots. The result is validated as :func:`load_train_config` would.
+    """
+    from ..tasks import resolve_task as resolve
+
+    spec = resolve(task)
+    template_path = resolve_config_path(template)
+    values = load_config_dict(template_path)
+    if overrides:
+        _check_keys(overrides, Path("<overrides>"))
+        values = deep_merge(values, overrides)
+    values = {"task": str(task), "data": str(data), "out": str(out),
+              **{k: v for k, v in values.items() if k not in ("task", "data", "out")}}
+    model = dict(values.get("model") or {})
+    slots = model.get("memory_slots")
+    # A model with event memory gets room for the task's K (one without memory, an ablation, stays so).
+    if model.get("kind", "skillformer") == "skillformer" and isinstance(slots, int) and 0 < slots < spec.memory_slots:
+        model["memory_slots"] = spec.memory_slots
+        values["model"] = model
+    train_config_from_dict(values, source=f"init-config from {template_path}")  # refuse what would not train
+    return values
 
 
 def load_train_config(path: str | Path, overrides: Mapping[str, Any] | None = None) -> TrainConfig:

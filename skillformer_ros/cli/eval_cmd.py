@@ -12,7 +12,16 @@ model's input sizes with the export defaults and the sensor-input options (``--d
 stamp sources, passthrough encodings, as the nodes take them), and resampled to the model's training tick
 rate as skillformer-infer does (``--rate-adaptation``); episodes of an export root at another tick rate
 are refused with the rates named. ``--split`` defaults to ``test`` for an export root and
-to every given bag otherwise. Episodes are replayed tick by tick through the same online estimator the
+to every given bag otherwise; ``--test-episodes NAME_OR_PATTERN ...`` or ``--split-file FILE`` name the
+held-out episodes instead of the export's split (and then ``--split`` defaults to ``test``).
+
+The task is the one the checkpoint was trained on (its stored task graph), so ``--task`` is only needed
+to score another task of the checkpoint (a built-in name or a task YAML file, checked against the skills
+the checkpoint embedded). ``--mcap`` writes each episode's per-tick predictions and events as
+``skillformer_msgs/SkillProgress`` / ``SkillEvent`` on the sensor clock into an MCAP file beside its
+recording (``<bag>.skillformer.mcap``; ``--mcap DIR``: into DIR), to scrub through both in an MCAP viewer.
+
+Episodes are replayed tick by tick through the same online estimator the
 inference node runs, so the numbers are the ones the robot would get. The Markdown table is printed
 at the end; ``--json`` prints the aggregates as one JSON line instead.
 """
@@ -28,7 +37,7 @@ from typing import Any
 
 from .inputs import add_input_options, input_options
 
-__all__ = ["add_parser", "run", "load_episodes", "check_episode_rates"]
+__all__ = ["add_parser", "run", "load_episodes", "check_episode_rates", "checkpoint_task_of", "mcap_path_for"]
 
 _SPLITS = ("train", "test", "all")
 
@@ -45,8 +54,15 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="DIR", help="output directory for report.json / report.md / plots")
     p.add_argument("--split", choices=_SPLITS, default=None,
                    help="episodes to score (default: test for an export root, all for bags)")
-    p.add_argument("--task", default=None, metavar="NAME",
-                   help="built-in task name or a task YAML file (default: the episodes' task)")
+    p.add_argument("--task", default=None, metavar="NAME_OR_YAML",
+                   help="built-in task name or a task YAML file (default: the task the checkpoint was trained on)")
+    p.add_argument("--test-episodes", nargs="+", default=None, metavar="NAME_OR_PATTERN",
+                   help="score these episodes as the test split (ids or shell patterns) instead of the export's split")
+    p.add_argument("--split-file", default=None, metavar="FILE",
+                   help="the test episodes from a split file (YAML/JSON {test: [...]} or one name per line)")
+    p.add_argument("--mcap", nargs="?", const="", default=None, metavar="DIR",
+                   help="write per-tick SkillProgress / SkillEvent messages of each episode into an MCAP file "
+                        "beside its recording (<bag>.skillformer.mcap), or into DIR")
     p.add_argument("--active-source", choices=("tracker", "oracle"), default="tracker",
                    help="active skill from the model's own events (tracker, default) or the annotations")
     p.add_argument("--max-episodes", type=int, default=None, metavar="N", help="score at most N episodes")
@@ -78,13 +94,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 
 def _resolve_task(name: str | None):
-    from skillformer_core.tasks import builtin_task, load_task
+    """A built-in task name or a task YAML path; None stays None (the checkpoint's or episodes' task)."""
+    from skillformer_core.tasks import resolve_task
 
-    if name is None:
-        return None
-    if name.endswith((".yaml", ".yml")) or Path(name).is_file():
-        return load_task(name)
-    return builtin_task(name)
+    return None if name is None else resolve_task(name)
 
 
 def load_episodes(
@@ -97,14 +110,27 @@ def load_episodes(
     progress: bool = True,
     inputs: dict[str, Any] | None = None,
     tick_rate_hz: float | None = None,
+    rule: Any = None,
 ) -> list[Any]:
     """Episodes of an export root, or of bags exported into ``export_root`` first (with the sensor-input
-    options ``inputs`` and resampled to ``tick_rate_hz`` when given)."""
-    from skillformer_core.dataset import INDEX_FILENAME, EpisodeData, open_dataset, split_of
+    options ``inputs`` and resampled to ``tick_rate_hz`` when given).
+
+    ``split`` "train" / "test" / "all"; ``None``: "test" of an export root, every bag otherwise. ``rule``
+    (a :class:`~skillformer_core.dataset.SplitRule`) replaces the export's split (``split`` then defaults
+    to "test"). An empty split of an export root is a DatasetError saying how to choose one."""
+    from skillformer_core.dataset import INDEX_FILENAME, EpisodeData, SplitRule, check_split_nonempty, open_dataset
     from skillformer_core.errors import DatasetError
 
     data = Path(data)
+    if rule is not None and split is None:
+        split = "test"
     if (data / INDEX_FILENAME).is_file():
+        if rule is not None:
+            episodes = open_dataset(data)
+            rule.check_matches([e.episode for e in episodes])
+            return episodes if split == "all" else [e for e in episodes if rule.split_of(e.episode) == split]
+        if split != "all":
+            check_split_nonempty(data, split or "test", what="eval")
         return open_dataset(data, None if split == "all" else (split or "test"))
     if not data.exists():
         raise DatasetError(f"{data} does not exist")
@@ -119,8 +145,46 @@ def load_episodes(
             print(f"export {i + 1}/{len(bags)}: {bag}", file=sys.stderr)
         episodes.append(EpisodeData.open(export_bag(bag, export_root, task=task, config=config, overwrite=True)))
     if split in ("train", "test"):
-        episodes = [e for e in episodes if split_of(e.episode, config.test_fraction) == split]
+        rule = rule if rule is not None else SplitRule(config.test_fraction)
+        rule.check_matches([e.episode for e in episodes])
+        chosen = [e for e in episodes if rule.split_of(e.episode) == split]
+        if not chosen:
+            names = ", ".join(e.episode for e in episodes[:6]) + (" ..." if len(episodes) > 6 else "")
+            raise DatasetError(f"eval: the {split!r} split of the {len(episodes)} recording(s) in {data} ({names}) is "
+                               f"empty under {rule.describe()}; name the episodes to score with --test-episodes "
+                               "NAME_OR_PATTERN or --split-file FILE, or score every recording (no --split)")
+        episodes = chosen
     return episodes
+
+
+def checkpoint_task_of(resolved: Any, requested: str | None, checkpoint: str) -> Any:
+    """The task to score: ``requested`` checked against the checkpoint's vocabulary, or the task the
+    checkpoint was trained on; None (the episodes' task) for a checkpoint that records no task at all."""
+    from collections.abc import Mapping
+
+    from skillformer_core.tasks import checkpoint_task
+
+    metadata = resolved.metadata or {}
+    embeddings = resolved.skill_embeddings
+    if not isinstance(embeddings, Mapping):
+        return _resolve_task(requested)
+    if requested is None and not metadata.get("task_spec") and not metadata.get("task"):
+        return None
+    vocabularies = {name: tuple(emb.skill_names) for name, emb in embeddings.items()}
+    return checkpoint_task(metadata, vocabularies, requested, source=f"checkpoint {checkpoint}")
+
+
+def mcap_path_for(episode: Any, target: str, out: Path) -> Path:
+    """Where ``--mcap`` writes an episode's predictions: ``<bag>.skillformer.mcap`` beside its recording, or
+    ``<target>/<episode>.skillformer.mcap``; an episode whose recording is not on this machine goes to
+    ``<out>/mcap/``."""
+    name = f"{episode.episode}.skillformer.mcap"
+    if target:
+        return Path(target) / name
+    bag = Path(str(episode.meta.get("source_bag", "")))
+    if bag.name and bag.is_dir():
+        return bag.parent / f"{bag.name}.skillformer.mcap"
+    return out / "mcap" / name
 
 
 def check_episode_rates(episodes: list[Any], trained_hz: float, what: str, tolerance: float = 0.1) -> None:
@@ -151,8 +215,14 @@ def run(args: argparse.Namespace) -> int:
     if args.plots < 0:
         raise ConfigError(f"--plots must be >= 0, got {args.plots}")
     perturbation = parse_perturbation(args.perturb) if args.perturb else None
-    task = _resolve_task(args.task)
+    from skillformer_core.dataset import SplitRule, load_split_file
+
+    if args.test_episodes is not None and args.split_file is not None:
+        raise ConfigError("--test-episodes and --split-file exclude each other")
+    rule = (SplitRule(test_episodes=tuple(args.test_episodes)) if args.test_episodes is not None
+            else load_split_file(args.split_file) if args.split_file is not None else None)
     resolved = resolve_model(args.checkpoint)
+    task = checkpoint_task_of(resolved, args.task, args.checkpoint)
     config = resolved.model.config
     sizes = (tuple(config.rgb_encoder.image_size), tuple(config.tactile_encoder.image_size))
 
@@ -171,14 +241,15 @@ def run(args: argparse.Namespace) -> int:
         is_root = (Path(args.data) / INDEX_FILENAME).is_file()
         episodes = load_episodes(args.data, args.split, export_root, sizes[0], sizes[1], task=task,
                                  progress=not args.quiet, inputs=input_options(args),
-                                 tick_rate_hz=trained.rate_hz if adaptation == "resample" else None)
+                                 tick_rate_hz=trained.rate_hz if adaptation == "resample" else None, rule=rule)
         # Resampled bags tick at the trained rate; an export root, or bags under "refuse", are checked.
         if adaptation == "refuse" or (is_root and adaptation == "resample"):
             check_episode_rates(episodes, trained.rate_hz, str(args.data))
         if args.max_episodes is not None:
             episodes = episodes[: args.max_episodes]
         if not episodes:
-            raise DatasetError(f"{args.data}: no episodes to score (split {args.split or 'default'!r})")
+            raise DatasetError(f"{args.data}: no episodes to score (split {args.split or 'default'!r}); choose them "
+                               "with --split all, --test-episodes NAME_OR_PATTERN or --split-file FILE")
         dtype = None if args.dtype is None else getattr(torch, args.dtype)
         encoder_dtype = None
         if args.precision is not None:
@@ -191,16 +262,33 @@ def run(args: argparse.Namespace) -> int:
             on_episode=lambda _result: bar.update(1),
         )
         bar.close()
+        if args.mcap is not None:
+            from skillformer_core.prediction_mcap import write_prediction_mcap
+
+            by_name = {e.episode: e for e in episodes}
+            report.prediction_mcaps = [
+                str(write_prediction_mcap(mcap_path_for(by_name[ep.episode], args.mcap, Path(args.out)), ep.run,
+                                          report.task, by_name[ep.episode].stamps_ns,
+                                          memory_capacity=report.memory_capacity,
+                                          active_source=report.active_source))
+                for ep in report.episodes]
         written = report.write(args.out, plots=args.plots)
     if args.json:
         summary = {
             "task": report.task.name, "episodes": len(report.episodes), "report": str(written["json"]),
             "overall": {k: v.to_dict() for k, v in report.aggregate.overall.items()},
             "latency": report.latency,
+            "constant_predictions": report.constant_predictions()["pairs"],
+            "mcap": report.prediction_mcaps,
         }
         print(json.dumps(summary))
     else:
         print(report.to_markdown(), end="")
         print(f"\nwrote {written['json']}, {written['markdown']} and {len(written['plots'])} plot(s)")
+        for path in report.prediction_mcaps:
+            print(f"wrote {path}")
+    constant = report.constant_predictions()
+    if constant["pairs"]:
+        print(f"skillformer-bag eval: warning: {constant['message']}", file=sys.stderr)
     return 0
 

@@ -3,28 +3,63 @@
 ::
 
     skillformer-bag info bags/lamp_replacement_0000 [--json]
+    skillformer-bag info runs/ --task my_task.yaml      # every recording under runs/, checked against a task
 
 Rates are measured from the log (receive) times and, for image topics, from the header stamps; zero,
 frozen or out-of-order header stamps are named as such. The bag is scanned once; pixels are not decoded.
+
+The annotation (``annotations.json``) is validated against its task exactly as ``export`` validates it
+(skills of the task's vocabulary, progress types, end >= start, order, no overlap, outcomes): the task
+is ``--task`` (a built-in name or a task YAML file), else the built-in task the annotation names. Every
+problem is listed, and the exit status is 2 when any recording's annotation is invalid.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
+from pathlib import Path
 from typing import Any
 
-from skillformer_core.bagio import bag_info
+from skillformer_core.bagio import bag_info, find_bags, is_bag_dir
 
-__all__ = ["add_parser", "run", "format_info"]
+__all__ = ["add_parser", "run", "format_info", "check_annotation"]
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
-    p = subparsers.add_parser("info", help="summarise a recording", description=__doc__.splitlines()[0].replace("``", ""))
-    p.add_argument("bag", help="rosbag2 directory (MCAP or sqlite3)")
-    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p = subparsers.add_parser("info", help="summarise recordings and check their annotations",
+                              description=__doc__.splitlines()[0].replace("``", ""))
+    p.add_argument("bags", nargs="+", metavar="BAG", help="rosbag2 directories (MCAP or sqlite3), or folders of them")
+    p.add_argument("--task", default=None, metavar="NAME_OR_YAML",
+                   help="check annotations against this task: a built-in name or a task YAML file (default: the "
+                        "built-in task each annotation names)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON (a list for several bags)")
     p.set_defaults(run=run)
     return p
+
+
+def check_annotation(info: dict[str, Any], bag: Path, task: Any) -> None:
+    """Add ``problems`` (every inconsistency with the task, as export would refuse them) and ``valid`` to
+    ``info["annotation"]``; ``task`` is a TaskSpec or None (the annotation's built-in task)."""
+    from skillformer_core.annotations import annotation_problems, load_annotation
+    from skillformer_core.tasks import builtin_task, builtin_task_names
+
+    ann = info.get("annotation")
+    if ann is None:
+        return
+    if "error" in ann:
+        ann.update(problems=[ann["error"]], valid=False)
+        return
+    source = str(bag / "annotations.json")
+    annotation = load_annotation(bag)
+    if task is None and annotation.task not in builtin_task_names():
+        ann.update(problems=[f"{source}: the annotation names task {annotation.task!r}, which is not a built-in task "
+                             f"({', '.join(builtin_task_names())}); give its task YAML file with --task"], valid=False)
+        return
+    spec = task if task is not None else builtin_task(annotation.task)
+    problems = annotation_problems(annotation, spec, source)
+    ann.update(checked_against=spec.name, problems=problems, valid=not problems)
 
 
 def _rate(value: float | None) -> str:
@@ -72,10 +107,33 @@ def format_info(info: dict[str, Any]) -> str:
         for s in ann["skills"]:
             outcome = "success" if s["outcome"] == 1 else "failure"
             lines.append(f"  {s['skill'].ljust(width)}  {s['progress_type']:<11}  {s['duration_s']:7.3f} s  {outcome}")
+        if ann.get("problems"):
+            lines.append(f"annotation: invalid ({len(ann['problems'])} problem(s)):")
+            lines += [f"  - {problem}" for problem in ann["problems"]]
+        elif ann.get("valid"):
+            lines.append(f"annotation: valid for task {ann['checked_against']}")
     return "\n".join(lines)
 
 
 def run(args: argparse.Namespace) -> int:
-    info = bag_info(args.bag)
-    print(json.dumps(info, indent=1) if args.json else format_info(info))
+    from skillformer_core.tasks import resolve_task
+
+    task = resolve_task(args.task) if args.task is not None else None
+    infos = []
+    # A folder is searched for bags; anything else goes to the reader, whose error names what is wrong.
+    bags = [bag for raw in args.bags for bag in (find_bags([raw]) if Path(raw).is_dir() and not is_bag_dir(raw)
+                                                  else [Path(raw)])]
+    for bag in bags:
+        info = bag_info(bag)
+        check_annotation(info, bag, task)
+        infos.append(info)
+    if args.json:
+        print(json.dumps(infos[0] if len(infos) == 1 else infos, indent=1))
+    else:
+        print("\n\n".join(format_info(info) for info in infos))
+    invalid = [info["path"] for info in infos if info.get("annotation") and not info["annotation"].get("valid", True)]
+    if invalid:
+        print(f"skillformer-bag info: error: invalid annotation in {len(invalid)} of {len(infos)} recording(s): "
+              f"{', '.join(invalid)}", file=sys.stderr)
+        return 2
     return 0

@@ -82,7 +82,7 @@ def test_planner_commands(checkpoint) -> None:
     assert rt.reset("reach box 2") == 0 and rt.status(0).active_skill == "reach box 2"
     task = rt.set_task("bottle_capping")
     assert task.name == "bottle_capping" and rt.status(0).active_skill == "reach bottle cap"
-    with pytest.raises(TaskError, match="no built-in task"):
+    with pytest.raises(TaskError, match="task 'juggling' is neither a built-in task"):
         rt.set_task("juggling")
     assert rt.task.name == "bottle_capping"  # the failed switch kept the old task
 
@@ -228,3 +228,52 @@ def test_recovered_events_are_counted_apart(checkpoint, tmp_path) -> None:
         None, ("reach box 1", "successor"), ("inspect box 1", "threshold")]
     counters = rt.status(0).counters
     assert (counters.events, counters.events_recovered) == (2, 1)
+
+
+def _custom_checkpoint(path: Path) -> Path:
+    """A tiny checkpoint trained (as the trainer records it) on a task that is no built-in one."""
+    import torch
+
+    from factories import tiny_model_config
+    from skillformer_core.model import SkillEmbeddings, build_model, save_checkpoint
+    from skillformer_core.tasks import task_from_dict
+
+    task = task_from_dict({"name": "squeeze_test", "memory_slots": 1, "skills": [
+        {"name": "grasp ball", "progress_type": "continuous", "next": "squeeze ball"},
+        {"name": "squeeze ball", "progress_type": "discrete", "event_threshold": 0.5}]})
+    torch.manual_seed(0)
+    embeddings = SkillEmbeddings(task.name, task.skill_names, torch.nn.functional.normalize(torch.randn(2, 384), dim=1))
+    save_checkpoint(path, build_model(tiny_model_config()), skill_embeddings=[embeddings],
+                    metadata={"task": task.name, "task_spec": task.to_dict(), "tick_rate_hz": 25.0})
+    return path
+
+
+def test_the_checkpoint_carries_its_task(tmp_path) -> None:
+    checkpoint = _custom_checkpoint(tmp_path / "squeeze")
+    rt = InferenceRuntime.load(checkpoint)  # no task: the stored graph (no YAML file anywhere)
+    assert rt.task.name == "squeeze_test" and rt.task.skill_names == ("grasp ball", "squeeze ball")
+    assert rt.task.thresholds() == (0.95, 0.5) and rt.status(0).active_skill == "grasp ball"
+    assert InferenceRuntime.load(checkpoint, "").task == rt.task  # the node's default parameter
+    assert InferenceRuntime.load(checkpoint, "squeeze_test").task == rt.task  # its name: the stored graph
+    with pytest.raises(TaskError, match=r"was not trained on task 'lamp_replacement' .*squeeze_test: "
+                                        r"\['grasp ball', 'squeeze ball'\]"):
+        InferenceRuntime.load(checkpoint, "lamp_replacement")
+    other = tmp_path / "renamed_skill.yaml"
+    other.write_text(yaml.safe_dump({"name": "squeeze_test", "memory_slots": 1, "skills": [
+        {"name": "grasp ball", "progress_type": "continuous", "next": "press ball"},
+        {"name": "press ball", "progress_type": "discrete"}]}))
+    with pytest.raises(TaskError, match=r"trained on \['grasp ball', 'squeeze ball'\] \(missing \['press ball'\], "
+                                        r"extra \['squeeze ball'\]\)"):
+        InferenceRuntime.load(checkpoint, str(other))
+    # The same vocabulary with other thresholds is a deliberate choice and is used as given.
+    tuned = tmp_path / "tuned.yaml"
+    tuned.write_text(yaml.safe_dump({**rt.task.to_dict(), "skills": [
+        {"name": "grasp ball", "progress_type": "continuous", "event_threshold": 0.9, "next": "squeeze ball"},
+        {"name": "squeeze ball", "progress_type": "discrete", "event_threshold": 0.3}]}))
+    assert InferenceRuntime.load(checkpoint, str(tuned)).task.thresholds() == (0.9, 0.3)
+    assert rt.set_task("").name == "squeeze_test"
+
+
+def test_a_checkpoint_without_a_recorded_task_needs_one(checkpoint) -> None:
+    with pytest.raises(TaskError, match="does not record the task it was trained on .*blind_cube_search, bottle_capping"):
+        InferenceRuntime.load(checkpoint)

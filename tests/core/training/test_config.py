@@ -11,9 +11,13 @@ from skillformer_core.errors import ConfigError
 from skillformer_core.model import ModelConfig
 from skillformer_core.model.rewind import RewindConfig
 from skillformer_core.training.config import (
+    TRAIN_CONFIGS_DIR,
     TrainConfig,
     deep_merge,
+    init_config_dict,
+    load_config_dict,
     load_train_config,
+    resolve_base,
     train_config_from_dict,
 )
 from skillformer_core.training.trainer import memory_capacity_for
@@ -96,7 +100,8 @@ def test_base_cycles_and_missing_files(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="base inheritance cycle"):
         load_train_config(tmp_path / "a.yaml")
     _write(tmp_path / "c.yaml", {"base": "missing.yaml"})
-    with pytest.raises(ConfigError, match=r"Could not read training config .*missing\.yaml"):
+    with pytest.raises(ConfigError, match=r"c\.yaml: base 'missing\.yaml' is neither next to it "
+                                          r"\(.*/missing\.yaml\) nor a shipped config \(.*config/train/missing\.yaml\)"):
         load_train_config(tmp_path / "c.yaml")
     with pytest.raises(ConfigError, match="missing required key 'task'"):
         load_train_config(_write(tmp_path / "d.yaml", {"model": {}}))
@@ -163,3 +168,46 @@ def test_rewind_and_paper_configs() -> None:
         assert (m.rgb_encoder.kind, m.tactile_encoder.kind, m.text.kind) == ("clip", "faf", "clip")
         assert m.rgb_encoder.weights_dir and m.tactile_encoder.weights_dir and m.text.weights_dir
         assert (paper.batch_size, paper.epochs, paper.lr, paper.encoder_lr, paper.alpha) == (45, 100, 1e-4, 1e-5, 0.8)
+
+
+def test_a_copied_config_finds_its_base_among_the_shipped_ones(tmp_path: Path) -> None:
+    # README step 4 used to break here: the copy's `base: _base_cpu.yaml` is not next to it.
+    shipped = TRAIN_CONFIGS_DIR / "cpu_lamp_replacement.yaml"
+    copy = tmp_path / "elsewhere" / "my_task.yaml"
+    copy.parent.mkdir()
+    copy.write_text(shipped.read_text())
+    assert load_config_dict(copy) == load_config_dict(shipped)
+    assert load_train_config(copy).model.d_model == 128
+    # A base next to the including file wins over the shipped one of the same name.
+    _write(copy.parent / "_base_cpu.yaml", {"model": {"d_model": 32, "n_heads": 4}, "batch_size": 8})
+    local = load_train_config(copy)
+    assert local.model.d_model == 32 and local.batch_size == 8 and local.queries_per_tick == 3
+    assert resolve_base(copy, "_base_cpu.yaml") == copy.parent / "_base_cpu.yaml"
+    assert resolve_base(copy, "_base_paper.yaml") == TRAIN_CONFIGS_DIR / "_base_paper.yaml"
+
+
+def test_init_config_is_self_contained_and_fits_the_task(tmp_path: Path) -> None:
+    task = tmp_path / "tasks" / "pick_place.yaml"
+    task.parent.mkdir()
+    task.write_text(yaml.safe_dump({"name": "pick_place", "memory_slots": 5, "skills": [
+        {"name": "pick block", "progress_type": "continuous", "next": "place block"},
+        {"name": "place block", "progress_type": "discrete"}]}))
+    values = init_config_dict(str(task), tmp_path / "export", tmp_path / "run")
+    assert "base" not in values and list(values)[:3] == ["task", "data", "out"]
+    assert values["task"] == str(task) and values["data"] == str(tmp_path / "export")
+    assert values["model"]["memory_slots"] == 5  # room for the task's K (the CPU default has 3)
+    base = load_config_dict(TRAIN_CONFIGS_DIR / "_base_cpu.yaml")
+    assert values["lr"] == base["lr"] and values["model"]["d_model"] == base["model"]["d_model"]
+    (tmp_path / "moved").mkdir()
+    path = _write(tmp_path / "moved" / "pick_place_train.yaml", values)
+    config = load_train_config(path)  # no base to find: loads from anywhere
+    assert config.load_task().name == "pick_place" and config.model.memory_slots == 5
+    assert config.out == tmp_path / "run" and config.queries_per_tick == 1
+    from_template = init_config_dict("lamp_replacement", "d", "o", template="cpu_lamp_replacement",
+                                     overrides={"batch_size": 4})
+    assert from_template["task"] == "lamp_replacement" and from_template["queries_per_tick"] == 3
+    assert from_template["batch_size"] == 4 and from_template["model"]["memory_slots"] == 3
+    with pytest.raises(ConfigError, match="task 'nope' is neither a built-in task"):
+        init_config_dict("nope", "d", "o")
+    with pytest.raises(ConfigError, match=r"task file .*missing\.yaml does not exist"):
+        init_config_dict(str(tmp_path / "missing.yaml"), "d", "o")
