@@ -570,6 +570,6 @@ def export_bags(
     report = ExportReport(out_root, sorted(exported, key=lambda r: r["episode"]), skipped, failed,
                           time.perf_counter() - started)
     if failed:
-        details = "; ".join(f"{bag}: {msg}" for bag, msg in failed)
+        details = "; ".join(msg if msg.startswith(f"{bag}:") else f"{bag}: {msg}" for bag, msg in failed)
         raise DatasetError(f"{len(failed)} of {len(bag_dirs)} bags failed to export: {details}")
     return report

@@ -60,6 +60,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="score these episodes as the test split (ids or shell patterns) instead of the export's split")
     p.add_argument("--split-file", default=None, metavar="FILE",
                    help="the test episodes from a split file (YAML/JSON {test: [...]} or one name per line)")
+    p.add_argument("--on-bad-frame", choices=("fail", "skip"), default="fail",
+                   help="bags with bad frames: refuse them naming every bad frame (default), or drop the frames as "
+                        "the live nodes do (as skillformer-bag export --on-bad-frame)")
     p.add_argument("--mcap", nargs="?", const="", default=None, metavar="DIR",
                    help="write per-tick SkillProgress / SkillEvent messages of each episode into an MCAP file "
                         "beside its recording (<bag>.skillformer.mcap), or into DIR")
@@ -138,22 +141,26 @@ def load_episodes(
     from skillformer_core.export import ExportConfig, export_bag
 
     config = ExportConfig(rgb_size=rgb_size, tactile_size=tactile_size, tick_rate_hz=tick_rate_hz, **(inputs or {}))
-    episodes = []
     bags = find_bags([data])
+    if split in ("train", "test"):
+        # Chosen by the annotations' episode ids before anything is exported.
+        from skillformer_core.annotations import load_annotation
+
+        rule = rule if rule is not None else SplitRule(config.test_fraction)
+        ids = {bag: load_annotation(bag).episode for bag in bags}
+        rule.check_matches(list(ids.values()))
+        chosen = [bag for bag in bags if rule.split_of(ids[bag]) == split]
+        if not chosen:
+            names = ", ".join(list(ids.values())[:6]) + (" ..." if len(ids) > 6 else "")
+            raise DatasetError(f"eval: the {split!r} split of the {len(bags)} recording(s) in {data} ({names}) is "
+                               f"empty under {rule.describe()}; name the episodes to score with --test-episodes "
+                               "NAME_OR_PATTERN or --split-file FILE, or score every recording (no --split)")
+        bags = chosen
+    episodes = []
     for i, bag in enumerate(bags):
         if progress:
             print(f"export {i + 1}/{len(bags)}: {bag}", file=sys.stderr)
         episodes.append(EpisodeData.open(export_bag(bag, export_root, task=task, config=config, overwrite=True)))
-    if split in ("train", "test"):
-        rule = rule if rule is not None else SplitRule(config.test_fraction)
-        rule.check_matches([e.episode for e in episodes])
-        chosen = [e for e in episodes if rule.split_of(e.episode) == split]
-        if not chosen:
-            names = ", ".join(e.episode for e in episodes[:6]) + (" ..." if len(episodes) > 6 else "")
-            raise DatasetError(f"eval: the {split!r} split of the {len(episodes)} recording(s) in {data} ({names}) is "
-                               f"empty under {rule.describe()}; name the episodes to score with --test-episodes "
-                               "NAME_OR_PATTERN or --split-file FILE, or score every recording (no --split)")
-        episodes = chosen
     return episodes
 
 
@@ -240,7 +247,8 @@ def run(args: argparse.Namespace) -> int:
             adaptation = "off"
         is_root = (Path(args.data) / INDEX_FILENAME).is_file()
         episodes = load_episodes(args.data, args.split, export_root, sizes[0], sizes[1], task=task,
-                                 progress=not args.quiet, inputs=input_options(args),
+                                 progress=not args.quiet, inputs={**input_options(args),
+                                                                  "on_bad_frame": args.on_bad_frame},
                                  tick_rate_hz=trained.rate_hz if adaptation == "resample" else None, rule=rule)
         # Resampled bags tick at the trained rate; an export root, or bags under "refuse", are checked.
         if adaptation == "refuse" or (is_root and adaptation == "resample"):
