@@ -121,3 +121,26 @@ def test_malformed_files_name_the_file(tmp_path) -> None:
                                             "end_ns": 2}]}))
     with pytest.raises(AnnotationError, match=r"skills\[0\] start_ns must be an integer"):
         load_annotation(path)
+
+
+def test_every_problem_is_listed() -> None:
+    from skillformer_core.annotations import annotation_problems
+
+    ann = EpisodeAnnotation(task="lamp_replacement", episode="bad", skills=(
+        SkillInstance("reach bulb", ProgressType.CONTINUOUS, 5, 4),
+        SkillInstance("reach moon", ProgressType.CONTINUOUS, 6, 9),
+        SkillInstance("align bulb", ProgressType.CONTINUOUS, 7, 12)))
+    problems = annotation_problems(ann, builtin_task("lamp_replacement"), source="a.json")
+    assert problems == [
+        "a.json: skills[0] ('reach bulb'): end_ns 4 < start_ns 5",
+        "a.json: skills[1] ('reach moon'): unknown skill; task 'lamp_replacement' has ['reach bulb', 'grasp bulb', "
+        "'reach lamp socket', 'align bulb', 'twist bulb']",
+        "a.json: skills[2] ('align bulb'): progress_type 'continuous' but the task says 'discrete'",
+        "a.json: skills[2] ('align bulb'): starts at 7 before the previous skill 'reach moon' ends at 9 "
+        "(overlap or out of order)",
+    ]
+    with pytest.raises(AnnotationError, match=r"end_ns 4 < start_ns 5 \(and 3 more: .*unknown skill"):
+        validate_annotation(ann, builtin_task("lamp_replacement"), source="a.json")
+    good = EpisodeAnnotation(task="lamp_replacement", episode="ok", skills=(
+        SkillInstance("reach bulb", ProgressType.CONTINUOUS, 0, 4),))
+    assert annotation_problems(good, builtin_task("lamp_replacement")) == []

@@ -199,3 +199,54 @@ def test_images_are_mapped_only_when_used(tmp_path: Path) -> None:
     assert open_fds() == before + 1
     episodes[0].close()
     assert open_fds() == before
+
+
+def test_named_test_episodes_and_split_files(tmp_path: Path) -> None:
+    from skillformer_core.dataset import SplitRule, check_split_nonempty, load_split_file, split_rule_of
+
+    ids = ["day1_ep0", "day1_ep1", "day2_ep0", "day3_ep0", "day3_ep1"]
+    for e in ids:
+        write_episode(tmp_path, *episode_content(e, t=3))
+    rule = SplitRule(test_episodes=("day3_*", "day1_ep1"))
+    write_index(tmp_path, scan_episodes(tmp_path), rule=rule)
+    index = read_index(tmp_path)
+    assert {e["episode"]: e["split"] for e in index["episodes"]} == {
+        "day1_ep0": "train", "day1_ep1": "test", "day2_ep0": "train", "day3_ep0": "test", "day3_ep1": "test"}
+    assert index["split_rule"] == {"kind": "names", "test_fraction": 0.1, "test_episodes": ["day3_*", "day1_ep1"]}
+    assert split_rule_of(index) == rule and [d.episode for d in open_dataset(tmp_path, "test")] == [
+        "day1_ep1", "day3_ep0", "day3_ep1"]
+    assert check_split_nonempty(tmp_path, "train") == 2
+    with pytest.raises(DatasetError, match=r"test episode name\(s\) \['day4_\*'\] match no episode; the episodes are: "
+                                           r"day1_ep0, day1_ep1"):
+        SplitRule(test_episodes=("day1_*", "day4_*")).check_matches(ids)
+    # A split file: YAML {test: [...]}, or one name per line.
+    text = tmp_path / "held_out.txt"
+    text.write_text("# held out: the whole third day\nday3_*\n\n  day1_ep1  # and one more\n")
+    assert load_split_file(text).test_episodes == ("day3_*", "day1_ep1")
+    as_yaml = tmp_path / "split.yaml"
+    as_yaml.write_text("test: [day2_ep0]\n")
+    assert load_split_file(as_yaml) == SplitRule(test_episodes=("day2_ep0",), source=str(as_yaml))
+    as_yaml.write_text("train: [day2_ep0]\n")
+    with pytest.raises(DatasetError, match=r"split\.yaml: a split file holds one key, test:"):
+        load_split_file(as_yaml)
+    text.write_text("# nothing\n")
+    with pytest.raises(DatasetError, match="names no test episode"):
+        load_split_file(text)
+    # Indexes written before split rules: the hash split at their test_fraction.
+    assert split_rule_of({"test_fraction": 0.3}) == SplitRule(0.3)
+
+
+def test_an_empty_split_says_which_and_how_to_choose(tmp_path: Path) -> None:
+    from skillformer_core.dataset import check_split_nonempty
+
+    write_episode(tmp_path, *episode_content("ep_a", t=3))
+    assert split_of("ep_a") == "train"
+    write_index(tmp_path, scan_episodes(tmp_path))
+    with pytest.raises(DatasetError, match=r"eval: the 'test' split of .* is empty: all 1 episode\(s\) \(ep_a\) are in "
+                                           r"'train' under the hash split of the episode ids \(test_fraction 0\.1\); name "
+                                           r"the held-out episodes when exporting \(skillformer-bag export \.\.\. "
+                                           r"--test-episodes NAME_OR_PATTERN"):
+        check_split_nonempty(tmp_path, "test", what="eval")
+    write_index(tmp_path, [])
+    with pytest.raises(DatasetError, match="holds no episodes"):
+        check_split_nonempty(tmp_path, "train")

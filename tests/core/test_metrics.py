@@ -151,3 +151,21 @@ def test_error_by_phase_splits_each_skills_squared_error() -> None:
     np.testing.assert_allclose(out.sum(), ((progress - targets) ** 2).sum())
     with pytest.raises(ConfigError, match="annotated_active shape"):
         error_by_phase(progress, targets, active[:5])
+
+
+def test_a_nearly_constant_prediction_gets_no_pearson_r() -> None:
+    # Issue 15: a model stuck at one value wiggled by 2e-4 showed r = 0.58; that measures noise.
+    from skillformer_core.metrics import NEAR_CONSTANT_STD
+
+    target = np.linspace(0.0, 1.0, 50)
+    stuck = 0.3 + 2e-4 * np.sin(np.linspace(0.0, 3.0, 50)) + 1e-4 * target
+    assert 0.5 < pearson_r(stuck, target) < 1.0 and stuck.std() < NEAR_CONSTANT_STD
+    m = skill_metrics(stuck, target, "s", rate_hz=25.0)
+    assert m.near_constant and math.isnan(m.pearson_r) and m.prediction_std == pytest.approx(stuck.std())
+    assert m.mse == pytest.approx(np.mean((stuck - target) ** 2))  # the other metrics are as always
+    moving = skill_metrics(target * 0.5, target, "s", rate_hz=25.0)
+    assert not moving.near_constant and moving.pearson_r == pytest.approx(1.0)
+    # A flat prediction of a flat target (a skill never executed) is right, not flagged.
+    idle = skill_metrics(np.zeros(50), np.zeros(50), "s", rate_hz=25.0)
+    assert not idle.near_constant and math.isnan(idle.pearson_r)
+    assert m.to_dict()["near_constant"] is True and m.to_dict()["pearson_r"] is None

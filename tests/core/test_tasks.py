@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+import yaml
 
 from skillformer_core.errors import TaskError
 from skillformer_core.tasks import ProgressType, builtin_task, builtin_task_names, load_task, task_from_dict
@@ -84,3 +85,51 @@ def test_successor_evidence_round_trips_and_defaults_off() -> None:
     assert (task.successor_evidence, task.successor_ticks) == (0.7, 4)
     assert task_from_dict(task.to_dict()) == task
     assert task_from_dict(blind.to_dict() | {"successor_evidence": 0.6}).successor_ticks == 5
+
+
+def test_a_task_is_a_builtin_name_or_a_yaml_path(tmp_path, monkeypatch) -> None:
+    from skillformer_core.tasks import resolve_task
+
+    assert resolve_task("lamp_replacement") == builtin_task("lamp_replacement")
+    data = {"name": "pour", "memory_slots": 0, "skills": [{"name": "pour water", "progress_type": "continuous"}]}
+    path = tmp_path / "pour.yaml"
+    path.write_text(yaml.safe_dump(data))
+    assert resolve_task(str(path)).skill_names == ("pour water",)
+    monkeypatch.chdir(tmp_path)
+    assert resolve_task("pour.yaml").name == "pour"  # relative to the working directory
+    (tmp_path / "lamp_replacement").write_text("not a task")
+    assert resolve_task("lamp_replacement").name == "lamp_replacement"  # a built-in name wins
+    with pytest.raises(TaskError, match=r"task file missing/pour\.yaml does not exist \(a task is a built-in name: "
+                                        r"blind_cube_search, bottle_capping, lamp_replacement, or the path"):
+        resolve_task("missing/pour.yaml")
+    with pytest.raises(TaskError, match="task 'pouring' is neither a built-in task .* nor a task YAML file"):
+        resolve_task("pouring")
+
+
+def test_checkpoint_task_uses_the_stored_graph_and_checks_a_given_one(tmp_path) -> None:
+    from skillformer_core.tasks import checkpoint_task
+
+    pour = task_from_dict({"name": "pour", "memory_slots": 1, "skills": [
+        {"name": "grasp cup", "progress_type": "continuous", "next": "pour water"},
+        {"name": "pour water", "progress_type": "discrete", "event_threshold": 0.4}]})
+    metadata = {"task": "pour", "task_spec": pour.to_dict()}
+    vocab = {"pour": ("grasp cup", "pour water")}
+    assert checkpoint_task(metadata, vocab) == pour  # no YAML needed: the checkpoint carries it
+    assert checkpoint_task(metadata, vocab, "pour") == pour and checkpoint_task(metadata, vocab, "") == pour
+    # A pre-task_spec checkpoint of a built-in task still works; one of an unknown task names its tasks.
+    lamp = builtin_task("lamp_replacement")
+    assert checkpoint_task({"task": "lamp_replacement"}, {lamp.name: lamp.skill_names}) == lamp
+    with pytest.raises(TaskError, match=r"ckpt does not record the task .* skill embeddings for: pour"):
+        checkpoint_task({}, vocab, source="ckpt")
+    with pytest.raises(TaskError, match=r"ckpt was not trained on task 'bottle_capping' \(skills .*\); it has skill "
+                                        r"embeddings for pour: \['grasp cup', 'pour water'\]"):
+        checkpoint_task(metadata, vocab, "bottle_capping", source="ckpt")
+    swapped = tmp_path / "pour.yaml"
+    swapped.write_text(yaml.safe_dump({"name": "pour", "memory_slots": 1, "skills": [
+        {"name": "pour water", "progress_type": "discrete"}, {"name": "grasp cup", "progress_type": "continuous"}]}))
+    with pytest.raises(TaskError, match=r"but ckpt was trained on \['grasp cup', 'pour water'\] \(the same skills in "
+                                        r"another order\)"):
+        checkpoint_task(metadata, vocab, str(swapped), source="ckpt")
+    broken = {"task_spec": {"name": "pour", "memory_slots": 1, "skills": []}}
+    with pytest.raises(TaskError, match="ckpt: the stored task graph is invalid"):
+        checkpoint_task(broken, vocab, source="ckpt")

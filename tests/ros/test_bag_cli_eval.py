@@ -114,4 +114,51 @@ def test_eval_errors_are_one_line_with_status_2(checkpoint, export_root, tmp_pat
     assert "bottle_capping" in capsys.readouterr().err
     assert main(["eval", "--checkpoint", str(checkpoint), "--data", str(export_root), "--out", str(tmp_path / "o"),
                  "--split", "train", "--quiet"]) == 2
-    assert "no episodes" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert f"the 'train' split of {export_root} is empty: all 3 episode(s) (lamp_0, lamp_1, lamp_2) are in 'test'" in err
+    assert "--test-episodes NAME_OR_PATTERN" in err  # and how to choose one
+    assert main(["eval", "--checkpoint", str(checkpoint), "--data", str(export_root), "--out", str(tmp_path / "o"),
+                 "--test-episodes", "lamp_9", "--quiet"]) == 2
+    assert "test episode name(s) ['lamp_9'] match no episode" in capsys.readouterr().err
+
+
+def test_eval_named_episodes_and_predictions_as_mcap(checkpoint, export_root, tmp_path, capsys) -> None:
+    out = tmp_path / "eval"
+    assert main(["eval", "--checkpoint", str(checkpoint), "--data", str(export_root), "--out", str(out), "--plots", "0",
+                 "--test-episodes", "lamp_[02]", "--mcap", str(tmp_path / "mcap"), "--quiet", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["episodes"] == 2 and summary["task"] == LAMP.name  # the checkpoint's task, no --task
+    assert summary["mcap"] == [str(tmp_path / "mcap" / f"lamp_{i}.skillformer.mcap") for i in (0, 2)]
+    report = json.loads((out / "report.json").read_text())
+    assert [e["episode"] for e in report["episodes"]] == ["lamp_0", "lamp_2"]
+    assert report["prediction_mcaps"] == summary["mcap"]
+    from mcap.reader import make_reader
+
+    with open(summary["mcap"][0], "rb") as fh:
+        counts = make_reader(fh).get_summary().statistics.channel_message_counts
+    assert sum(counts.values()) == 30 + len(report["episodes"][0]["events"])  # a message per tick, plus events
+
+
+def test_eval_flags_a_constant_model(export_root, tmp_path, capsys) -> None:
+    # A model whose output barely depends on its input (the head's last layer scaled to 1e-5, bias 0.3),
+    # as an undertrained one: Pearson r of such a curve measures its wiggle; the report says so.
+    torch.manual_seed(0)
+    enc = EncoderConfig(channels=(8, 8, 8, 8))
+    model = build_model(ModelConfig(d_model=16, n_heads=2, n_layers=1, ff_mult=2, dropout=0.0, memory_slots=1,
+                                    rgb_encoder=enc, tactile_encoder=enc))
+    with torch.no_grad():
+        model.head[2].weight.mul_(1e-5)
+        model.head[2].bias.fill_(0.3)
+    embeddings = SkillEmbeddings(LAMP.name, LAMP.skill_names, torch.randn(LAMP.num_skills, 384))
+    path = save_checkpoint(tmp_path / "flat", model, {LAMP.name: embeddings}, metadata={"task": LAMP.name})
+    out = tmp_path / "eval"
+    assert main(["eval", "--checkpoint", str(path), "--data", str(export_root), "--out", str(out), "--plots", "0",
+                 "--quiet"]) == 0
+    captured = capsys.readouterr()
+    report = json.loads((out / "report.json").read_text())
+    flagged = report["constant_predictions"]
+    assert flagged["pairs"] == 15 and flagged["all_skills"] and flagged["per_skill"] == dict.fromkeys(LAMP.skill_names, 3)
+    assert all(0.0 < e["prediction_std"] < 1e-3 for e in flagged["episodes"])  # nearly, not exactly, constant
+    assert report["aggregate"]["overall"]["pearson_r"]["count"] == 0  # every r left out
+    assert "**Warning: near-constant predictions.** 15 of 15 (episode, skill) pairs" in (out / "report.md").read_text()
+    assert "warning: 15 of 15 (episode, skill) pairs whose target moves have a (nearly) constant" in captured.err

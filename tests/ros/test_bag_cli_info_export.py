@@ -99,3 +99,57 @@ def test_bad_size_is_a_usage_error(bags: Path, tmp_path: Path) -> None:
         main(["export", str(bags), "--out", str(tmp_path / "d"), "--rgb-size", "64-48"])
     assert exc.value.code == 2
     assert parse_size("640X480") == (640, 480)
+
+
+def test_info_checks_annotations_against_the_task(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # Issue 15: an unknown skill, a wrong progress type and end < start all passed `info` with exit 0.
+    bag = tmp_path / "lamp_bad"
+    write_pattern_bag(bag, PatternBagSpec("lamp_bad", **SMALL))
+    annotation = json.loads((bag / "annotations.json").read_text())
+    annotation["skills"][0]["skill"] = "reach moon"
+    annotation["skills"][1]["progress_type"] = "discrete"
+    annotation["skills"][2]["end_ns"] = annotation["skills"][2]["start_ns"] - 1
+    (bag / "annotations.json").write_text(json.dumps(annotation))
+    assert main(["info", str(bag)]) == 2
+    captured = capsys.readouterr()
+    assert "annotation: invalid (3 problem(s)):" in captured.out
+    assert "skills[0] ('reach moon'): unknown skill; task 'lamp_replacement' has" in captured.out
+    assert "skills[1] ('grasp bulb'): progress_type 'discrete' but the task says 'continuous'" in captured.out
+    assert "skills[2] ('reach lamp socket'): end_ns" in captured.out
+    assert "skillformer-bag info: error: invalid annotation in 1 of 1 recording(s)" in captured.err
+    assert main(["info", str(bag), "--json"]) == 2
+    info = json.loads(capsys.readouterr().out)
+    assert info["annotation"]["valid"] is False and len(info["annotation"]["problems"]) == 3
+
+
+def test_info_on_a_folder_with_a_task_yaml(bags: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["info", str(bags), "--task", "lamp_replacement", "--json"]) == 0
+    infos = json.loads(capsys.readouterr().out)
+    assert [i["annotation"]["episode"] for i in infos] == ["lamp_a", "lamp_b"]
+    assert all(i["annotation"]["valid"] and i["annotation"]["checked_against"] == "lamp_replacement" for i in infos)
+    assert main(["info", str(bags / "lamp_a"), "--task", "bottle_capping"]) == 2
+    assert "annotation is for task 'lamp_replacement', expected 'bottle_capping'" in capsys.readouterr().out
+
+
+def test_export_named_test_episodes_and_keeps_them(bags: Path, tmp_path: Path, capsys) -> None:
+    out = tmp_path / "data"
+    base = ["export", str(bags), "--out", str(out), "--workers", "1", "--no-progress", "--rgb-size", "16x12",
+            "--tactile-size", "16x12"]
+    assert main(base + ["--test-episodes", "lamp_b", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert (summary["split"]["train"], summary["split"]["test"]) == (1, 1)
+    assert {e["episode"]: e["split"] for e in read_index(out)["episodes"]} == {"lamp_a": "train", "lamp_b": "test"}
+    assert main(base) == 0  # no split option: the root's named split stays
+    err = capsys.readouterr().err
+    assert "split: 1 train, 1 test episode(s) by the test episodes named: lamp_b" in err
+    split_file = tmp_path / "held_out.txt"
+    split_file.write_text("lamp_a\n")
+    assert main(base + ["--split-file", str(split_file)]) == 0
+    capsys.readouterr()
+    assert {e["episode"]: e["split"] for e in read_index(out)["episodes"]} == {"lamp_a": "test", "lamp_b": "train"}
+    assert main(base + ["--test-fraction", "0.0"]) == 0
+    assert "note: the 'test' split is empty; choose the held-out episodes with --test-episodes" in capsys.readouterr().err
+    assert main(base + ["--test-episodes", "lamp_z"]) == 2
+    assert "test episode name(s) ['lamp_z'] match no episode" in capsys.readouterr().err
+    assert main(base + ["--test-episodes", "lamp_a", "--test-fraction", "0.5"]) == 2
+    assert "--test-fraction and --test-episodes exclude each other" in capsys.readouterr().err

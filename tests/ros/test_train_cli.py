@@ -98,3 +98,45 @@ def test_errors_are_one_line_with_status_2(tiny_config: Path, capsys) -> None:
 def test_parse_overrides() -> None:
     assert parse_overrides(["a.b=1", "a.c=[1, 2]", "d=x", "e=null"]) == {"a": {"b": 1, "c": [1, 2]}, "d": "x",
                                                                         "e": None}
+
+
+def test_init_config_for_a_new_task_then_train(tmp_path: Path, capsys, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    export = _export(tmp_path / "export")
+    task = tmp_path / "my_lamp.yaml"  # a task file of one's own (the lamp graph under another path)
+    task.write_text(yaml.safe_dump(builtin_task("lamp_replacement").to_dict()))
+    argv = ["--init-config", "my_train.yaml", "--task", str(task), "--data", str(export),
+            "--set", "model.d_model=16", "--set", "model.n_heads=2", "--set", "model.n_layers=1",
+            "--set", "model.rgb_encoder={kind: conv, image_size: [16, 12], channels: [8, 8], norm_groups: 4}",
+            "--set", "model.tactile_encoder={kind: conv, image_size: [16, 12], channels: [8, 8], norm_groups: 4}",
+            "--set", "batch_size=4", "--set", "stage1_epochs=1", "--set", "stage2_epochs=0",
+            "--set", "samples_per_epoch=8", "--set", "progress_bar=false", "--set", "precision=fp32"]
+    assert main(argv) == 0
+    written = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert written == {"config": "my_train.yaml", "task": str(task), "data": str(export),
+                       "out": "artifacts/runs/my_train", "episodes": {"train": 2, "test": 0}}
+    text = (tmp_path / "my_train.yaml").read_text()
+    assert text.startswith("# Training config for task") and "skillformer-train --config my_train.yaml" in text
+    config = yaml.safe_load(text)
+    assert "base" not in config and config["model"]["d_model"] == 16 and config["lr"] == 5.0e-4  # the CPU default's
+    assert main(argv) == 2 and "exists already; --force replaces it" in capsys.readouterr().err
+    assert main(["--init-config", "x.yaml", "--task", str(task)]) == 2
+    assert "--init-config needs --data" in capsys.readouterr().err
+    previous = torch.get_num_threads()
+    try:
+        assert main(["--config", "my_train.yaml"]) == 0
+    finally:
+        torch.set_num_threads(previous)
+    done = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert done["finished"] and done["steps"] == 2 and done["model"] == "artifacts/runs/my_train/model"
+    loaded = load_checkpoint(done["model"])
+    assert loaded.metadata["task_spec"] == builtin_task("lamp_replacement").to_dict()
+
+
+def test_an_empty_split_is_refused_before_training(tiny_config: Path, tmp_path: Path, capsys) -> None:
+    # Every episode of the tiny export is in "train"; evaluating during training needs a test split.
+    assert main(["--config", str(tiny_config), "--set", "eval.every_epochs=1"]) == 2
+    err = capsys.readouterr().err
+    assert "(eval.every_epochs > 0): the 'test' split of" in err and "is empty: all 2 episode(s)" in err
+    assert "--test-episodes NAME_OR_PATTERN" in err
+    assert main([]) == 2 and "give --config CONFIG" in capsys.readouterr().err
