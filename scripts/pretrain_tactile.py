@@ -34,7 +34,7 @@ from skillformer_core.training.tactile_pretraining import (  # noqa: E402
     encode_corpus,
     pretrain_encoder,
 )
-from skillformer_core.training.tactile_pretraining.probe import corpus_probes, task_probes  # noqa: E402
+from skillformer_core.training.tactile_pretraining.probe import corpus_probes, logistic_accuracy, task_probes  # noqa: E402
 from skillformer_core.training.tactile_pretraining.task_frames import (  # noqa: E402
     concat_task_frames,
     load_task_frames,
@@ -131,6 +131,7 @@ def cmd_probe(args: argparse.Namespace) -> None:
         print(f"corpus probes, {name}: " + ", ".join(f"{k} {v['score']:.3f}" for k, v in report["corpus"][name].items())
               + f" ({time.perf_counter() - start:.0f} s)")
     sets = []
+    task_features: dict[str, list[np.ndarray]] = {}
     for task in TASKS:
         root = Path(args.data) / task
         if (root / "index.json").is_file():
@@ -149,6 +150,7 @@ def cmd_probe(args: argparse.Namespace) -> None:
                                  "reproduced": [frames.reproduced, frames.checked], "probes": {}}
         for name in names:
             x = features(name, frames.frames, frames.backgrounds)
+            task_features.setdefault(name, []).append(x)
             report["tasks"][task]["probes"][name] = {k: vars(v) for k, v in task_probes(x, frames, fit_eps).items()}
             print(f"  {name}: " + ", ".join(f"{k} {v['score']:.3f}" for k, v in
                                             report["tasks"][task]["probes"][name].items()))
@@ -157,9 +159,12 @@ def cmd_probe(args: argparse.Namespace) -> None:
         fit_eps = np.arange(0, len(pooled.episodes), 2)
         report["tasks"]["all tasks (shape)"] = {"episodes": len(pooled.episodes), "frames": len(pooled),
                                                 "source": "the sets above", "probes": {}}
+        fit = np.isin(pooled.episode, fit_eps) & pooled.contact
+        test = ~np.isin(pooled.episode, fit_eps) & pooled.contact
         for name in names:
-            probes = task_probes(features(name, pooled.frames, pooled.backgrounds), pooled, fit_eps)
-            report["tasks"]["all tasks (shape)"]["probes"][name] = {"shape": vars(probes["shape"])}
+            x = np.concatenate(task_features[name])
+            score = logistic_accuracy(x[fit], pooled.shape[fit], x[test], pooled.shape[test], groups=pooled.episode[fit])
+            report["tasks"]["all tasks (shape)"]["probes"][name] = {"shape": vars(score)}
     (out / "probe_report.json").write_text(json.dumps(report, indent=1))
     lines = ["## Held-out corpus (fit: seed 101, test: seed 202)", "",
              _table(report["corpus"], ["contact", "force", "shear", "twist", "offset", "family", "slip", "slip_jump"])]
