@@ -435,6 +435,7 @@ class TrainerBase:
             "epoch": self.epoch,
             "train_config": self.config.to_dict(),
             "tick_rate_hz": self._tick_rate_hz(),
+            "tick_rate_range_hz": self._tick_rate_range_hz(),
             **({"init_from": self.init_source} if self.init_source is not None else {}),
             **self.checkpoint_metadata(),
         }
@@ -443,6 +444,11 @@ class TrainerBase:
         """The synchronized-set rate of the training episodes (what the model's windows assume)."""
         rates = {float(ep.meta["tick_rate_hz"]) for ep in self.episodes if ep.meta.get("tick_rate_hz")}
         return round(sum(rates) / len(rates), 3) if rates else None
+
+    def _tick_rate_range_hz(self) -> list[float] | None:
+        """``[lowest, highest]`` per-episode rate of the training episodes (what eval accepts around)."""
+        rates = [float(ep.meta["tick_rate_hz"]) for ep in self.episodes if ep.meta.get("tick_rate_hz")]
+        return [round(min(rates), 3), round(max(rates), 3)] if rates else None
 
     def _state(self) -> dict[str, Any]:
         return {

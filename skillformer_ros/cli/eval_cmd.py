@@ -194,12 +194,19 @@ def mcap_path_for(episode: Any, target: str, out: Path) -> Path:
     return out / "mcap" / name
 
 
-def check_episode_rates(episodes: list[Any], trained_hz: float, what: str, tolerance: float = 0.1) -> None:
-    """Refuse episodes whose tick rate differs from the model's training rate by more than ``tolerance``."""
+def check_episode_rates(episodes: list[Any], trained_hz: float, what: str, tolerance: float = 0.1,
+                        trained_range: Any = None) -> None:
+    """Refuse episodes whose tick rate is more than ``tolerance`` outside the rates the model was trained on:
+    ``trained_range`` ``[lowest, highest]`` of its training episodes (checkpoint ``tick_rate_range_hz``),
+    else ``trained_hz`` alone. Recordings of one setup vary by a few percent (dropped frames)."""
     from skillformer_core.errors import DatasetError
 
+    low = high = trained_hz
+    if isinstance(trained_range, (list, tuple)) and len(trained_range) == 2:
+        low, high = min(float(trained_range[0]), trained_hz), max(float(trained_range[1]), trained_hz)
     off = [(e.episode, float(e.meta.get("tick_rate_hz", 0.0))) for e in episodes]
-    off = [(name, rate) for name, rate in off if rate > 0 and abs(rate / trained_hz - 1.0) > tolerance]
+    off = [(name, rate) for name, rate in off
+           if rate > 0 and (rate < low * (1.0 - tolerance) or rate > high * (1.0 + tolerance))]
     if off:
         shown = ", ".join(f"{name} at {rate:.1f} Hz" for name, rate in off[:3]) + (" ..." if len(off) > 3 else "")
         raise DatasetError(
@@ -252,7 +259,8 @@ def run(args: argparse.Namespace) -> int:
                                  tick_rate_hz=trained.rate_hz if adaptation == "resample" else None, rule=rule)
         # Resampled bags tick at the trained rate; an export root, or bags under "refuse", are checked.
         if adaptation == "refuse" or (is_root and adaptation == "resample"):
-            check_episode_rates(episodes, trained.rate_hz, str(args.data))
+            check_episode_rates(episodes, trained.rate_hz, str(args.data),
+                                trained_range=resolved.metadata.get("tick_rate_range_hz"))
         if args.max_episodes is not None:
             episodes = episodes[: args.max_episodes]
         if not episodes:
