@@ -447,7 +447,8 @@ def export_bag(
 ) -> Path:
     """Export one recording to ``<out_root>/<episode>``; returns the episode directory.
 
-    ``task`` defaults to the annotation's task (a builtin). Does not touch ``index.json``; use
+    ``task`` (a TaskSpec, a built-in name or a task YAML path) defaults to the annotation's task, which must
+    then be a built-in one. Does not touch ``index.json``; use
     :func:`export_bags` (or :func:`.dataset.write_index`) for a dataset root.
     """
     result = _export_one(Path(bag_dir), Path(out_root), task, config or ExportConfig(), overwrite)
