@@ -1,10 +1,13 @@
 # Shared settings of the CPU training configs (not a run config by itself: it names no task).
 # The cpu_<task>.yaml files inherit it with `base: _base_cpu.yaml`; see config/train/README.md.
 #
-# Model: the CPU default -- small conv encoders trained end to end at the 64x48 export size, d=128,
-# 4 heads, 2 layers (the paper: 4; 2 keeps the per-tick latency under 10 ms on 2 cores); RGB window
-# 2 frames 4 ticks apart, tactile 6 frames 2 ticks apart per sensor (paper: H_rgb=2, H_tac=6);
-# frozen MiniLM text embeddings of the skill names.
+# Model: the CPU default -- d=128, 4 heads, 2 layers (the paper: 4; 2 keeps the per-tick latency low on 2
+# cores); RGB window 2 frames 4 ticks apart, tactile 6 frames 2 ticks apart per sensor (paper: H_rgb=2,
+# H_tac=6); frozen MiniLM text embeddings of the skill names.
+# Encoders: the tactile encoder is the shipped pretrained conv (gelsight_contact_conv_v1, FAF's role:
+# pretrained on generic rendered contacts, background subtraction as FAF preprocesses), frozen. The RGB
+# conv encoder is trained by the task's RGB stage (cpu_<task>_rgb.yaml: vision-only warm-up, end to end)
+# and frozen here, so this run trains projections, fusion and head from cached features.
 model:
   d_model: 128
   n_heads: 4
@@ -16,8 +19,17 @@ model:
   tactile_horizon: 6
   tactile_stride: 2
   memory_slots: 3
-  rgb_encoder: {kind: conv, image_size: [64, 48], channels: [16, 32, 64, 128], norm_groups: 8}
-  tactile_encoder: {kind: conv, image_size: [64, 48], channels: [16, 32, 64, 128], norm_groups: 8}
+  output_activation: clamp
+  rgb_encoder: {kind: conv, image_size: [64, 48], channels: [16, 32, 64, 128], norm_groups: 8, freeze: true}
+  tactile_encoder:
+    kind: conv
+    image_size: [64, 48]
+    channels: [16, 32, 64, 128]
+    norm_groups: 8
+    background_subtraction: true
+    init_weights: gelsight_contact_conv_v1
+    init_weights_sha256: 44ab5175ac42d55a4f7bbcc0386102b61c667a7908942be0402ee7547fca3396
+    freeze: true
   text: {kind: minilm}
   text_dim: 384
 
@@ -25,8 +37,10 @@ model:
 # encoders start from scratch, so they use the base rate. The CPU budget (~15 min on 2 cores) allows a
 # few thousand steps, hence a higher base rate with warm-up and cosine decay than the paper's 1e-4.
 batch_size: 32
-stage1_epochs: 4
-stage2_epochs: 8
+# Stage 1 (warm-up without memory) is the RGB stage's; this run is stage 2 from its weights:
+# self-selected events from the first step, refreshed every R=4 epochs.
+stage1_epochs: 0
+stage2_epochs: 20
 samples_per_epoch: 3072
 lr: 5.0e-4
 encoder_lr: 5.0e-4
@@ -36,7 +50,8 @@ schedule: cosine
 warmup_steps: 50
 min_lr_ratio: 0.05
 alpha: 0.8
-event_refresh_every: 3
+event_refresh_every: 4
+queries_per_tick: 3
 memory_grad: false
 seed: 0
 # One intra-op thread: on an idle 2-core machine two threads are ~1.35x faster, but when anything else

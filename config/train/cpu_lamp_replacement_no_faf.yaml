@@ -4,4 +4,5 @@
 # PyPI, at the export resolution. Frozen, its per-frame features are computed once and cached.
 base: cpu_lamp_replacement.yaml
 model:
-  tactile_encoder: {kind: efficientnet_lite0, image_size: [64, 48], freeze: true}
+  tactile_encoder: {kind: efficientnet_lite0, image_size: [64, 48], freeze: true, background_subtraction: false,
+                    init_weights: null, init_weights_sha256: null}

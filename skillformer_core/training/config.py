@@ -476,7 +476,7 @@ def resolve_config_path(name: str | Path) -> Path:
 
 
 #: What ``skillformer-train --init-config`` starts from: the CPU default model and optimisation.
-DEFAULT_INIT_TEMPLATE = "_base_cpu"
+DEFAULT_INIT_TEMPLATE = "_base_cpu_single_run"
 
 
 def init_config_dict(task: str, data: str | Path, out: str | Path, template: str | Path = DEFAULT_INIT_TEMPLATE,
@@ -484,7 +484,7 @@ def init_config_dict(task: str, data: str | Path, out: str | Path, template: str
     """A self-contained training config (no ``base``) for ``task`` on the export ``data``, run into ``out``.
 
     ``template`` is a training YAML or the stem of a shipped one (default: the CPU default model,
-    ``config/train/_base_cpu.yaml``); its whole ``base`` chain is merged in, its own task, data and out are
+    ``config/train/_base_cpu_single_run.yaml``, the shipped recipe in one run); its whole ``base`` chain is merged in, its own task, data and out are
     replaced, and ``overrides`` are deep-merged last. The task is resolved (a built-in name or a task YAML
     path, relative to the working directory like ``data`` and ``out``) and the model gets at least the
     task's ``memory_slots`` event slots. The result is validated as :func:`load_train_config` would.

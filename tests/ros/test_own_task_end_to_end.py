@@ -35,8 +35,9 @@ RUN = "artifacts/runs/grasp_squeeze"
 #: A tiny model at the 16x12 export size, so that training takes seconds (the README uses the defaults).
 TINY = ["--set", "model.d_model=16", "--set", "model.n_heads=2", "--set", "model.n_layers=1", "--set", "model.ff_mult=2",
         "--set", "model.rgb_encoder={kind: conv, image_size: [16, 12], channels: [8, 8], norm_groups: 4}",
-        "--set", "model.tactile_encoder={kind: conv, image_size: [16, 12], channels: [8, 8], norm_groups: 4}",
-        "--set", "model.tactile_horizon=3", "--set", "model.tactile_stride=1", "--set", "model.rgb_stride=2",
+        "--set", "model.tactile_encoder={kind: conv, image_size: [16, 12], channels: [8, 8], norm_groups: 4, "
+                 "init_weights: null, init_weights_sha256: null, freeze: false}",
+        "--set", "encoder_epochs=1", "--set", "model.tactile_horizon=3", "--set", "model.tactile_stride=1", "--set", "model.rgb_stride=2",
         "--set", "batch_size=8", "--set", "stage1_epochs=1", "--set", "stage2_epochs=2",
         "--set", "samples_per_epoch=48", "--set", "lr=0.003", "--set", "encoder_lr=0.003",
         "--set", "warmup_steps=0", "--set", "event_refresh_every=1", "--set", "progress_bar=false",

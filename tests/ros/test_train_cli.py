@@ -108,8 +108,9 @@ def test_init_config_for_a_new_task_then_train(tmp_path: Path, capsys, monkeypat
     argv = ["--init-config", "my_train.yaml", "--task", str(task), "--data", str(export),
             "--set", "model.d_model=16", "--set", "model.n_heads=2", "--set", "model.n_layers=1",
             "--set", "model.rgb_encoder={kind: conv, image_size: [16, 12], channels: [8, 8], norm_groups: 4}",
-            "--set", "model.tactile_encoder={kind: conv, image_size: [16, 12], channels: [8, 8], norm_groups: 4}",
-            "--set", "batch_size=4", "--set", "stage1_epochs=1", "--set", "stage2_epochs=0",
+            "--set", "model.tactile_encoder={kind: conv, image_size: [16, 12], channels: [8, 8], norm_groups: 4, "
+                     "init_weights: null, init_weights_sha256: null, freeze: false}",
+            "--set", "batch_size=4", "--set", "stage1_epochs=1", "--set", "stage2_epochs=0", "--set", "encoder_epochs=0",
             "--set", "samples_per_epoch=8", "--set", "progress_bar=false", "--set", "precision=fp32"]
     assert main(argv) == 0
     written = json.loads(capsys.readouterr().out.strip().splitlines()[-1])

@@ -181,7 +181,8 @@ def test_a_copied_config_finds_its_base_among_the_shipped_ones(tmp_path: Path) -
     # A base next to the including file wins over the shipped one of the same name.
     _write(copy.parent / "_base_cpu.yaml", {"model": {"d_model": 32, "n_heads": 4}, "batch_size": 8})
     local = load_train_config(copy)
-    assert local.model.d_model == 32 and local.batch_size == 8 and local.queries_per_tick == 3
+    assert local.model.d_model == 32 and local.batch_size == 8
+    assert local.init_from == Path("artifacts/runs/cpu_lamp_replacement_rgb/model")  # the copy's own line
     assert resolve_base(copy, "_base_cpu.yaml") == copy.parent / "_base_cpu.yaml"
     assert resolve_base(copy, "_base_paper.yaml") == TRAIN_CONFIGS_DIR / "_base_paper.yaml"
 
@@ -202,7 +203,10 @@ def test_init_config_is_self_contained_and_fits_the_task(tmp_path: Path) -> None
     path = _write(tmp_path / "moved" / "pick_place_train.yaml", values)
     config = load_train_config(path)  # no base to find: loads from anywhere
     assert config.load_task().name == "pick_place" and config.model.memory_slots == 5
-    assert config.out == tmp_path / "run" and config.queries_per_tick == 1
+    assert config.out == tmp_path / "run" and config.queries_per_tick == 3
+    # One run for a new task: the RGB encoder trains in the warm-up, then the fusion from cached features.
+    assert (config.stage1_epochs, config.encoder_epochs, config.stage2_epochs) == (12, 12, 20)
+    assert not config.model.rgb_encoder.freeze and config.model.tactile_encoder.freeze and config.init_from is None
     from_template = init_config_dict("lamp_replacement", "d", "o", template="cpu_lamp_replacement",
                                      overrides={"batch_size": 4})
     assert from_template["task"] == "lamp_replacement" and from_template["queries_per_tick"] == 3
