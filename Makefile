@@ -14,7 +14,7 @@ MSG_SOURCES := $(wildcard msg_schemas/msg/*.msg msg_schemas/srv/*.srv) msg_schem
 # Keep every ROS run of this tree on this machine (see tests/conftest.py for per-run domain ids).
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
-.PHONY: setup test test-fast demo bags data testset checkpoints results robustness report benchmarks clean-venv
+.PHONY: setup test test-fast demo bags data testset rgb-stages checkpoints results robustness report benchmarks clean-venv
 
 setup: $(PKG_STAMP)
 
@@ -73,9 +73,15 @@ testset: setup
 	        --test-fraction 1.0 || exit 1; \
 	done
 
-# The shipped checkpoints (full model per task), trained one after another (~10 min each on 2 cores).
+# The shipped checkpoints (full model per task), trained one after another: first each task's RGB stage
+# (artifacts/runs/cpu_<task>_rgb, 3-5 min; every cpu_<task>*.yaml starts from it), then the full model
+# from cached features (11-12 min each on the loaded 2-core machine).
 SHIPPED := cpu_lamp_replacement cpu_bottle_capping cpu_blind_cube_search
-checkpoints: data
+rgb-stages: setup
+	for t in $(TASKS); do \
+	    $(PY) -m skillformer_ros.train_cli --config config/train/cpu_$${t}_rgb.yaml --overwrite || exit 1; \
+	done
+checkpoints: data rgb-stages
 	scripts/train_and_ship.sh $(SHIPPED)
 
 # The results table: every ablation and baseline config trained and evaluated on the held-out split.
