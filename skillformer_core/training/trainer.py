@@ -247,8 +247,8 @@ class TrainerBase:
         left = sorted(set(own) - set(copied))
         self.model.load_state_dict({**own, **{k: v.to(own[k].dtype) for k, v in copied.items()}}, strict=True)
         if left:
-            self._log(f"init_from {path}: {len(copied)} tensors copied; {len(left)} keep their fresh "
-                      f"initialisation ({', '.join(left[:6])}{', ...' if len(left) > 6 else ''})")
+            self._log(f"init_from {path}: {len(copied)} tensors copied; {len(left)} keep the weights the model was built with "
+                      f"(fresh, or shipped init_weights: {', '.join(left[:6])}{', ...' if len(left) > 6 else ''})")
         files = read_checkpoint_config(path)["files"]
         return {"path": str(path), "weights_sha256": files[WEIGHTS_FILE]["sha256"], "tensors": len(copied),
                 "fresh": left}

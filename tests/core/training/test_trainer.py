@@ -399,6 +399,6 @@ def test_init_from_names_what_does_not_fit(lamp_export: Path, lamp_embeddings, t
     config = train_config_from_dict(tiny_train_dict(lamp_export, tmp_path / "b", init_from=str(tmp_path / "a" / "model"),
                                                     model=tiny_model_dict(n_layers=2)))
     SkillFormerTrainer(config, skill_embeddings=lamp_embeddings, log=messages.append)
-    assert any("keep their fresh initialisation (transformer.layers.1." in m for m in messages)
+    assert any("keep the weights the model was built with (fresh, or shipped init_weights: transformer.layers.1." in m for m in messages)
     with pytest.raises(CheckpointError, match="not a checkpoint"):
         _trainer(lamp_export, tmp_path / "c", lamp_embeddings, init_from=str(tmp_path / "missing"))
