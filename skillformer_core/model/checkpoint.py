@@ -45,6 +45,7 @@ from ..errors import CheckpointError, ConfigError
 from ..tasks import TaskSpec
 from .config import ModelConfig
 from .encoders import FrameEncoder, PackagedWeights
+from .shipped_weights import file_sha256
 from .text import SkillEmbeddings
 
 __all__ = [
@@ -154,12 +155,7 @@ def _normalize_embeddings(
     return out
 
 
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
+_sha256 = file_sha256  # one file hash for checkpoints and shipped weights
 
 
 def tensor_digest(tensors: Mapping[str, Tensor]) -> str:
