@@ -37,7 +37,7 @@ def tiny_model_config(**overrides) -> ModelConfig:
     return ModelConfig(**fields)
 
 
-def tiny_checkpoint(path: Path, seed: int = 0, **overrides) -> Path:
+def tiny_checkpoint(path: Path, seed: int = 0, tick_rate_hz: float | None = 25.0, **overrides) -> Path:
     """Save a tiny random model with random skill embeddings for all builtin tasks at ``path``."""
     torch.manual_seed(seed)
     config = tiny_model_config(**overrides)
@@ -49,7 +49,8 @@ def tiny_checkpoint(path: Path, seed: int = 0, **overrides) -> Path:
         emb = torch.randn(task.num_skills, config.text_dim, generator=gen)
         embeddings.append(SkillEmbeddings(task=name, skill_names=task.skill_names,
                                           embeddings=emb / emb.norm(dim=1, keepdim=True)))
-    save_checkpoint(path, model, skill_embeddings=embeddings, metadata={"purpose": "tests", "tick_rate_hz": 25.0})
+    metadata = {"purpose": "tests"} if tick_rate_hz is None else {"purpose": "tests", "tick_rate_hz": tick_rate_hz}
+    save_checkpoint(path, model, skill_embeddings=embeddings, metadata=metadata)
     return path
 
 

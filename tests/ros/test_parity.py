@@ -34,7 +34,8 @@ BAG = ROOT / "bags" / "lamp_replacement_0000"
 
 
 def test_played_recording_matches_offline_evaluation(tmp_path) -> None:
-    ckpt = tiny_checkpoint(tmp_path / "ckpt", seed=3)
+    # No stored training rate: every set is one tick, online as offline (resampling is tested elsewhere).
+    ckpt = tiny_checkpoint(tmp_path / "ckpt", seed=3, tick_rate_hz=None)
     # Offline: export the bag (same synchronizer defaults as the live node) and run the estimator.
     episode_dir = export_bag(BAG, tmp_path / "export")
     episode = EpisodeData.open(episode_dir)

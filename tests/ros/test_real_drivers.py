@@ -151,7 +151,7 @@ def test_gsrobotics_example_and_a_15hz_realsense_through_sync_and_infer(ros_node
 
         # skillformer-infer: 15 Hz sets resampled to the model's 25 Hz, shown against each other.
         infer_values = _values(_statuses(diagnostics, "inference")[-1])
-        assert infer_values["trained_rate_hz"] == "25.00" and infer_values["trained_rate_source"] == "assumed"
+        assert infer_values["trained_rate_hz"] == "25.00" and infer_values["trained_rate_source"] == "checkpoint"
         # 15 Hz sets; a loaded test machine publishes late and catches up, which the stamps show
         assert 12.0 <= float(infer_values["input_rate_hz"]) <= 20.0, infer_values
         assert infer_values["rate_state"] == "resampling" and int(infer_values["rate_repeated"]) > 5

@@ -37,7 +37,7 @@ def test_short_soak(tmp_path: Path) -> None:
         pytest.skip("the shipped checkpoint is not present")
     config = bench.SoakConfig(seconds=20.0, checkpoint=checkpoint, rgb_size=(128, 96), tactile_size=(64, 48),
                               sample_period_s=1.0, warmup_s=5.0, window_s=5.0, drain_s=2.0,
-                              infer_overrides={"num_threads": 1})
+                              infer_overrides={"num_threads": 1, "trained_tick_rate_hz": 25.0})
     result = bench.run_soak(config, tmp_path / "soak", log=lambda _: None)
     limits = bench.SoakLimits(max_rss_slope_mb_per_min=200.0, max_rss_delta_mb=60.0, max_lag_growth_ms=1500.0,
                               max_missed_ticks=5, max_missed_fraction=0.01, min_published_fraction=0.05)
