@@ -144,12 +144,9 @@ class SplitRule:
         return f"the hash split of the episode ids (test_fraction {self.test_fraction:g})"
 
     def to_dict(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"kind": self.kind, "test_fraction": self.test_fraction}
-        if self.test_episodes:
-            out["test_episodes"] = list(self.test_episodes)
-        if self.source:
-            out["source"] = self.source
-        return out
+        # Every field, always (``kind`` is derived, for readers of index.json).
+        return {"kind": self.kind, "test_fraction": self.test_fraction,
+                "test_episodes": list(self.test_episodes), "source": self.source}
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], where: str = "split_rule") -> "SplitRule":

@@ -20,6 +20,7 @@ from typing import Any, Callable
 import pytest
 
 import skillformer_core
+from skillformer_core.dataset import SplitRule
 from skillformer_core.model.config import EncoderConfig, ModelConfig, TextConfig
 from skillformer_core.model.rewind import RewindConfig
 from skillformer_core.synth.generate import SynthOptions
@@ -84,6 +85,9 @@ CASES: dict[str, tuple[Any, Callable[[Any], Any], tuple[str, ...]]] = {
     "ModelConfig": (MODEL, ModelConfig.from_dict, ("use_tactile",)),
     "RewindConfig": (REWIND, RewindConfig.from_dict, ()),
     "SynthOptions": (SYNTH, SynthOptions.from_dict, ()),
+    # The held-out rule an export records in index.json (plus the derived "kind").
+    "SplitRule": (SplitRule(test_fraction=0.3, test_episodes=("day3_*", "ep_7"), source="split.yaml"),
+                  SplitRule.from_dict, ()),
     "CorpusConfig": (CORPUS, CorpusConfig.from_dict, ()),
     # The pretrained encoder is trainable (freeze is the one field it must keep at its default).
     "PretrainConfig": (PRETRAIN, PretrainConfig.from_dict, ()),

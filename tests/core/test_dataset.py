@@ -212,7 +212,8 @@ def test_named_test_episodes_and_split_files(tmp_path: Path) -> None:
     index = read_index(tmp_path)
     assert {e["episode"]: e["split"] for e in index["episodes"]} == {
         "day1_ep0": "train", "day1_ep1": "test", "day2_ep0": "train", "day3_ep0": "test", "day3_ep1": "test"}
-    assert index["split_rule"] == {"kind": "names", "test_fraction": 0.1, "test_episodes": ["day3_*", "day1_ep1"]}
+    assert index["split_rule"] == {"kind": "names", "test_fraction": 0.1, "test_episodes": ["day3_*", "day1_ep1"],
+                                   "source": None}
     assert split_rule_of(index) == rule and [d.episode for d in open_dataset(tmp_path, "test")] == [
         "day1_ep1", "day3_ep0", "day3_ep1"]
     assert check_split_nonempty(tmp_path, "train") == 2
