@@ -434,21 +434,15 @@ class TrainerBase:
             "global_step": self.global_step,
             "epoch": self.epoch,
             "train_config": self.config.to_dict(),
-            "tick_rate_hz": self._tick_rate_hz(),
-            "tick_rate_range_hz": self._tick_rate_range_hz(),
+            "tick_rate_hz": round(float(np.mean(rates)), 3) if (rates := self._tick_rates()) else None,
+            "tick_rate_range_hz": [round(min(rates), 3), round(max(rates), 3)] if rates else None,
             **({"init_from": self.init_source} if self.init_source is not None else {}),
             **self.checkpoint_metadata(),
         }
 
-    def _tick_rate_hz(self) -> float | None:
-        """The synchronized-set rate of the training episodes (what the model's windows assume)."""
-        rates = {float(ep.meta["tick_rate_hz"]) for ep in self.episodes if ep.meta.get("tick_rate_hz")}
-        return round(sum(rates) / len(rates), 3) if rates else None
-
-    def _tick_rate_range_hz(self) -> list[float] | None:
-        """``[lowest, highest]`` per-episode rate of the training episodes (what eval accepts around)."""
-        rates = [float(ep.meta["tick_rate_hz"]) for ep in self.episodes if ep.meta.get("tick_rate_hz")]
-        return [round(min(rates), 3), round(max(rates), 3)] if rates else None
+    def _tick_rates(self) -> list[float]:
+        """Per-episode synchronized-set rates of the training episodes (what the model's windows assume)."""
+        return [float(ep.meta["tick_rate_hz"]) for ep in self.episodes if ep.meta.get("tick_rate_hz")]
 
     def _state(self) -> dict[str, Any]:
         return {
