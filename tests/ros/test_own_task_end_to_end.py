@@ -99,7 +99,7 @@ def test_own_task_from_yaml_to_deployed_checkpoint(lab: Path) -> None:
     summary = json.loads(done.stdout)
     assert (summary["exported"], summary["skipped"], summary["bad_frames"]) == (1, 2, 2)  # ep_0, ep_2 resumed
     assert (summary["split"]["train"], summary["split"]["test"]) == (2, 1)
-    assert summary["split"]["rule"] == {"kind": "names", "test_fraction": 0.1, "test_episodes": ["ep_2"]}
+    assert summary["split"]["rule"] == {"kind": "names", "test_fraction": 0.1, "test_episodes": ["ep_2"], "source": None}
     meta = json.loads((lab / EXPORT / "ep_1" / "episode.json").read_text())
     assert meta["task"] == "grasp_squeeze" and meta["skill_names"] == ["grasp ball", "squeeze ball"]
     assert meta["bad_frames"]["policy"] == "skip" and meta["bad_frames"]["count"] == 2
