@@ -18,6 +18,7 @@ __all__ = [
     "DatasetError",
     "CheckpointError",
     "ModelError",
+    "TrainingError",
 ]
 
 
@@ -59,3 +60,7 @@ class CheckpointError(SkillformerError):
 
 class ModelError(SkillformerError, ValueError):
     """Model inputs have the wrong shape, dtype or content."""
+
+
+class TrainingError(SkillformerError, RuntimeError):
+    """Training cannot go on with its inputs and settings (e.g. the loss became NaN or infinite)."""

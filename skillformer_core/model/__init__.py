@@ -12,7 +12,7 @@ from .checkpoint import LoadedCheckpoint, load_checkpoint, read_checkpoint_confi
 from .config import EncoderConfig, ModelConfig, TextConfig
 from .encoders import FrameEncoder, build_encoder
 from .film import FiLMBaseline
-from .rewind import ReWiNDConfig, ReWiNDModel, RewindConfig
+from .rewind import ReWiNDModel, RewindConfig
 from .skillformer import SkillFormer, VisuotactileBase, WindowFrames, WindowTokens, build_model
 from .text import SkillEmbeddings, SkillTextEncoder
 
@@ -29,7 +29,6 @@ __all__ = [
     "FiLMBaseline",
     "build_model",
     "RewindConfig",
-    "ReWiNDConfig",
     "ReWiNDModel",
     "SkillEmbeddings",
     "SkillTextEncoder",

@@ -38,7 +38,6 @@ from .encoders import FrameEncoder, build_encoder
 
 __all__ = [
     "RewindConfig",
-    "ReWiNDConfig",
     "ReWiNDModel",
     "AugmentedClip",
     "clip_indices",
@@ -118,9 +117,6 @@ class RewindConfig:
         values.update(overrides)
         return cls(**values)
 
-
-#: Spelling that matches the paper's name.
-ReWiNDConfig = RewindConfig
 
 
 class ReWiNDModel(nn.Module):

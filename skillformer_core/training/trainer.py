@@ -42,7 +42,7 @@ import yaml
 from torch import Tensor, nn
 
 from ..dataset import EpisodeData, open_dataset
-from ..errors import CheckpointError, ConfigError, DatasetError
+from ..errors import CheckpointError, ConfigError, DatasetError, TrainingError
 from ..memory import memory_schedule
 from ..tasks import ProgressType, TaskSpec
 from .config import TrainConfig
@@ -399,7 +399,7 @@ class TrainerBase:
             loss = self.loss(chunk)
         loss = loss.float()
         if not torch.isfinite(loss):
-            raise ConfigError(f"step {self.global_step}: the loss is {loss.item()} (not finite); lower lr?")
+            raise TrainingError(f"step {self.global_step}: the loss is {loss.item()} (not finite); lower lr or grad_clip?")
         loss.backward()
         if self.config.grad_clip > 0:
             torch.nn.utils.clip_grad_norm_(

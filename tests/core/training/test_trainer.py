@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from skillformer_core.errors import CheckpointError, ConfigError
+from skillformer_core.errors import CheckpointError, ConfigError, TrainingError
 from skillformer_core.model.checkpoint import load_checkpoint
 from skillformer_core.training import trainer as trainer_module
 from skillformer_core.training.config import train_config_from_dict
@@ -402,3 +402,19 @@ def test_init_from_names_what_does_not_fit(lamp_export: Path, lamp_embeddings, t
     assert any("keep the weights the model was built with (fresh, or shipped init_weights: transformer.layers.1." in m for m in messages)
     with pytest.raises(CheckpointError, match="not a checkpoint"):
         _trainer(lamp_export, tmp_path / "c", lamp_embeddings, init_from=str(tmp_path / "missing"))
+
+
+def test_a_non_finite_loss_stops_training_with_a_training_error(lamp_export: Path, lamp_embeddings,
+                                                                tmp_path: Path, monkeypatch) -> None:
+    trainer = _trainer(lamp_export, tmp_path / "run", lamp_embeddings, stage1_epochs=1, stage2_epochs=0,
+                       samples_per_epoch=64)
+    original = trainer.model.head.forward
+
+    def poisoned(x):  # the head's output is NaN from the first step on
+        return original(x) * float("nan")
+
+    monkeypatch.setattr(trainer.model.head, "forward", poisoned)
+    with pytest.raises(TrainingError, match=r"step 0: the loss is nan \(not finite\)") as info:
+        trainer.fit()
+    assert not isinstance(info.value, ConfigError)
+    assert not (tmp_path / "run" / "model").exists()  # nothing is shipped from a diverged run
