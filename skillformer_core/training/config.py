@@ -36,6 +36,7 @@ from ..tasks import resolve_task as _resolve_task
 
 __all__ = [
     "SCHEDULES",
+    "CONDITIONAL_TARGETS",
     "PRECISIONS",
     "MODEL_KINDS",
     "EvalConfig",
@@ -59,6 +60,7 @@ TRAIN_CONFIGS_DIR = Path(__file__).resolve().parents[2] / "config" / "train"
 #: Training precision: float32, or bfloat16 autocast of the forward pass.
 PRECISIONS = ("auto", "fp32", "bf16")
 STAGE2_EVENTS = ("selected", "annotated")
+CONDITIONAL_TARGETS = ("exported", "terminal", "ramp")
 
 #: ``model.kind``: SkillFormer (and its ablations, including FiLM via ``fusion: film``) or ReWiND.
 MODEL_KINDS = ("skillformer", "rewind")
@@ -185,6 +187,13 @@ class TrainConfig:
     #: on the annotated targets (teacher forcing; the model learns to read memory even while its own
     #: events are still unreliable; at inference the memory is the model's own events either way).
     stage2_events: str = "selected"
+    #: The training targets of conditional skills. "exported": the export's targets as they are (its
+    #: ``conditional_targets``; by default the paper's three-valued targets, the outcome on the terminal
+    #: tick only). "terminal" / "ramp": recomputed from each episode's annotation at its tick stamps, with
+    #: the export's ``ramp_frames``: "ramp" supervises a conditional skill like a discrete one, a ramp to
+    #: its outcome over its last ticks, so its event can fire before the skill ends (its window still holds
+    #: the cue) instead of ticks after. Only training sees these targets; evaluation scores the exported ones.
+    conditional_targets: str = "exported"
     #: A checkpoint directory whose weights initialise the model before training (every tensor whose name
     #: and shape match; the rest keep their fresh initialisation, and the log names them). With frozen
     #: encoders this trains a new fusion on the encoders of an earlier run from cached features. None = a
@@ -253,6 +262,9 @@ class TrainConfig:
         _check_number(owner, "alpha", self.alpha, 0.0, 1.0)
         _check_int(owner, "queries_per_tick", self.queries_per_tick, 1)
         _check_number(owner, "terminal_weight", self.terminal_weight, 0.0, 1000.0, low_open=True)
+        if self.conditional_targets not in CONDITIONAL_TARGETS:
+            raise ConfigError(f"{owner}.conditional_targets must be one of {', '.join(CONDITIONAL_TARGETS)}, "
+                              f"got {self.conditional_targets!r}")
         if self.stage2_events not in STAGE2_EVENTS:
             raise ConfigError(f"{owner}.stage2_events must be one of {', '.join(STAGE2_EVENTS)}, "
                               f"got {self.stage2_events!r}")

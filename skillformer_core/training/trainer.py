@@ -41,6 +41,7 @@ import torch
 import yaml
 from torch import Tensor, nn
 
+from ..annotations import EpisodeAnnotation, progress_targets
 from ..dataset import EpisodeData, open_dataset
 from ..errors import CheckpointError, ConfigError, DatasetError, TrainingError
 from ..memory import memory_schedule
@@ -160,6 +161,31 @@ def _check_episodes(episodes: Sequence[EpisodeData], task: TaskSpec, root: Path,
             )
 
 
+def training_targets(episode: EpisodeData, task: TaskSpec, conditional: str) -> np.ndarray:
+    """``episode``'s targets with conditional skills as ``conditional`` says ("terminal" or "ramp").
+
+    Recomputed from the annotation stored with the episode at its tick stamps, with the export's
+    ``ramp_frames``. The export's own setting must reproduce its stored targets exactly (else the task or
+    the annotation changed since the export: :class:`DatasetError`), so only the conditional skills differ.
+    """
+    if conditional not in ("terminal", "ramp"):
+        raise ConfigError(f"conditional targets must be 'terminal' or 'ramp', got {conditional!r}")
+    try:
+        annotation = EpisodeAnnotation.from_dict(episode.meta["annotation"], source=str(episode.path))
+        ramp_frames = int(episode.meta["ramp_frames"])
+        exported_mode = episode.meta.get("export_config", {}).get("conditional_targets", "terminal")
+    except (KeyError, TypeError, ValueError) as exc:
+        raise DatasetError(f"{episode.path}: episode.json lacks what recomputing targets needs ({exc})") from exc
+    stamps = np.asarray(episode.tick_stamps_ns)
+    as_exported = progress_targets(annotation, task, stamps, ramp_frames, conditional_ramp=exported_mode == "ramp")
+    if not np.array_equal(as_exported, np.asarray(episode.targets)):
+        raise DatasetError(f"{episode.path}: the stored targets differ from the ones its annotation gives "
+                           f"(task {task.name!r} or the annotation changed since the export): re-export it")
+    if conditional == exported_mode:
+        return np.asarray(episode.targets)
+    return progress_targets(annotation, task, stamps, ramp_frames, conditional_ramp=conditional == "ramp")
+
+
 class TrainerBase:
     """The generic loop: epochs of sharded samples, AdamW with the schedule, checkpoints and resume.
 
@@ -197,6 +223,9 @@ class TrainerBase:
         self.run = RunDir(config.out)
         self.episodes: list[EpisodeData] = open_dataset(config.data, "train")
         _check_episodes(self.episodes, self.task, Path(config.data), "train")
+        if config.conditional_targets != "exported":
+            for ep in self.episodes:
+                ep.targets = training_targets(ep, self.task, config.conditional_targets)
         if skill_embeddings is None:
             skill_embeddings = SkillTextEncoder(config.model.text).embed_task(self.task)
         elif isinstance(skill_embeddings, Tensor):

@@ -418,3 +418,42 @@ def test_a_non_finite_loss_stops_training_with_a_training_error(lamp_export: Pat
         trainer.fit()
     assert not isinstance(info.value, ConfigError)
     assert not (tmp_path / "run" / "model").exists()  # nothing is shipped from a diverged run
+
+
+def test_conditional_targets_ramp_trains_on_a_ramp_and_leaves_the_rest(tmp_path: Path) -> None:
+    from skillformer_core.tasks import ProgressType, resolve_task
+    from skillformer_core.training.trainer import training_targets
+
+    from .conftest import random_embeddings, write_tiny_export
+
+    task = resolve_task("blind_cube_search")
+    root = write_tiny_export(tmp_path / "export", task, num_train=2, num_ticks=60)
+    exported = {ep.episode: ep.targets.copy() for ep in trainer_module.open_dataset(root, "train")}
+    trainer = SkillFormerTrainer(train_config_from_dict(tiny_train_dict(
+        root, tmp_path / "run", task="blind_cube_search", conditional_targets="ramp")),
+        skill_embeddings=random_embeddings(task), log=lambda _m: None)
+    conditional = [i for i, s in enumerate(task.skills) if s.progress_type is ProgressType.CONDITIONAL]
+    checked = 0
+    for ep in trainer.episodes:
+        old, new = exported[ep.episode], ep.targets
+        others = [k for k in range(task.num_skills) if k not in conditional]
+        assert np.array_equal(old[:, others], new[:, others])  # only conditional skills change
+        for k in conditional:
+            rows = np.flatnonzero(ep.active == k)
+            if rows.size < 5:
+                continue
+            # terminal: the outcome on the last tick only; ramp: outcome * (1..5)/5 over the last five.
+            assert np.array_equal(old[rows[:-1], k], np.zeros(rows.size - 1, dtype=np.float32))
+            np.testing.assert_allclose(new[rows[-5:], k], old[rows[-1], k] * np.arange(1, 6) / 5, rtol=1e-6)
+            assert old[rows[-1], k] == new[rows[-1], k] != 0
+            checked += 1
+    assert checked >= 1
+    # Evaluation keeps scoring the exported targets.
+    assert all(np.array_equal(ep.targets, exported[ep.episode]) for ep in trainer_module.open_dataset(root, "train"))
+    # An export whose stored targets its annotation no longer gives is refused, naming the episode.
+    ep = trainer.episodes[0]
+    ep.targets = exported[ep.episode] + 0.5
+    with pytest.raises(trainer_module.DatasetError, match=rf"{ep.episode}: the stored targets differ"):
+        training_targets(ep, task, "ramp")
+    with pytest.raises(ConfigError, match="conditional_targets must be one of exported, terminal, ramp"):
+        train_config_from_dict(tiny_train_dict(root, tmp_path / "x", conditional_targets="soft"))
