@@ -30,45 +30,72 @@ def _rewind_checkpoint(path, task_name: str):
     return path
 
 
-def test_results_table_covers_k1_and_rewind(tmp_path) -> None:
+def test_results_table_covers_k1_rewind_and_seeds(tmp_path) -> None:
     data = tmp_path / "export"
     tiny_export(data / "blind_cube_search", "blind_cube_search", episodes=1, ticks=30)
     ckpts = tmp_path / "checkpoints"
     tiny_checkpoint(ckpts / "cpu_blind_cube_search", seed=1)
+    tiny_checkpoint(ckpts / "cpu_blind_cube_search_seed1", seed=3)
     tiny_checkpoint(ckpts / "cpu_blind_cube_search_k1", seed=2, memory_slots=1)
     _rewind_checkpoint(ckpts / "rewind_blind_cube_search", "blind_cube_search")
     (ckpts / "cpu_blind_cube_search" / "train_cost.json").write_text(
         json.dumps({"config": "cpu_blind_cube_search", "train_seconds": 600, "step": "step_00001152"}))
     (tmp_path / "checkpoints" / "not_a_model").mkdir()
+    tiny_checkpoint(ckpts / "cpu_blind_cube_search_typo_seed1", seed=4)  # no such variant: not in the table
 
     found = results.discover(ckpts)
-    assert [(t, label) for t, label, _ in found] == [
-        ("blind_cube_search", "SkillFormer"), ("blind_cube_search", "SkillFormer (K=1)"),
-        ("blind_cube_search", "ReWiND")]
+    assert [(e.task, e.label, e.seed) for e in found] == [
+        ("blind_cube_search", "SkillFormer", 0), ("blind_cube_search", "SkillFormer", 1),
+        ("blind_cube_search", "SkillFormer (K=1)", 0), ("blind_cube_search", "ReWiND", 0)]
 
     out = tmp_path / "results"
     assert results.main(["--checkpoints", str(ckpts), "--data", str(data), "--out", str(out), "--plots", "0"]) == 0
     doc = json.loads((out / "results.json").read_text())
     rows = doc["tasks"]["blind_cube_search"]
     assert set(rows) == {"SkillFormer", "SkillFormer (K=1)", "ReWiND"}
+    assert rows["SkillFormer"]["active_source"] == "oracle"  # the paper's protocol
+    tracker_rows = json.loads((out / "tracker" / "results.json").read_text())["tasks"]["blind_cube_search"]
+    assert set(tracker_rows) == {"SkillFormer", "SkillFormer (K=1)"} and tracker_rows["SkillFormer"]["active_source"] == "tracker"
     markdown = (out / "results.md").read_text()
     assert "| ReWiND | Delay@0.9 (ticks)" in markdown and "| SkillFormer (K=1) |" in markdown
-    assert "| blind_cube_search | SkillFormer | 1152 | 10.0 min |" in markdown
-    summary = (out / "summary.md").read_text()
-    assert "| blind cube search | SkillFormer (K=1) |" in summary and "| 1152 steps, 10.0 min |" in summary
-    # The active-skill column: the tracker's agreement for window models, none for ReWiND (no tracker).
-    agreement = rows["SkillFormer"]["tracking"]["agreement"]
-    assert 0.0 <= agreement <= 1.0 and f"| {agreement:.2f} | 1152 steps, 10.0 min |" in summary
-    assert rows["ReWiND"]["tracking"]["agreement"] is None
-    assert [line for line in summary.splitlines() if "| ReWiND |" in line][0].endswith("| – | – |")
+    assert "| blind_cube_search | SkillFormer | 0 | 1152 | 10.0 min |" in markdown
+    assert (out / "blind_cube_search" / "SkillFormer" / "seed1" / "tracker" / "report.json").is_file()
+
+    # The summary: the mean over both seeds of SkillFormer, each seed being the plain evaluation's figure.
+    episodes = open_dataset(data / "blind_cube_search", split="test")
+    per_seed = [evaluate(ckpts / name, episodes, active_source=mode).aggregate.overall["mse"].mean
+                for name in ("cpu_blind_cube_search", "cpu_blind_cube_search_seed1") for mode in ("oracle", "tracker")]
+    summary = json.loads((out / "summary.json").read_text())
+    full = summary["tasks"]["blind_cube_search"]["SkillFormer"]
+    assert full["seeds"] == [0, 1]
+    assert full["annotated"]["mse"] == pytest.approx((per_seed[0] + per_seed[2]) / 2, rel=1e-9)
+    assert full["tracker"]["mse"] == pytest.approx((per_seed[1] + per_seed[3]) / 2, rel=1e-9)
+    assert full["annotated_seed_spread"]["mse"] == pytest.approx(abs(per_seed[0] - per_seed[2]) / 2 ** 0.5, rel=1e-9)
+    assert full["tracker_ratio"] == pytest.approx(full["tracker"]["mse"] / full["annotated"]["mse"])
+    assert 0.0 <= full["agreement"] <= 1.0
+    rewind_row = summary["tasks"]["blind_cube_search"]["ReWiND"]
+    assert "tracker" not in rewind_row and rewind_row["agreement"] is None
+    text = (out / "summary.md").read_text()
+    assert "| blind cube search | SkillFormer | 2 |" in text and "| blind cube search | SkillFormer (K=1) | 1 |" in text
+    assert [line for line in text.splitlines() if "| ReWiND |" in line][0].endswith("| – | – |")
+    # The claims: the full model against the other two methods; memory and touch not evaluated (no such rows).
+    claims = {c["claim"].split(" of ")[0].split(";")[0]: c for c in summary["claims"]}
+    lowest = claims["lowest overall MSE (annot.)"]
+    others = [rows["SkillFormer (K=1)"]["aggregate"]["overall"]["mse"]["mean"],
+              rows["ReWiND"]["aggregate"]["overall"]["mse"]["mean"]]
+    assert lowest["met"] == (full["annotated"]["mse"] < min(others))
+    assert "memory: overall MSE below w/o Events" not in claims
+    assert claims["Delay@0.9 (annot.)"]["target"] == "<= 16.1 ticks"
+    assert "## Claims" in text and "| blind cube search | Delay@0.9 (annot.) |" in text
 
     # The K=1 checkpoint ran with one slot (min(task K, model slots)); the figures are the plain evaluation's.
-    episodes = open_dataset(data / "blind_cube_search", split="test")
-    k1 = evaluate(ckpts / "cpu_blind_cube_search_k1", episodes)
+    k1 = evaluate(ckpts / "cpu_blind_cube_search_k1", episodes, active_source="oracle")
     assert k1.memory_capacity == 1
     mse = rows["SkillFormer (K=1)"]["aggregate"]["overall"]["mse"]["mean"]
     assert abs(mse - k1.aggregate.overall["mse"].mean) < 1e-9
     rewind = evaluate(ckpts / "rewind_blind_cube_search", episodes)
+    assert rewind.active_source == "none" and rewind.memory_capacity == 0
+    assert abs(rows["ReWiND"]["aggregate"]["overall"]["mse"]["mean"] - rewind.aggregate.overall["mse"].mean) < 1e-9
     # Two worker processes give the same table.
     parallel = tmp_path / "parallel"
     assert results.main(["--checkpoints", str(ckpts), "--data", str(data), "--out", str(parallel), "--plots", "0",
@@ -79,5 +106,22 @@ def test_results_table_covers_k1_and_rewind(tmp_path) -> None:
         for metric in ("mse", "mae", "delay_ticks"):
             assert again[label]["aggregate"]["overall"][metric]["mean"] == pytest.approx(
                 rows[label]["aggregate"]["overall"][metric]["mean"], rel=1e-4, abs=1e-6)
-    assert rewind.active_source == "none" and rewind.memory_capacity == 0
-    assert abs(rows["ReWiND"]["aggregate"]["overall"]["mse"]["mean"] - rewind.aggregate.overall["mse"].mean) < 1e-9
+
+
+def test_claims_name_the_gap() -> None:
+    row = lambda mse, key=None, delay=5.0, r=0.97, agreement=0.95, tracker=None: {  # noqa: E731
+        "seeds": [0], "per_seed": {"0": {}}, "annotated": {"mse": mse, "key_mse": key if key is not None else mse,
+                                                             "delay_ticks": delay, "pearson_r": r},
+        "tracker": {"mse": tracker or mse}, "tracker_ratio": (tracker or mse) / mse, "agreement": agreement}
+    summary = {"tasks": {"bottle_capping": {
+        "SkillFormer": row(0.010, key=0.010, delay=12.0, tracker=0.014),
+        "Vision Only": row(0.030, key=0.030),
+        "ReWiND": row(0.008),
+    }}}
+    claims = {c["claim"]: c for c in results.check_claims(summary)}
+    lowest = claims["lowest overall MSE (annot.) of 3 methods; closest: ReWiND"]
+    assert lowest["met"] is False and lowest["target"] == "< 8.0 ×10⁻³"
+    touch = claims["touch: slide cap MSE below Vision Only"]
+    assert touch["value"] == pytest.approx(2 / 3) and touch["met"] is False  # 67% < the paper's 79%
+    assert claims["Delay@0.9 (annot.)"]["met"] is False and claims["Pearson r (annot.)"]["met"] is True
+    assert claims["tracker-mode MSE / annotated-mode MSE"]["met"] is False  # 1.4 > 1.25
