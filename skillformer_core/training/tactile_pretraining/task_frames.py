@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -59,6 +60,23 @@ def _match(schedule_stamps: np.ndarray, stamps: np.ndarray) -> np.ndarray | None
     return idx if np.array_equal(schedule_stamps[idx], stamps) else None
 
 
+def _append(parts: dict[str, list[np.ndarray]], frames: np.ndarray, background: np.ndarray, episode: int,
+            side: int, states: Sequence[Any]) -> None:
+    """Add one sensor's frames of one episode and their contact labels (as that sensor sees them: the
+    right sensor's mirrored) to ``parts``."""
+    shown = [s.mirrored() if side == 1 else s for s in states]
+    parts["frames"].append(frames)
+    parts["backgrounds"].append(np.repeat(background[None], len(frames), axis=0))
+    parts["episode"].append(np.full(len(frames), episode, np.int64))
+    parts["side"].append(np.full(len(frames), side, np.int64))
+    parts["contact"].append(np.array([s.in_contact for s in shown], bool))
+    parts["shape"].append(np.array([CONTACT_SHAPES.index(s.shape) if s.in_contact else -1 for s in shown], np.int64))
+    parts["force"].append(np.array([s.force for s in shown], np.float32))
+    parts["shear"].append(np.array([s.shear_px for s in shown], np.float32).reshape(-1, 2))
+    parts["twist"].append(np.array([s.twist_rad for s in shown], np.float32))
+    parts["offset"].append(np.array([s.offset_px for s in shown], np.float32).reshape(-1, 2))
+
+
 def load_task_frames(export_root: str | Path, max_episodes: int | None = None, tick_stride: int = 2,
                      check_per_episode: int = 4) -> TaskFrames:
     """Labelled tactile frames of up to ``max_episodes`` episodes of one export root (every
@@ -93,18 +111,7 @@ def load_task_frames(export_root: str | Path, max_episodes: int | None = None, t
             array = getattr(data, stream)
             frames = np.asarray(array[ticks])
             states = [rendered.script.contact_state(float(schedule.capture_s[i])) for i in idx[ticks]]
-            shown = [s.mirrored() if side == 1 else s for s in states]
-            parts["frames"].append(frames)
-            parts["backgrounds"].append(np.repeat(np.asarray(array[:1]), len(ticks), axis=0))
-            parts["episode"].append(np.full(len(ticks), e, np.int64))
-            parts["side"].append(np.full(len(ticks), side, np.int64))
-            parts["contact"].append(np.array([s.in_contact for s in shown], bool))
-            parts["shape"].append(np.array([CONTACT_SHAPES.index(s.shape) if s.in_contact else -1 for s in shown],
-                                           np.int64))
-            parts["force"].append(np.array([s.force for s in shown], np.float32))
-            parts["shear"].append(np.array([s.shear_px for s in shown], np.float32).reshape(-1, 2))
-            parts["twist"].append(np.array([s.twist_rad for s in shown], np.float32))
-            parts["offset"].append(np.array([s.offset_px for s in shown], np.float32).reshape(-1, 2))
+            _append(parts, frames, np.asarray(array[0]), e, side, states)
             for t in rng.choice(len(idx), size=min(check_per_episode, len(idx)), replace=False):
                 i = int(idx[t])
                 image = rendered.gelsights[stream].render(
@@ -156,17 +163,6 @@ def render_task_frames(task: str, seed: int, episodes: int, frame_stride: int = 
             background, _ = frame(0)
             picked = range(0, len(schedule), frame_stride)
             frames, states = zip(*(frame(i) for i in picked))
-            shown = [s.mirrored() if side == 1 else s for s in states]
-            parts["frames"].append(np.stack(frames))
-            parts["backgrounds"].append(np.repeat(background[None], len(frames), axis=0))
-            parts["episode"].append(np.full(len(frames), e, np.int64))
-            parts["side"].append(np.full(len(frames), side, np.int64))
-            parts["contact"].append(np.array([s.in_contact for s in shown], bool))
-            parts["shape"].append(np.array([CONTACT_SHAPES.index(s.shape) if s.in_contact else -1 for s in shown],
-                                           np.int64))
-            parts["force"].append(np.array([s.force for s in shown], np.float32))
-            parts["shear"].append(np.array([s.shear_px for s in shown], np.float32).reshape(-1, 2))
-            parts["twist"].append(np.array([s.twist_rad for s in shown], np.float32))
-            parts["offset"].append(np.array([s.offset_px for s in shown], np.float32).reshape(-1, 2))
+            _append(parts, np.stack(frames), background, e, side, states)
     cat = {k: np.concatenate(v) for k, v in parts.items()}
     return TaskFrames(episodes=names, reproduced=0, checked=0, **cat)
