@@ -90,8 +90,7 @@ class _InferShell:
     _active = False
 
     def _declare(self) -> None:
-        read_only = tuple(InferNodeConfig.__dataclass_fields__)
-        self._params = ConfigParameters(self, InferNodeConfig, read_only=read_only)  # type: ignore[arg-type]
+        self._params = ConfigParameters(self, InferNodeConfig)  # type: ignore[arg-type]
         self.config = self._params.config
 
     def _setup(self) -> None:

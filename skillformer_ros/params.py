@@ -1,20 +1,21 @@
 """ROS parameters <-> the core's node-config dataclasses.
 
-Each field of the dataclass is declared as a parameter with the dataclass default; every change is
-validated by building a new dataclass in an on-set callback, so a bad ``-p`` or ``ros2 param set``
-value is refused with the field and value named, and the node keeps running with the old config.
+Each field of the dataclass is declared as a parameter with the dataclass default and validated once,
+at start, by building the dataclass from the parameter values: a bad ``-p`` or params-file value stops
+the node with the field and value named. The nodes' topology (topics, checkpoint, synchronizer, QoS) is
+fixed at start, so every parameter is read-only afterwards: ``ros2 param set`` is refused with the
+reason, and the node keeps running with its config. To change a setting, restart the node (or, for the
+lifecycle node, clean it up and configure it again).
 """
 
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable, Generic, TypeVar
+from typing import Generic, TypeVar
 
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-
-from skillformer_core.errors import ConfigError
 
 __all__ = ["ConfigParameters"]
 
@@ -22,14 +23,9 @@ C = TypeVar("C")
 
 
 class ConfigParameters(Generic[C]):
-    """Declares one parameter per dataclass field and keeps ``.config`` valid and current."""
+    """Declares one parameter per dataclass field; ``.config`` is the validated dataclass, fixed for the run."""
 
-    def __init__(self, node: Node, cls: type[C], on_change: Callable[[C, C], None] | None = None,
-                 read_only: tuple[str, ...] = ()) -> None:
-        self._node = node
-        self._cls = cls
-        self._on_change = on_change
-        self._read_only = set(read_only)
+    def __init__(self, node: Node, cls: type[C]) -> None:
         defaults = cls()  # type: ignore[call-arg]
         names = [f.name for f in dataclasses.fields(cls)]  # type: ignore[arg-type]
         node.declare_parameters("", [(name, getattr(defaults, name)) for name in names])
@@ -37,17 +33,8 @@ class ConfigParameters(Generic[C]):
         self.config: C = cls.from_mapping(values, source=f"node {node.get_name()} parameters")  # type: ignore[attr-defined]
         node.add_on_set_parameters_callback(self._on_set)
 
-    def _on_set(self, params: list[Parameter]) -> SetParametersResult:
-        changes = {p.name: p.value for p in params}
-        frozen = sorted(set(changes) & self._read_only)
-        if frozen:
-            return SetParametersResult(successful=False, reason=f"parameter(s) {frozen} cannot change at run time")
-        merged = {**dataclasses.asdict(self.config), **changes}  # type: ignore[call-overload]
-        try:
-            new = self._cls.from_mapping(merged, source="parameter update")  # type: ignore[attr-defined]
-        except ConfigError as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        old, self.config = self.config, new
-        if self._on_change is not None:
-            self._on_change(old, new)
-        return SetParametersResult(successful=True)
+    @staticmethod
+    def _on_set(params: list[Parameter]) -> SetParametersResult:
+        names = sorted(p.name for p in params)
+        return SetParametersResult(successful=False, reason=f"parameter(s) {names} are fixed at start: restart the "
+                                                             "node (or reconfigure the lifecycle node) to change them")

@@ -48,8 +48,7 @@ class SyncNode(Node):
 
     def __init__(self, node_name: str = "skillformer_sync", **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
-        read_only = tuple(f for f in SyncNodeConfig.__dataclass_fields__)  # topology is fixed at start
-        self._params = ConfigParameters(self, SyncNodeConfig, read_only=read_only)
+        self._params = ConfigParameters(self, SyncNodeConfig)  # every field fixed at start
         cfg = self._params.config
         self._sync = self._make_synchronizer(cfg)
         self._monitors = [StreamMonitor(name, stale_after_s=0.5) for name in STREAM_NAMES]
