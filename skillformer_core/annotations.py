@@ -42,6 +42,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from .errors import AnnotationError
+from .formats import check_header
 from .tasks import ProgressType, TaskSpec
 
 __all__ = [
@@ -102,12 +103,7 @@ class EpisodeAnnotation:
 
     @classmethod
     def from_dict(cls, data: Any, source: str = "<dict>") -> "EpisodeAnnotation":
-        if not isinstance(data, dict):
-            raise AnnotationError(f"{source}: annotation must be a JSON object")
-        if data.get("format") != _FORMAT:
-            raise AnnotationError(f"{source}: 'format' must be {_FORMAT!r}, got {data.get('format')!r}")
-        if data.get("version") != _VERSION:
-            raise AnnotationError(f"{source}: unsupported version {data.get('version')!r} (expected {_VERSION})")
+        check_header(data, _FORMAT, _VERSION, source, AnnotationError)
         for key in ("task", "episode", "skills"):
             if key not in data:
                 raise AnnotationError(f"{source}: missing field {key!r}")

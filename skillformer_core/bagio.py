@@ -26,6 +26,7 @@ from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
 
+from .fsutil import replace_directory
 from .errors import BagError, ImageError
 from .images import (
     DEFAULT_PASSTHROUGH,
@@ -447,10 +448,7 @@ class BagWriter:
             staged = tmp_root / self.path.name
             for name, content in self._files.items():
                 (staged / name).write_bytes(content)
-            if self.path.exists():  # overwrite=True (checked at open); keep the old one until the swap
-                trash = tmp_root / ".replaced"
-                os.replace(self.path, trash)
-            os.replace(staged, self.path)
+            replace_directory(staged, self.path)  # overwrite=True was checked at open
         except Exception as exc:
             raise BagError(f"Could not finish bag {self.path}: {exc}") from exc
         finally:

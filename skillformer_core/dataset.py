@@ -34,7 +34,9 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from .fsutil import replace_directory
 from .errors import DatasetError
+from .formats import check_header
 
 __all__ = [
     "DATASET_FORMAT",
@@ -234,12 +236,7 @@ def _expected_arrays(meta: Mapping[str, Any]) -> dict[str, tuple[tuple[int, ...]
 
 
 def _check_meta(meta: Any, path: Path) -> dict[str, Any]:
-    if not isinstance(meta, dict):
-        raise DatasetError(f"{path}: must hold a JSON object")
-    if meta.get("format") != EPISODE_FORMAT:
-        raise DatasetError(f"{path}: 'format' must be {EPISODE_FORMAT!r}, got {meta.get('format')!r}")
-    if meta.get("version") != FORMAT_VERSION:
-        raise DatasetError(f"{path}: unsupported version {meta.get('version')!r} (expected {FORMAT_VERSION})")
+    check_header(meta, EPISODE_FORMAT, FORMAT_VERSION, str(path), DatasetError)
     missing = [k for k in _REQUIRED_META if k not in meta]
     if missing:
         raise DatasetError(f"{path}: missing fields {missing}")
@@ -449,15 +446,7 @@ def write_episode(root: str | Path, meta: Mapping[str, Any], arrays: Mapping[str
         for name in ARRAY_NAMES:
             np.save(tmp / f"{name}.npy", np.ascontiguousarray(arrays[name]), allow_pickle=False)
         (tmp / EPISODE_FILENAME).write_text(json.dumps(full_meta, indent=1))
-        if final.exists():
-            trash = root / f".{episode}.old"
-            if trash.exists():
-                shutil.rmtree(trash)
-            os.replace(final, trash)
-            os.replace(tmp, final)
-            shutil.rmtree(trash, ignore_errors=True)
-        else:
-            os.replace(tmp, final)
+        replace_directory(tmp, final)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -535,10 +524,7 @@ def read_index(root: str | Path) -> dict[str, Any]:
         raise DatasetError(f"{path}: missing (not an export root, or the export did not finish)") from None
     except (OSError, json.JSONDecodeError) as exc:
         raise DatasetError(f"{path}: could not read: {exc}") from exc
-    if not isinstance(index, dict) or index.get("format") != DATASET_FORMAT:
-        raise DatasetError(f"{path}: 'format' must be {DATASET_FORMAT!r}")
-    if index.get("version") != FORMAT_VERSION:
-        raise DatasetError(f"{path}: unsupported version {index.get('version')!r} (expected {FORMAT_VERSION})")
+    check_header(index, DATASET_FORMAT, FORMAT_VERSION, str(path), DatasetError)
     if not isinstance(index.get("episodes"), list):
         raise DatasetError(f"{path}: 'episodes' must be a list")
     return index

@@ -1,4 +1,4 @@
-"""Atomic file writes: a reader (or a crash) never sees half a file.
+"""Atomic file writes and directory swaps: a reader (or a crash) never sees half a file or directory.
 
 Every output of the project (reports, results, robustness tables, run-directory state) is written to a
 temporary file in the destination directory and renamed over the target with ``os.replace``, which is
@@ -10,10 +10,12 @@ where a power loss must not leave an empty file behind the rename).
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
+import uuid
 from pathlib import Path
 
-__all__ = ["atomic_write_bytes", "atomic_write_text"]
+__all__ = ["atomic_write_bytes", "atomic_write_text", "replace_directory"]
 
 
 def atomic_write_bytes(path: str | Path, data: bytes, durable: bool = False) -> Path:
@@ -38,3 +40,26 @@ def atomic_write_bytes(path: str | Path, data: bytes, durable: bool = False) -> 
 def atomic_write_text(path: str | Path, text: str, durable: bool = False) -> Path:
     """UTF-8 ``text`` to ``path`` atomically; see :func:`atomic_write_bytes`."""
     return atomic_write_bytes(path, text.encode("utf-8"), durable=durable)
+
+
+def replace_directory(staged: str | Path, final: str | Path) -> Path:
+    """Move the complete directory ``staged`` to ``final``, replacing what is there; returns ``final``.
+
+    ``os.replace`` cannot replace a non-empty directory, so an existing ``final`` is first renamed aside
+    (a unique sibling), then ``staged`` renamed into place, then the old one removed: at every instant
+    ``final`` is the old complete directory, the new complete one, or (between the two renames) absent,
+    never a partial one. ``staged`` must be on the same file system (a sibling, or inside a sibling).
+    """
+    staged, final = Path(staged), Path(final)
+    if not final.exists():
+        os.replace(staged, final)
+        return final
+    old = final.parent / f".{final.name}.old-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    os.replace(final, old)
+    try:
+        os.replace(staged, final)
+    except BaseException:
+        os.replace(old, final)  # put the old one back: the caller still has its staged copy
+        raise
+    shutil.rmtree(old, ignore_errors=True)
+    return final

@@ -47,6 +47,7 @@ from . import __version__
 from .fsutil import atomic_write_bytes as _atomic_write_bytes
 from .fsutil import atomic_write_text as _atomic_write_text
 from .errors import ConfigError, DatasetError
+from .formats import check_header
 # _episode_id / _task_of: the suite keys its cache by the same episode ids and task evaluate() reports.
 from .evaluation import EpisodeEval, EvalReport, _episode_id, _task_of, evaluate, resolve_model, run_environment
 from .metrics import Summary
@@ -270,8 +271,7 @@ class RobustnessResult:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], source: str = "robustness.json") -> "RobustnessResult":
-        if not isinstance(data, Mapping) or data.get("format") != ROBUSTNESS_FORMAT:
-            raise DatasetError(f"{source}: not a {ROBUSTNESS_FORMAT} document")
+        check_header(data, ROBUSTNESS_FORMAT, ROBUSTNESS_VERSION, source, DatasetError)
         try:
             models = tuple(str(m["label"]) for m in data["models"])
             cells = {(m, p): SuiteCell.from_dict(cell)

@@ -41,7 +41,9 @@ import torch
 from torch import Tensor, nn
 
 from .. import __version__
+from ..fsutil import replace_directory
 from ..errors import CheckpointError, ConfigError
+from ..formats import check_header
 from ..tasks import TaskSpec
 from .config import ModelConfig
 from .encoders import FrameEncoder, PackagedWeights
@@ -314,16 +316,7 @@ def save_checkpoint(
             document["packaged_weights"] = packaged
         (tmp / CONFIG_FILE).write_text(json.dumps(document, indent=2, sort_keys=False) + "\n")
         _fsync(tmp / CONFIG_FILE)
-        if path.exists():
-            # os.replace cannot replace a non-empty directory: move the old one aside first, so at every
-            # instant either the old or the new complete checkpoint is at ``path``... or, between the two
-            # renames, neither (never a partial one).
-            old = path.parent / f".{path.name}.old-{os.getpid()}-{uuid.uuid4().hex[:8]}"
-            os.replace(path, old)
-            os.replace(tmp, path)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, path)
+        replace_directory(tmp, path)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return path
@@ -338,15 +331,7 @@ def _read_document(path: Path) -> dict[str, Any]:
         document = json.loads(config_path.read_text())
     except (OSError, UnicodeDecodeError, ValueError) as exc:
         raise CheckpointError(f"Could not read {config_path}: {exc}") from exc
-    if not isinstance(document, dict):
-        raise CheckpointError(f"{config_path}: expected a JSON object")
-    if document.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointError(f"{config_path}: format is {document.get('format')!r}, expected {CHECKPOINT_FORMAT!r}")
-    if document.get("version") not in (1, CHECKPOINT_VERSION):
-        raise CheckpointError(
-            f"{config_path}: unknown checkpoint version {document.get('version')!r} (this code reads 1 and "
-            f"{CHECKPOINT_VERSION})"
-        )
+    check_header(document, CHECKPOINT_FORMAT, (1, CHECKPOINT_VERSION), str(config_path), CheckpointError)
     if document.get("model_type") not in _MODEL_TYPES:
         raise CheckpointError(f"{config_path}: model_type {document.get('model_type')!r} is not one of {_MODEL_TYPES}")
     for key, kind in (("model_config", dict), ("skill_vocabularies", dict), ("metadata", dict), ("files", dict)):

@@ -41,7 +41,9 @@ from typing import Any, Mapping, Sequence
 import torch
 from torch import Tensor
 
+from ..fsutil import replace_directory
 from ..errors import CheckpointError, ConfigError, ModelError
+from ..formats import check_header
 from .config import EncoderConfig
 from .encoders import DINOv2Encoder, batched_background, check_frames, resize_frames
 from .torch_import import read_torch_file_weights_only
@@ -281,9 +283,7 @@ def write_faf_directory(
         tensors = {k: v.detach().cpu().contiguous() for k, v in state_dict.items()}
         save_file(tensors, str(tmp / FAF_WEIGHTS_FILE), metadata={"format": FAF_FORMAT})
         (tmp / FAF_CONFIG_FILE).write_text(config_text + "\n")
-        if directory.exists():
-            shutil.rmtree(directory)
-        os.replace(tmp, directory)
+        replace_directory(tmp, directory)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return directory
@@ -304,10 +304,7 @@ def read_faf_directory(directory: str | Path) -> tuple[dict[str, Tensor], dict[s
         meta = json.loads(config_path.read_text())
     except (OSError, ValueError) as exc:
         raise CheckpointError(f"Could not read {config_path}: {exc}") from exc
-    if not isinstance(meta, dict) or meta.get("format") != FAF_FORMAT:
-        raise CheckpointError(f"{config_path}: format is {meta.get('format') if isinstance(meta, dict) else meta!r}, expected {FAF_FORMAT!r}")
-    if meta.get("version") != FAF_VERSION:
-        raise CheckpointError(f"{config_path}: unknown version {meta.get('version')!r} (this code reads {FAF_VERSION})")
+    check_header(meta, FAF_FORMAT, FAF_VERSION, str(config_path), CheckpointError)
     try:
         state = load_file(str(weights_path))
     except Exception as exc:  # noqa: BLE001 - safetensors raises SafetensorError / OSError

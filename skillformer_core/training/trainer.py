@@ -44,6 +44,7 @@ from torch import Tensor, nn
 from ..annotations import EpisodeAnnotation, progress_targets
 from ..dataset import EpisodeData, open_dataset
 from ..errors import CheckpointError, ConfigError, DatasetError, TrainingError
+from ..formats import check_header
 from ..memory import memory_schedule
 from ..tasks import ProgressType, TaskSpec
 from .config import TrainConfig
@@ -521,8 +522,7 @@ class TrainerBase:
             state = json.loads(state_path.read_text())
         except (OSError, json.JSONDecodeError) as exc:
             raise CheckpointError(f"Could not read {state_path}: {exc}") from exc
-        if state.get("format") != "skillformer.train_state" or state.get("version") != 1:
-            raise CheckpointError(f"{state_path}: not a training state of version 1")
+        check_header(state, "skillformer.train_state", 1, str(state_path), CheckpointError)
         saved, current = state["config"], self.config.to_dict()
         changed = sorted(k for k in set(saved) | set(current)
                          if k not in RESUMABLE_CHANGES and saved.get(k) != current.get(k))

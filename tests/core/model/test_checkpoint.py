@@ -196,8 +196,8 @@ def test_refuses_unreadable_weights_even_with_matching_hash(saved) -> None:
 
 
 @pytest.mark.parametrize("field, value, message", [
-    ("version", 99, "unknown checkpoint version 99"),
-    ("format", "lerobot", "format is 'lerobot'"),
+    ("version", 99, "unsupported version 99 \\(this code reads 1 and 2\\)"),
+    ("format", "lerobot", "'format' must be 'skillformer.checkpoint', got 'lerobot'"),
     ("model_type", "gpt", "model_type 'gpt'"),
 ])
 def test_refuses_unknown_format_or_version(saved, field: str, value, message: str) -> None:
