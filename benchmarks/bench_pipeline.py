@@ -49,7 +49,7 @@ import yaml
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from skillformer_core.bagio import BagReader  # noqa: E402
+from skillformer_core.bag import BagReader  # noqa: E402
 from skillformer_core.tasks import builtin_task_names  # noqa: E402
 
 NS = 1_000_000_000

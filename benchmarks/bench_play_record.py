@@ -29,7 +29,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from skillformer_core.bagio import BagWriter  # noqa: E402
+from skillformer_core.bag import BagWriter  # noqa: E402
 
 TOPICS = {  # topic: (width, height, hz)
     "/camera/camera/color/image_raw": (640, 480, 30.0),

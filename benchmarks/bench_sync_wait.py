@@ -29,7 +29,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from skillformer_core.bagio import BagReader, find_bags  # noqa: E402
+from skillformer_core.bag import BagReader, find_bags  # noqa: E402
 from skillformer_core.node_config import SyncNodeConfig  # noqa: E402
 
 SETTINGS = {

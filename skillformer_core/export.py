@@ -3,7 +3,7 @@
 One bag becomes one episode (:mod:`.dataset` has the format). The pipeline of :func:`export_bag`:
 
 1. the bag's three image topics are read in log-time (= receive) order, each message as a light
-   :class:`~.bagio.ImageRecord` whose header stamp is parsed from the raw CDR bytes, pixels untouched;
+   :class:`~.bag.ImageRecord` whose header stamp is parsed from the raw CDR bytes, pixels untouched;
 2. records are fed as (stream, stamp, record) into :class:`~.sync.ApproximateTimeSynchronizer`,
    the class the live sync node uses, so offline ticks are the ticks the robot would have seen; the
    stamp is the header stamp or the log (receipt) time, per stream, chosen by the live nodes' rule
@@ -40,7 +40,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from .annotations import active_skill_indices, load_annotation, progress_targets, validate_annotation
-from .bagio import BagReader, CompressedImageMsg, bag_duration_s, find_bags
+from .bag import BagReader, CompressedImageMsg, bag_duration_s, find_bags
 from .dataset import (
     EPISODE_FILENAME,
     EpisodeData,

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from .annotations import EpisodeAnnotation, SkillInstance
-from .bagio import BagWriter
+from .bag import BagWriter
 from .errors import ConfigError
 from .node_config import DEFAULT_RGB_TOPIC, DEFAULT_TACTILE_LEFT_TOPIC, DEFAULT_TACTILE_RIGHT_TOPIC
 from .tasks import builtin_task

@@ -25,7 +25,7 @@ from typing import Any, Collection, Iterator, Mapping, Sequence
 
 import numpy as np
 
-from .bagio import BagReader
+from .bag import BagReader
 from .errors import BagError, ConfigError
 
 __all__ = [
@@ -229,7 +229,7 @@ def _qos_names(connection: Any) -> tuple[str | None, str | None]:
 class RawBagReader:
     """Stream serialized messages of a rosbag2 directory in log-time order; use as a context manager.
 
-    A view of :class:`skillformer_core.bagio.BagReader` (the one bag reader: opening, validation,
+    A view of :class:`skillformer_core.bag.BagReader` (the one bag reader: opening, validation,
     corrupt-storage errors) that keeps every message serialized, so playback passes on every type byte
     for byte, including types this process cannot decode, and that adds each topic's recorded QoS.
     """
@@ -265,14 +265,14 @@ class RawBagReader:
         self._bag.close()
 
     @property
-    def start_time_ns(self) -> int:
+    def start_ns(self) -> int:
         """Log time of the first message (any topic); 0 for an empty bag."""
-        return self._bag.start_time_ns
+        return self._bag.start_ns
 
     @property
-    def end_time_ns(self) -> int:
-        """Log time of the last message (any topic); 0 for an empty bag."""
-        return self._bag.end_time_ns
+    def end_ns(self) -> int:
+        """Log time of the last message (any topic), inclusive; 0 for an empty bag."""
+        return self._bag.end_ns
 
     @property
     def message_count(self) -> int:

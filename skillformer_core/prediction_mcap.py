@@ -12,7 +12,7 @@ newest member of the synchronized set); an event's header stamp is the end of th
 (as the node stamps it) and its log time the stamp of the tick that detected it. Fields the offline
 run has no value for are what the node would send without them: ``latency_ms`` is the measured compute
 time of the offline tick, ``sync_spread_ms`` the set's stamp spread from the export, ``frame_id`` empty.
-The serializer is the rosbags typestore (:func:`~skillformer_core.bagio.make_typestore`) with the
+The serializer is the rosbags typestore (:func:`~skillformer_core.bag.make_typestore`) with the
 project's message definitions, so what is written is exactly what the generated ROS code would send.
 """
 
@@ -25,7 +25,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .bagio import load_msg_definitions, make_typestore, project_msg_dir
+from .bag import load_msg_definitions, make_typestore, project_msg_dir
 from .errors import DatasetError
 from .fsutil import atomic_write_bytes
 from .online import EpisodeRun, EventRecord

@@ -24,7 +24,7 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-from skillformer_core.bagio import BagReader, find_bags
+from skillformer_core.bag import BagReader, find_bags
 from skillformer_core.errors import SkillformerError
 from skillformer_core.launch_spec import launch_spec_from_dict
 from skillformer_core.tasks import builtin_task_names

@@ -93,9 +93,9 @@ class BagPlayer:
             # Log times the range starts from; the offset counts from the first message of any topic.
             self._start_ns: int | None = None
             if self.options.start_offset_s > 0:
-                self._start_ns = reader.start_time_ns + round(self.options.start_offset_s * _NS_PER_S)
-                if self._start_ns > reader.end_time_ns:
-                    duration_s = (reader.end_time_ns - reader.start_time_ns) / _NS_PER_S
+                self._start_ns = reader.start_ns + round(self.options.start_offset_s * _NS_PER_S)
+                if self._start_ns > reader.end_ns:
+                    duration_s = (reader.end_ns - reader.start_ns) / _NS_PER_S
                     raise BagError(f"{self.bag}: start offset {self.options.start_offset_s} s is past the end of "
                                    f"the recording ({duration_s:.3f} s long)")
         if sum(t.message_count for t in self._topics.values()) == 0:

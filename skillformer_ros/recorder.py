@@ -2,7 +2,7 @@
 
 Subscriptions take the serialized bytes (``raw=True``): nothing is decoded, so recording an image
 costs one copy. The subscription callback only stamps the message and enqueues it; one writer thread
-appends to the bag (:class:`skillformer_core.bagio.BagWriter`), so a slow disk never stalls the
+appends to the bag (:class:`skillformer_core.bag.BagWriter`), so a slow disk never stalls the
 executor. The queue is bounded in bytes; a message that does not fit is dropped and counted, never
 silently.
 
@@ -32,7 +32,7 @@ from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from skillformer_core.bagio import BagWriter, load_msg_definitions, project_msg_dir
+from skillformer_core.bag import BagWriter, load_msg_definitions, project_msg_dir
 from skillformer_core.errors import BagError, ConfigError
 from skillformer_core.playback import check_topic_name
 
@@ -145,7 +145,7 @@ def subscription_qos(offered: Sequence[tuple[str, str]]) -> tuple[str, str]:
 
 
 def _preset(reliability: str, durability: str) -> str:
-    """The bagio QoS preset recorded as the topic's offered QoS (what `play` will republish with)."""
+    """The bag writer's QoS preset recorded as the topic's offered QoS (what `play` will republish with)."""
     if reliability == "best_effort":
         return "sensor_data"
     return "transient_local" if durability == "transient_local" else "reliable"

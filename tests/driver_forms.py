@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from skillformer_core.annotations import EpisodeAnnotation, SkillInstance
-from skillformer_core.bagio import BagWriter
+from skillformer_core.bag import BagWriter
 from skillformer_core.pattern_bags import pattern_frame
 from skillformer_core.tasks import builtin_task
 

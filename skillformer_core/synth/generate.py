@@ -425,7 +425,7 @@ def generate_episode(task: str, index: int, seed: int, out_dir: str | Path, opti
     ``synth.json`` says it was generated with the same task, index, seed and options; otherwise
     :class:`BagError`.
     """
-    from ..bagio import BagWriter  # here, so that render-only users need no rosbags
+    from ..bag import BagWriter  # here, so that render-only users need no rosbags
 
     options = options if options is not None else SynthOptions()
     path = Path(out_dir) / episode_name(task, index)

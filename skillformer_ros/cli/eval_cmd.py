@@ -137,7 +137,7 @@ def load_episodes(
         return open_dataset(data, None if split == "all" else (split or "test"))
     if not data.exists():
         raise DatasetError(f"{data} does not exist")
-    from skillformer_core.bagio import find_bags
+    from skillformer_core.bag import find_bags
     from skillformer_core.export import ExportConfig, export_bag
 
     config = ExportConfig(rgb_size=rgb_size, tactile_size=tactile_size, tick_rate_hz=tick_rate_hz, **(inputs or {}))

@@ -22,7 +22,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from skillformer_core.bagio import bag_info, find_bags, is_bag_dir
+from skillformer_core.bag import bag_info, find_bags, is_bag_dir
 
 __all__ = ["add_parser", "run", "format_info", "check_annotation"]
 
@@ -76,7 +76,7 @@ def _size(num_bytes: int) -> str:
 
 
 def format_info(info: dict[str, Any]) -> str:
-    """The human-readable form of :func:`skillformer_core.bagio.bag_info`."""
+    """The human-readable form of :func:`skillformer_core.bag.bag_info`."""
     lines = [
         f"bag:       {info['path']}",
         f"storage:   {info['storage']}",

@@ -11,7 +11,7 @@ import pytest
 
 from skillformer_core import export as export_module
 from skillformer_core.annotations import active_skill_indices, progress_targets
-from skillformer_core.bagio import BagReader, ImageRecord
+from skillformer_core.bag import BagReader, ImageRecord
 from skillformer_core.dataset import EpisodeData, open_dataset, read_index, split_of
 from skillformer_core.errors import AnnotationError, BagError, ConfigError, DatasetError
 from skillformer_core.export import ExportConfig, export_bag, export_bags
@@ -100,7 +100,7 @@ def test_raw_stream_is_not_deserialized_by_rosbags(tmp_path: Path, monkeypatch: 
     from rosbags.typesys.store import Typestore
 
     def forbidden(*args, **kwargs):
-        raise AssertionError("image payloads must be parsed by bagio, not deserialized by rosbags")
+        raise AssertionError("image payloads must be parsed by skillformer_core.bag.cdr, not deserialized by rosbags")
 
     bag = make_bag(tmp_path, "ep_fast")
     monkeypatch.setattr(Typestore, "deserialize_cdr", forbidden)

@@ -11,7 +11,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from own_task import write_recording, write_task  # noqa: E402
 
-from skillformer_core.bagio import find_bags  # noqa: E402
+from skillformer_core.bag import find_bags  # noqa: E402
 from skillformer_core.dataset import EpisodeData, SplitRule, read_index  # noqa: E402
 from skillformer_core.errors import BagError, ConfigError, DatasetError, TaskError  # noqa: E402
 from skillformer_core.export import ExportConfig, export_bag, export_bags  # noqa: E402

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from skillformer_core.bagio import BagWriter, encode_image_cdr
+from skillformer_core.bag import BagWriter, encode_image_cdr
 from skillformer_core.errors import BagError, ConfigError
 from skillformer_core.playback import (
     LatenessStats,
@@ -201,7 +201,7 @@ def test_raw_reader_streams_bytes_in_log_time_order(tmp_path: Path, storage: str
         cam = reader.topics["/cam"]
         assert (cam.msgtype, cam.message_count, cam.reliability) == ("sensor_msgs/msg/Image", 4, "best_effort")
         assert reader.topics["/tac"].reliability is None  # written without an offered QoS
-        assert (reader.start_time_ns, reader.end_time_ns, reader.message_count) == (S, S + 330 * MS, 8)
+        assert (reader.start_ns, reader.end_ns, reader.message_count) == (S, S + 330 * MS, 8)
         msgs = list(reader.messages())
         assert [m.topic for m in msgs] == ["/cam", "/tac"] * 4
         assert [m.log_time_ns for m in msgs] == sorted(m.log_time_ns for m in msgs)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from skillformer_core.bagio import BagReader
+from skillformer_core.bag import BagReader
 from skillformer_core.synth import SynthOptions
 from skillformer_ros.bag_cli import build_parser, main
 from skillformer_ros.cli.synth_cmd import options_from_args

@@ -246,7 +246,7 @@ def test_launch_plays_a_bag_to_the_planner_example(tmp_path: Path) -> None:
     pytest.importorskip("rclpy")
     from rclpy.serialization import serialize_message
 
-    from skillformer_core.bagio import BagWriter
+    from skillformer_core.bag import BagWriter
     from skillformer_msgs.msg import SkillProgress
 
     bag = tmp_path / "progress_bag"

@@ -24,7 +24,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
 
-from skillformer_core.bagio import BagWriter, parse_image_cdr  # noqa: E402
+from skillformer_core.bag import BagWriter, parse_image_cdr  # noqa: E402
 from skillformer_core.errors import BagError, ConfigError  # noqa: E402
 from skillformer_core.playback import PlaybackOptions  # noqa: E402
 from skillformer_msgs.msg import SkillProgress  # noqa: E402

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from skillformer_core.annotations import load_annotation
-from skillformer_core.bagio import BagReader
+from skillformer_core.bag import BagReader
 from skillformer_core.errors import BagError, ConfigError
 from skillformer_core.synth import (
     DEFAULT_RGB_TOPIC,

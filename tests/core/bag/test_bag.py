@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from skillformer_core.bagio import (
+from skillformer_core.bag import (
     COMPRESSED_IMAGE_TYPE,
     IMAGE_TYPE,
     BagReader,

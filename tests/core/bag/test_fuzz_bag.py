@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from skillformer_core.bagio import BagReader, bag_info
+from skillformer_core.bag import BagReader, bag_info
 from skillformer_core.errors import BagError
 from skillformer_core.pattern_bags import PatternBagSpec, write_pattern_bag
 
