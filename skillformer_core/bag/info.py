@@ -146,6 +146,7 @@ def bag_info(path: str | Path) -> dict[str, Any]:
             row["stamps_monotonic"] = all(b > a for a, b in zip(ordered, ordered[1:]))
             row["stamps"] = quality.label  # "ok", "zero stamps (all 0 ...)", "frozen stamps (...)", "out of order (...)"
             row["stamp_fault"] = None if quality.fault is None else quality.fault.value
+            row["stamp_range_ns"] = [min(ordered), max(ordered)] if ordered else None
         topic_rows.append(row)
     return {
         "path": str(path),

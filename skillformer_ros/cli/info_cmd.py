@@ -24,7 +24,7 @@ from typing import Any
 
 from skillformer_core.bag import bag_info, find_bags, is_bag_dir
 
-__all__ = ["add_parser", "run", "format_info", "check_annotation"]
+__all__ = ["add_parser", "run", "format_info", "check_annotation", "interval_problems", "INTERVAL_TOLERANCE_S"]
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -58,8 +58,32 @@ def check_annotation(info: dict[str, Any], bag: Path, task: Any) -> None:
                              f"({', '.join(builtin_task_names())}); give its task YAML file with --task"], valid=False)
         return
     spec = task if task is not None else builtin_task(annotation.task)
-    problems = annotation_problems(annotation, spec, source)
+    problems = annotation_problems(annotation, spec, source) + interval_problems(annotation, info, source)
     ann.update(checked_against=spec.name, problems=problems, valid=not problems)
+
+
+#: How far an annotated interval may reach beyond the recording's image stamps (a skill that starts or
+#: ends one frame outside is the annotator's rounding; seconds outside are another clock or a trimmed bag).
+INTERVAL_TOLERANCE_S = 0.25
+
+
+def interval_problems(annotation: Any, info: dict[str, Any], source: str) -> list[str]:
+    """Every skill instance whose interval lies outside the image stamps of the recording (by more than
+    :data:`INTERVAL_TOLERANCE_S`): targets would be derived from ticks the recording does not have."""
+    ranges = [t["stamp_range_ns"] for t in info.get("topics", []) if t.get("stamp_range_ns") and not t.get("stamp_fault")]
+    if not ranges:
+        return []
+    first, last = min(r[0] for r in ranges), max(r[1] for r in ranges)
+    tolerance = int(INTERVAL_TOLERANCE_S * 1e9)
+    problems = []
+    for i, inst in enumerate(annotation.skills):
+        before, after = first - inst.start_ns, inst.end_ns - last
+        if before > tolerance or after > tolerance:
+            side = (f"starts {before / 1e9:.2f} s before the first image stamp" if before > tolerance
+                    else f"ends {after / 1e9:.2f} s after the last image stamp")
+            problems.append(f"{source}: skills[{i}] ({inst.skill!r}): [{inst.start_ns}, {inst.end_ns}] {side} "
+                            f"[{first}, {last}] (another clock than the sensor stamps, or a trimmed recording?)")
+    return problems
 
 
 def _rate(value: float | None) -> str:

@@ -122,6 +122,26 @@ def test_info_checks_annotations_against_the_task(tmp_path: Path, capsys: pytest
     assert info["annotation"]["valid"] is False and len(info["annotation"]["problems"]) == 3
 
 
+def test_info_flags_intervals_outside_the_recording(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # An annotation on another clock (here: shifted by 10 s) passes every skill-graph check but would give
+    # targets from ticks the recording does not have.
+    bag = tmp_path / "lamp_shifted"
+    write_pattern_bag(bag, PatternBagSpec("lamp_shifted", **SMALL))
+    assert main(["info", str(bag), "--json"]) == 0  # as written: inside
+    info = json.loads(capsys.readouterr().out)
+    first = min(t["stamp_range_ns"][0] for t in info["topics"] if t.get("stamp_range_ns"))
+    annotation = json.loads((bag / "annotations.json").read_text())
+    last = annotation["skills"][-1]
+    last["start_ns"], last["end_ns"] = last["start_ns"] + 10_000_000_000, last["end_ns"] + 10_000_000_000
+    annotation["skills"][0]["start_ns"] = first - 100_000_000  # 0.1 s before: within the tolerance
+    (bag / "annotations.json").write_text(json.dumps(annotation))
+    assert main(["info", str(bag)]) == 2
+    out = capsys.readouterr().out
+    assert "annotation: invalid (1 problem(s)):" in out
+    assert f"skills[{len(annotation['skills']) - 1}] ('{last['skill']}'):" in out
+    assert "s after the last image stamp" in out and "another clock than the sensor stamps" in out
+
+
 def test_info_on_a_folder_with_a_task_yaml(bags: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["info", str(bags), "--task", "lamp_replacement", "--json"]) == 0
     infos = json.loads(capsys.readouterr().out)
