@@ -48,11 +48,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from skillformer_core.messages import progress_type_codes  # noqa: E402
 from skillformer_core.node_config import InferNodeConfig, SyncNodeConfig, load_ros_params  # noqa: E402
 from skillformer_core.tasks import ProgressType, TaskSpec, builtin_task  # noqa: E402
 
 _NS_PER_S = 1_000_000_000
-_PROGRESS_CODES = {ProgressType.CONTINUOUS: 0, ProgressType.DISCRETE: 1, ProgressType.CONDITIONAL: 2}
 _RGB_FRAME_ID = "camera_color_optical_frame"  # what skillformer_ros.fake_drivers stamps on the camera
 
 
@@ -121,7 +121,7 @@ class MessageValidator:
     def __init__(self, task: TaskSpec, slop_ms: float, max_kept: int = 20) -> None:
         self.task = task
         self.names = list(task.skill_names)
-        self.codes = [_PROGRESS_CODES[s.progress_type] for s in task.skills]
+        self.codes = progress_type_codes(task)
         self.thresholds = [float(t) for t in task.thresholds()]
         self.conditional = [s.progress_type is ProgressType.CONDITIONAL for s in task.skills]
         self.slop_ms = slop_ms

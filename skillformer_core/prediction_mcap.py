@@ -21,15 +21,16 @@ from __future__ import annotations
 import io
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
 from .bag import load_msg_definitions, make_typestore, project_msg_dir
 from .errors import DatasetError
 from .fsutil import atomic_write_bytes
-from .online import EpisodeRun, EventRecord
-from .tasks import ProgressType, TaskSpec
+from .messages import event_fields, progress_fields
+from .online import EpisodeRun
+from .tasks import TaskSpec
 
 __all__ = ["PROGRESS_TOPIC", "EVENTS_TOPIC", "PROGRESS_TYPE", "EVENT_TYPE", "write_prediction_mcap"]
 
@@ -37,8 +38,6 @@ PROGRESS_TOPIC = "/skill_progress"
 EVENTS_TOPIC = "/skill_events"
 PROGRESS_TYPE = "skillformer_msgs/msg/SkillProgress"
 EVENT_TYPE = "skillformer_msgs/msg/SkillEvent"
-#: SkillProgress.PROGRESS_* per progress type (as skillformer_ros.conversions.progress_type_codes).
-_PROGRESS_CODES = {ProgressType.CONTINUOUS: 0, ProgressType.DISCRETE: 1, ProgressType.CONDITIONAL: 2}
 _NS_PER_S = 1_000_000_000
 
 
@@ -52,21 +51,17 @@ def _time(store: Any, stamp_ns: int) -> Any:
     return store.types["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec)
 
 
-def _header(store: Any, stamp_ns: int) -> Any:
-    return store.types["std_msgs/msg/Header"](stamp=_time(store, stamp_ns), frame_id="")
-
-
-def _event_msg(store: Any, task: TaskSpec, event: EventRecord) -> Any:
-    stamp = event.window_end_ns if event.window_end_ns is not None else event.stamp_ns
-    zero = _time(store, 0)
-    return store.types[EVENT_TYPE](
-        header=_header(store, stamp), task=task.name, skill=event.skill, skill_index=int(event.skill_index),
-        outcome=int(event.outcome), progress=float(event.progress), threshold=float(event.threshold),
-        tick=int(event.tick),
-        window_start=zero if event.window_start_ns is None else _time(store, event.window_start_ns),
-        window_end=zero if event.window_end_ns is None else _time(store, event.window_end_ns),
-        memory_slot=int(event.memory_slot or 0), memory_size=int(event.memory_size),
-        next_skill=event.next_skill or "", trigger=event.trigger)
+def _message(store: Any, msgtype: str, fields: dict[str, Any]) -> Any:
+    """A rosbags message of ``msgtype`` from a :mod:`skillformer_core.messages` mapping."""
+    values = dict(fields)
+    header = store.types["std_msgs/msg/Header"](stamp=_time(store, values.pop("header_stamp_ns")),
+                                                frame_id=values.pop("header_frame_id"))
+    for name in [n for n in values if n.endswith("_ns")]:
+        values[name[:-3]] = _time(store, values.pop(name))
+    for name, dtype in (("progress", np.float32), ("progress_types", np.uint8), ("event_thresholds", np.float32)):
+        if name in values:
+            values[name] = np.asarray(values[name], dtype=dtype)
+    return store.types[msgtype](header=header, **values)
 
 
 def write_prediction_mcap(path: str | Path, run: EpisodeRun, task: TaskSpec, stamps_ns: np.ndarray | None = None,
@@ -93,12 +88,6 @@ def write_prediction_mcap(path: str | Path, run: EpisodeRun, task: TaskSpec, sta
     latency = np.asarray(run.latency_ms, dtype=np.float64)
     if latency.shape != (ticks,):
         latency = np.zeros(ticks)
-    names: Sequence[str] = list(task.skill_names)
-    codes = np.asarray([_PROGRESS_CODES[s.progress_type] for s in task.skills], dtype=np.uint8)
-    thresholds = np.asarray(task.thresholds(), dtype=np.float32)
-    source = 0 if active_source == "tracker" else 1  # SkillProgress.ACTIVE_FROM_TRACKER / _FROM_PLANNER
-    progress_cls = store.types[PROGRESS_TYPE]
-
     buffer = io.BytesIO()
     writer = Writer(buffer, compression=CompressionType.ZSTD)
     writer.start(profile="ros2", library="skillformer prediction_mcap")
@@ -110,20 +99,16 @@ def write_prediction_mcap(path: str | Path, run: EpisodeRun, task: TaskSpec, sta
     events = sorted(run.events, key=lambda e: e.tick)
     next_event = 0
     for t in range(ticks):
-        index = int(run.active[t])
-        msg = progress_cls(
-            header=_header(store, int(tick_stamps[t])), task=task.name, tick=t, skill_names=list(names),
-            progress=np.asarray(run.progress[t], dtype=np.float32), progress_types=codes,
-            event_thresholds=thresholds, active_skill=names[index] if index >= 0 else "", active_skill_index=index,
-            active_source=source, memory_size=int(run.memory_size[t]), memory_capacity=int(memory_capacity),
-            latency_ms=float(latency[t]), sync_spread_ms=float(spread_ms[t]))
+        msg = _message(store, PROGRESS_TYPE, progress_fields(
+            task, t, int(tick_stamps[t]), run.progress[t], int(run.active[t]), active_source, int(run.memory_size[t]),
+            memory_capacity, float(latency[t]), float(spread_ms[t])))
         stamp = int(tick_stamps[t])
         writer.add_message(channels[PROGRESS_TOPIC], log_time=stamp, publish_time=stamp, sequence=t,
                            data=store.serialize_cdr(msg, PROGRESS_TYPE))
         while next_event < len(events) and events[next_event].tick == t:
             event = events[next_event]
             writer.add_message(channels[EVENTS_TOPIC], log_time=int(event.stamp_ns), publish_time=int(event.stamp_ns),
-                               sequence=next_event, data=store.serialize_cdr(_event_msg(store, task, event), EVENT_TYPE))
+                               sequence=next_event, data=store.serialize_cdr(_message(store, EVENT_TYPE, event_fields(task, event)), EVENT_TYPE))
             next_event += 1
     writer.finish()
     return atomic_write_bytes(path, buffer.getvalue())

@@ -8,7 +8,7 @@ holds state or logic beyond field mapping.
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -23,21 +23,19 @@ from skillformer_core.images import (
     image_to_raw,
     resolve_encoding,
 )
-from skillformer_core.tasks import ProgressType, TaskSpec
 
 __all__ = [
     "stamp_to_ns",
     "ns_to_stamp",
     "image_msg_to_rgb",
     "rgb_to_image_msg",
-    "progress_type_codes",
+    "fill_message",
     "check_image_msg",
     "declare_passthrough",
     "fill_synced_members",
     "synced_members",
 ]
 
-_PROGRESS_CODES = {ProgressType.CONTINUOUS: 0, ProgressType.DISCRETE: 1, ProgressType.CONDITIONAL: 2}
 
 
 def stamp_to_ns(stamp: Any) -> int:
@@ -109,9 +107,19 @@ def synced_members(msg: Any) -> tuple[Image | CompressedImage, Image | Compresse
     return members[0], members[1], members[2]
 
 
-def progress_type_codes(task: TaskSpec) -> Sequence[int]:
-    """SkillProgress.PROGRESS_* code per skill of ``task``."""
-    return [_PROGRESS_CODES[s.progress_type] for s in task.skills]
+def fill_message(msg: Any, fields: Mapping[str, Any]) -> Any:
+    """Set ``msg``'s fields from a mapping of :mod:`skillformer_core.messages` (``header_stamp_ns`` /
+    ``header_frame_id`` -> ``header``, ``<name>_ns`` -> the ``<name>`` Time field); returns ``msg``."""
+    for name, value in fields.items():
+        if name == "header_stamp_ns":
+            msg.header.stamp = ns_to_stamp(value)
+        elif name == "header_frame_id":
+            msg.header.frame_id = value
+        elif name.endswith("_ns"):
+            setattr(msg, name[:-3], ns_to_stamp(value))
+        else:
+            setattr(msg, name, value)
+    return msg
 
 
 def declare_passthrough(msg: Image | CompressedImage, passthrough: str) -> None:

@@ -44,6 +44,7 @@ from sensor_msgs.msg import CompressedImage, Image
 from std_msgs.msg import String
 
 from skillformer_core.errors import SkillformerError
+from skillformer_core.messages import event_fields, progress_fields
 from skillformer_core.node_config import InferNodeConfig
 from skillformer_core.online import EventRecord, TickResult
 from skillformer_core.monitor import Health, Level, SequenceGaps, stream_verdict, summarize
@@ -55,9 +56,8 @@ from skillformer_msgs.srv import ResetEpisode, SetActiveSkill, SetTask
 from .conversions import (
     check_image_msg,
     declare_passthrough,
+    fill_message,
     image_msg_to_rgb,
-    ns_to_stamp,
-    progress_type_codes,
     stamp_to_ns,
     synced_members,
 )
@@ -302,46 +302,13 @@ class _InferShell:
 
     # ---------------------------------------------------------------- core results -> messages
     def _progress_msg(self, result: TickResult, obs: _Observation) -> SkillProgress:
-        task = self.runtime.task
-        msg = SkillProgress()
-        msg.header.stamp = ns_to_stamp(result.stamp_ns)
-        msg.header.frame_id = getattr(obs.members[0].header, "frame_id", "")
-        msg.task = task.name
-        msg.tick = result.tick
-        msg.skill_names = list(task.skill_names)
-        msg.progress = [float(p) for p in result.progress]
-        msg.progress_types = list(progress_type_codes(task))
-        msg.event_thresholds = [float(t) for t in task.thresholds()]
-        idx = result.active_skill_index
-        msg.active_skill = task.skill_names[idx] if idx >= 0 else ""
-        msg.active_skill_index = idx
-        msg.active_source = (SkillProgress.ACTIVE_FROM_PLANNER if result.active_source == "planner"
-                             else SkillProgress.ACTIVE_FROM_TRACKER)
-        msg.memory_size = result.memory_size
-        msg.memory_capacity = self.runtime.estimator.memory.capacity
-        msg.latency_ms = float(result.latency_ms)
-        msg.sync_spread_ms = float(obs.spread_ns / 1e6)
-        return msg
+        return fill_message(SkillProgress(), progress_fields(
+            self.runtime.task, result.tick, result.stamp_ns, result.progress, result.active_skill_index,
+            result.active_source, result.memory_size, self.runtime.estimator.memory.capacity, result.latency_ms,
+            obs.spread_ns / 1e6, frame_id=getattr(obs.members[0].header, "frame_id", "")))
 
     def _event_msg(self, event: EventRecord) -> SkillEvent:
-        msg = SkillEvent()
-        msg.header.stamp = ns_to_stamp(event.window_end_ns if event.window_end_ns is not None else event.stamp_ns)
-        msg.task = self.runtime.task.name
-        msg.skill = event.skill
-        msg.skill_index = event.skill_index
-        msg.outcome = int(event.outcome)
-        msg.progress = float(event.progress)
-        msg.threshold = float(event.threshold)
-        msg.tick = event.tick
-        if event.window_start_ns is not None:
-            msg.window_start = ns_to_stamp(event.window_start_ns)
-        if event.window_end_ns is not None:
-            msg.window_end = ns_to_stamp(event.window_end_ns)
-        msg.memory_slot = event.memory_slot if event.memory_slot is not None else 0
-        msg.memory_size = event.memory_size
-        msg.next_skill = event.next_skill or ""
-        msg.trigger = event.trigger
-        return msg
+        return fill_message(SkillEvent(), event_fields(self.runtime.task, event))
 
     # ---------------------------------------------------------------- services
     def _srv_reset(self, req: ResetEpisode.Request, res: ResetEpisode.Response) -> ResetEpisode.Response:
