@@ -19,6 +19,7 @@ __all__ = [
     "CheckpointError",
     "ModelError",
     "TrainingError",
+    "EngineError",
 ]
 
 
@@ -64,3 +65,8 @@ class ModelError(SkillformerError, ValueError):
 
 class TrainingError(SkillformerError, RuntimeError):
     """Training cannot go on with its inputs and settings (e.g. the loss became NaN or infinite)."""
+
+
+class EngineError(SkillformerError):
+    """An inference engine cannot run a model: its package is missing, the model cannot be exported to
+    it, or its compiled graph cannot be read (see :mod:`skillformer_core.engine`)."""

@@ -13,7 +13,8 @@ Per tick (:meth:`OnlineEstimator.step`):
 2. Each new frame is encoded exactly once (``encode_rgb`` on 1 frame, ``encode_tactile`` on the two
    tactile frames batched) under ``torch.inference_mode`` and its token written to a per-modality ring
    buffer holding ``history_length(H_m, d_m)`` ticks (the *token cache*: a window is a gather, never a
-   re-encoding).
+   re-encoding). The encodings and the fusion below are the calls of an inference engine
+   (:mod:`skillformer_core.engine`: the model's own torch modules, or its ONNX graphs in ONNX Runtime).
 3. The current window of each modality is :func:`~skillformer_core.windows.window_indices` over the
    buffered history (the first frame repeats at the episode start).
 4. One batched ``fuse`` queries all ``S`` skills at once: the ``(1, ...)`` window and memory tokens are
@@ -40,6 +41,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from .engine import TickEngine, TorchEngine
 from .errors import ConfigError, ModelError
 from .images import as_rgb_uint8, resize
 from .memory import EventMemory, is_event
@@ -170,15 +172,6 @@ def precision_dtypes(name: str) -> tuple[torch.dtype, torch.dtype]:
     return PRECISIONS[name]
 
 
-def _to_tensor(frames: np.ndarray, device: torch.device, dtype: torch.dtype) -> Tensor:
-    """uint8 ``(N, H, W, 3)`` -> float ``(N, 3, H, W)`` in [0, 1]."""
-    frames = np.ascontiguousarray(frames)
-    if not frames.flags.writeable:
-        frames = frames.copy()  # memory-mapped episodes are read-only; torch wants writable memory
-    batch = torch.from_numpy(frames).to(device)
-    return batch.permute(0, 3, 1, 2).to(dtype).div_(255.0)  # (N, 3, H, W)
-
-
 class OnlineEstimator:
     """Causal per-tick progress estimation with a token cache, event memory and skill tracking.
 
@@ -188,6 +181,10 @@ class OnlineEstimator:
     put in eval mode and moved to ``device`` (in place, as ``nn.Module.to`` does); ``dtype`` converts it
     too, ``None`` keeps its parameter precision; ``encoder_dtype`` then runs the frame encoders in
     another precision than the fusion (see :data:`PRECISIONS`).
+
+    ``engine`` computes the encodings and the fusion (:mod:`skillformer_core.engine`); ``None`` runs the
+    model's own modules (the "torch" engine). An engine other than torch runs on the CPU in float32, so
+    ``device``, ``dtype`` and ``encoder_dtype`` must then leave the model there.
     """
 
     def __init__(
@@ -200,6 +197,7 @@ class OnlineEstimator:
         active_source: Literal["tracker", "oracle"] = "tracker",
         dtype: torch.dtype | None = None,
         encoder_dtype: torch.dtype | None = None,
+        engine: TickEngine | None = None,
     ) -> None:
         config = getattr(model, "config", None)
         if config is None:
@@ -227,6 +225,13 @@ class OnlineEstimator:
             raise ConfigError(
                 f"memory_capacity={memory_capacity} exceeds the model's memory_slots={config.memory_slots}"
             )
+        if engine is not None and engine.name != "torch":
+            wanted = [(name, value) for name, value in (("dtype", dtype), ("encoder_dtype", encoder_dtype))
+                      if value not in (None, torch.float32)]
+            if torch.device(device).type != "cpu" or wanted:
+                raise ConfigError(f"engine {engine.name!r} runs on the CPU in float32; got device {str(device)!r}"
+                                  + "".join(f", {name} {value}" for name, value in wanted) + "; use engine torch")
+            dtype = torch.float32
         if dtype is None:
             # Keep the model's precision: converting in place would change a caller's (e.g. a trainer's) model.
             dtype = next((p.dtype for p in model.parameters() if p.is_floating_point()), torch.float32)
@@ -238,6 +243,8 @@ class OnlineEstimator:
                 raise ConfigError(f"{type(model).__name__} cannot run its encoders in another precision")
             model.set_encoder_dtype(encoder_dtype)
         self._encoder_dtype = encoder_dtype or dtype
+        self.engine: TickEngine = engine if engine is not None else TorchEngine(model, self._device,
+                                                                                self._encoder_dtype)
         self.config = config
         self.task = task
         self.skill_embeddings = skill_embeddings.detach().to(device=self._device, dtype=dtype)
@@ -249,6 +256,7 @@ class OnlineEstimator:
         self.thresholds = np.asarray(task.thresholds(), dtype=np.float64)  # (S,)
         self._conditional = np.array([s.progress_type is ProgressType.CONDITIONAL for s in task.skills])
         self.memory = EventMemory(memory_capacity)
+        self.engine.prepare(task.num_skills, memory_capacity or None)  # e.g. load the fusion graph for S, K
         self.tracker = SkillTracker(task)
         self._perturbation: Perturbation = _IDENTITY
         self._rings: dict[str, _TokenRing] = {}
@@ -292,7 +300,7 @@ class OnlineEstimator:
             "tactile": history_length(self.config.tactile_horizon, self._strides["tactile"]) + back,
         }
         self._rings = {}  # allocated at the first tick, when d is known
-        self._background: Tensor | None = None  # per-sensor no-contact frames (encoders that subtract one)
+        self._background: np.ndarray | None = None  # per-sensor no-contact frames (encoders that subtract one)
         self._blank_memory: WindowTokens | None = None  # what the fusion sees under memory blackout
 
     def set_active(self, skill_name: str | None) -> None:
@@ -308,18 +316,18 @@ class OnlineEstimator:
         return image
 
     def _encode(self, rgb: np.ndarray, left: np.ndarray, right: np.ndarray) -> tuple[Tensor, Tensor | None]:
-        rgb_token = self.model.encode_rgb(_to_tensor(rgb[None], self._device, self._encoder_dtype))  # (1, d)
+        rgb_token = self.engine.encode_rgb(rgb[None])  # (1, d)
         if not self.use_tactile:
             return rgb_token[0], None
-        pair = _to_tensor(np.stack([left, right]), self._device, self._encoder_dtype)  # (2, 3, h, w): one call
+        pair = np.stack([left, right])  # (2, h, w, 3): both sensors in one call
         if not self._needs_background:
-            return rgb_token[0], self.model.encode_tactile(pair)  # (2, d)
+            return rgb_token[0], self.engine.encode_tactile(pair)  # (2, d)
         if self._background is None:
             # FAF subtracts each sensor's no-contact frame; the episode's first frames are it (the
             # gripper starts open), as the FAF encoder itself and training's encoding default to. A
             # perturbation applies to the whole stream, this first frame included.
-            self._background = pair.clone()  # (2, 3, h, w): left, right
-        return rgb_token[0], self.model.encode_tactile(pair, background=self._background)  # (2, d)
+            self._background = pair  # (2, h, w, 3): left, right (a new array: np.stack copies)
+        return rgb_token[0], self.engine.encode_tactile(pair, self._background)  # (2, d)
 
     def _allocate(self, dim: int) -> None:
         self._rings = {"rgb": _TokenRing(self._lengths["rgb"], dim, self._device, self._dtype)}
@@ -412,7 +420,7 @@ class OnlineEstimator:
                 memory = self._blank_memory
             # One forward for all S skill queries: the (1, ...) window and memory are shared by the S
             # query rows (the model broadcasts batch 1, without copying the tokens S times).
-            progress_t = self.model.fuse(current, memory, self.skill_embeddings)  # (S,)
+            progress_t = self.engine.fuse(current, memory, self.skill_embeddings)  # (S,)
             progress = progress_t.detach().to(device="cpu", dtype=torch.float32).numpy().reshape(num_skills)
         latency_ms = (time.perf_counter() - started) * 1e3
         if not np.isfinite(progress).all():

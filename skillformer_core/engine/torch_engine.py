@@ -1,0 +1,52 @@
+"""The ``torch`` engine: a tick's calls run by the model's own modules (any device and precision)."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from ..model.skillformer import WindowTokens
+
+__all__ = ["TorchEngine"]
+
+
+def _to_tensor(frames: np.ndarray, device: torch.device, dtype: torch.dtype) -> Tensor:
+    """uint8 ``(N, H, W, 3)`` -> float ``(N, 3, H, W)`` in [0, 1]."""
+    frames = np.ascontiguousarray(frames)
+    if not frames.flags.writeable:
+        frames = frames.copy()  # memory-mapped episodes are read-only; torch wants writable memory
+    batch = torch.from_numpy(frames).to(device)
+    return batch.permute(0, 3, 1, 2).to(dtype).div_(255.0)  # (N, 3, H, W)
+
+
+class TorchEngine:
+    """``model.encode_rgb`` / ``encode_tactile`` / ``fuse`` on ``device``, frames converted to
+    ``encoder_dtype``. The model is used as it is (the caller sets its device, precision, eval mode)."""
+
+    name = "torch"
+
+    def __init__(self, model: nn.Module, device: torch.device, encoder_dtype: torch.dtype) -> None:
+        self.model = model
+        self.device = device
+        self.encoder_dtype = encoder_dtype
+        self._background_of: np.ndarray | None = None  # the array the converted background came from
+        self._background: Tensor | None = None
+
+    def prepare(self, num_skills: int, memory_slots: int | None) -> None:
+        """Nothing to build ahead of the first tick."""
+
+    def encode_rgb(self, frames: np.ndarray) -> Tensor:
+        return self.model.encode_rgb(_to_tensor(frames, self.device, self.encoder_dtype))  # (N, d)
+
+    def encode_tactile(self, frames: np.ndarray, background: np.ndarray | None = None) -> Tensor:
+        pixels = _to_tensor(frames, self.device, self.encoder_dtype)  # (N, 3, h, w)
+        if background is None:
+            return self.model.encode_tactile(pixels)  # (N, d)
+        if background is not self._background_of:  # converted once per episode, not per tick
+            self._background_of = background
+            self._background = _to_tensor(background, self.device, self.encoder_dtype)
+        return self.model.encode_tactile(pixels, background=self._background)  # (N, d)
+
+    def fuse(self, current: WindowTokens, memory: WindowTokens | None, skill_embeddings: Tensor) -> Tensor:
+        return self.model.fuse(current, memory, skill_embeddings)  # (S,)
