@@ -37,6 +37,7 @@ import numpy as np
 from .fsutil import replace_directory
 from .errors import DatasetError
 from .formats import check_header
+from .streams import STREAMS
 
 __all__ = [
     "DATASET_FORMAT",
@@ -64,7 +65,7 @@ EPISODE_FORMAT = "skillformer.episode"
 FORMAT_VERSION = 1
 INDEX_FILENAME = "index.json"
 EPISODE_FILENAME = "episode.json"
-ARRAY_NAMES = ("rgb", "tactile_left", "tactile_right", "stamps_ns", "tick_stamps_ns", "targets", "active")
+ARRAY_NAMES = (*STREAMS, "stamps_ns", "tick_stamps_ns", "targets", "active")
 SPLITS = ("train", "test")
 
 _EPISODE_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
@@ -280,7 +281,7 @@ def _validate_arrays(arrays: Mapping[str, Any], meta: Mapping[str, Any], where: 
         raise DatasetError(f"{where / 'active.npy'}: skill indices outside [-1, {num_skills})")
 
 
-_IMAGE_ARRAYS = ("rgb", "tactile_left", "tactile_right")
+_IMAGE_ARRAYS = STREAMS
 
 
 def _npy_header(file: Path) -> tuple[tuple[int, ...], np.dtype]:

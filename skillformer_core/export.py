@@ -57,6 +57,7 @@ from .rates import TickResampler, held_stamps
 from .stamps import StreamStamps, check_stamp_source, stamp_quality
 from .sync import SyncConfig
 from .tasks import TaskSpec, builtin_task, builtin_task_names, resolve_task
+from .streams import STREAMS
 
 __all__ = ["ExportConfig", "ExportReport", "export_bag", "export_bags", "DEFAULT_EXPORT_SYNC", "BAD_FRAME_POLICIES",
            "check_record"]
@@ -67,7 +68,6 @@ BAD_FRAME_POLICIES = ("fail", "skip")
 #: Offline defaults equal the live sync node's (config/nodes/sync.yaml): slop 40 ms, queue 30.
 DEFAULT_EXPORT_SYNC = SyncConfig(queue_size=30, max_interval_ns=40_000_000, age_penalty=0.0)
 _NS_PER_S = 1_000_000_000
-STREAMS = ("rgb", "tactile_left", "tactile_right")
 
 
 def _check_size(name: str, value: Any) -> tuple[int, int]:

@@ -19,6 +19,7 @@ from typing import Any, Sequence
 from .monitor import StreamStatus, StreamVerdict, is_backward_jump, stream_verdict
 from .stamps import StreamStamps
 from .sync import SyncConfig, SyncedSet
+from .streams import STREAMS
 
 __all__ = ["LiveSynchronizer"]
 
@@ -30,7 +31,7 @@ class LiveSynchronizer:
                  age_penalty: float = 0.0, jump_tolerance_ns: int = 500_000_000,
                  min_interval_ns: tuple[int, ...] | None = None, policy: str = "approximate",
                  stamp_sources: tuple[str, ...] | None = None,
-                 stream_names: tuple[str, ...] = ("rgb", "tactile_left", "tactile_right")) -> None:
+                 stream_names: tuple[str, ...] = STREAMS) -> None:
         sources = stamp_sources or ("header",) * num_streams
         names = stream_names if len(stream_names) == num_streams else tuple(f"stream{i}" for i in range(num_streams))
         #: per stream, how its stamps are chosen and what was seen in its header stamps

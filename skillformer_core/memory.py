@@ -29,6 +29,7 @@ import numpy as np
 import torch
 
 from .errors import ConfigError, ModelError
+from .streams import STREAMS
 
 __all__ = [
     "TOKEN_FIELDS",
@@ -41,7 +42,7 @@ __all__ = [
 ]
 
 #: Per-modality token fields of a window, in the model's order.
-TOKEN_FIELDS = ("rgb", "tactile_left", "tactile_right")
+TOKEN_FIELDS = STREAMS  # one token tensor per stream
 
 W = TypeVar("W")
 

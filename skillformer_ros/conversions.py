@@ -23,6 +23,7 @@ from skillformer_core.images import (
     image_to_raw,
     resolve_encoding,
 )
+from skillformer_core.streams import STREAMS
 
 __all__ = [
     "stamp_to_ns",
@@ -78,13 +79,12 @@ def rgb_to_image_msg(rgb: np.ndarray, stamp_ns: int, frame_id: str = "", encodin
     return msg
 
 
-_MEMBERS = ("rgb", "tactile_left", "tactile_right")
 
 
 def fill_synced_members(out: Any, members: Sequence[Image | CompressedImage]) -> None:
     """Put the three member messages of a set into a SyncedObservation, raw or compressed as received."""
     transports = []
-    for name, msg in zip(_MEMBERS, members):
+    for name, msg in zip(STREAMS, members):
         if isinstance(msg, CompressedImage):
             setattr(out, f"{name}_compressed", msg)
             transports.append(out.TRANSPORT_COMPRESSED)
@@ -97,7 +97,7 @@ def fill_synced_members(out: Any, members: Sequence[Image | CompressedImage]) ->
 def synced_members(msg: Any) -> tuple[Image | CompressedImage, Image | CompressedImage, Image | CompressedImage]:
     """The three member messages of a SyncedObservation (rgb, tactile_left, tactile_right)."""
     members = []
-    for name, transport in zip(_MEMBERS, msg.transports):
+    for name, transport in zip(STREAMS, msg.transports):
         if transport == msg.TRANSPORT_COMPRESSED:
             members.append(getattr(msg, f"{name}_compressed"))
         elif transport == msg.TRANSPORT_RAW:

@@ -28,6 +28,7 @@ from skillformer_core.bag import BagReader, find_bags
 from skillformer_core.errors import SkillformerError
 from skillformer_core.launch_spec import launch_spec_from_dict
 from skillformer_core.tasks import builtin_task_names
+from skillformer_core.streams import STREAMS
 
 __all__ = ["main", "demo_launch_spec"]
 
@@ -50,7 +51,7 @@ def _sensor_topics(bag: Path) -> dict[str, tuple[str, str]]:
             roles["tactile_left"] = (topic, transport)
         elif "right" in topic:
             roles["tactile_right"] = (topic, transport)
-    missing = {"rgb", "tactile_left", "tactile_right"} - set(roles)
+    missing = set(STREAMS) - set(roles)
     if missing:
         raise SkillformerError(f"{bag}: no topic for {sorted(missing)}; topics: {sorted(topics)}")
     return roles

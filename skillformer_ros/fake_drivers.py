@@ -36,10 +36,10 @@ from skillformer_core.node_config import DEFAULT_RGB_TOPIC, DEFAULT_TACTILE_LEFT
 from skillformer_core.pattern_bags import pattern_frame
 
 from .conversions import ns_to_stamp
+from skillformer_core.streams import STREAMS
 
 __all__ = ["STREAMS", "FakeUmiTacDrivers", "main"]
 
-STREAMS = ("rgb", "tactile_left", "tactile_right")
 _FRAME_IDS = ("camera_color_optical_frame", "gsmini_left", "gsmini_right")
 _PATTERN_FRAMES = 64  # distinct frames per stream, cycled
 

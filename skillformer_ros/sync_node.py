@@ -37,10 +37,10 @@ from skillformer_msgs.msg import SyncedObservation
 from .conversions import check_image_msg, declare_passthrough, fill_synced_members, stamp_to_ns
 from .params import ConfigParameters
 from .qos import output_qos, sensor_input_qos, synced_qos
+from skillformer_core.streams import STREAMS
 
-__all__ = ["SyncNode", "STREAM_NAMES", "main"]
+__all__ = ["SyncNode", "main"]
 
-STREAM_NAMES = ("rgb", "tactile_left", "tactile_right")
 
 
 class SyncNode(Node):
@@ -51,7 +51,7 @@ class SyncNode(Node):
         self._params = ConfigParameters(self, SyncNodeConfig)  # every field fixed at start
         cfg = self._params.config
         self._sync = self._make_synchronizer(cfg)
-        self._monitors = [StreamMonitor(name, stale_after_s=0.5) for name in STREAM_NAMES]
+        self._monitors = [StreamMonitor(name, stale_after_s=0.5) for name in STREAMS]
         self._sequence = 0
         self._out: DropOldestQueue[SyncedSet] = DropOldestQueue(cfg.output_queue_size)
         self._publisher = self.create_publisher(SyncedObservation, cfg.output_topic, synced_qos())

@@ -43,6 +43,7 @@ from ..node_config import DEFAULT_RGB_TOPIC, DEFAULT_TACTILE_LEFT_TOPIC, DEFAULT
 from .gelsight import GelSightRenderer
 from .scenes import SceneRenderer
 from .scripts import TASK_NAMES, EpisodeScript, ScriptConfig, build_script
+from ..streams import STREAMS
 
 __all__ = [
     "DEFAULT_RGB_TOPIC",
@@ -68,7 +69,6 @@ __all__ = [
 
 #: Episodes per task of the paper's datasets (Sec. 4, "Dataset size and split").
 PAPER_SCALE_EPISODES: Mapping[str, int] = {"lamp_replacement": 134, "bottle_capping": 151, "blind_cube_search": 144}
-STREAMS = ("rgb", "tactile_left", "tactile_right")
 MANIFEST_FILENAME = "synth.json"
 #: Bumped whenever the same seed would render different data; part of the manifest.
 SYNTH_VERSION = 1

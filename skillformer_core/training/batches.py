@@ -25,10 +25,10 @@ from ..windows import window_indices_batch
 from .feature_cache import FrozenFeatures
 from .frames import frames_to_tensor, prepare_frames, read_frames, unique_refs
 from .sampler import TickSamples
+from ..streams import TACTILE_STREAMS
 
 __all__ = ["FrameSet", "WindowBatch", "WindowBatcher", "SkillFormerStep", "TACTILE_STREAMS"]
 
-TACTILE_STREAMS = ("tactile_left", "tactile_right")
 
 
 @dataclass

@@ -22,12 +22,12 @@ from torch import Tensor
 
 from ..errors import DatasetError
 from ..images import resize
+from ..streams import STREAMS
 
 __all__ = ["STREAMS", "frames_to_tensor", "prepare_frames", "unique_refs", "read_frames", "gather_unique",
            "episode_stream"]
 
 #: Episode array attributes per stream, in the model's order.
-STREAMS = ("rgb", "tactile_left", "tactile_right")
 
 
 def episode_stream(episode: Any, stream: str) -> np.ndarray:
