@@ -34,7 +34,12 @@ from skillformer_core.training.tactile_pretraining import (  # noqa: E402
     encode_corpus,
     pretrain_encoder,
 )
-from skillformer_core.training.tactile_pretraining.probe import corpus_probes, logistic_accuracy, task_probes  # noqa: E402
+from skillformer_core.training.tactile_pretraining.probe import (  # noqa: E402
+    corpus_probes,
+    logistic_accuracy,
+    pixel_features,
+    task_probes,
+)
 from skillformer_core.training.tactile_pretraining.task_frames import (  # noqa: E402
     concat_task_frames,
     load_task_frames,
@@ -116,8 +121,7 @@ def cmd_probe(args: argparse.Namespace) -> None:
 
     def features(name: str, frames: np.ndarray, backgrounds: np.ndarray) -> np.ndarray:
         if name == "pixels 16x12":  # background-subtracted frame, area-averaged: the no-encoder baseline
-            diff = frames.astype(np.float32) - backgrounds.astype(np.float32)
-            return np.stack([cv2.resize(d, (16, 12), interpolation=cv2.INTER_AREA).reshape(-1) for d in diff])
+            return pixel_features(frames, backgrounds, (16, 12))
         return encode_corpus(encoders[name], frames, backgrounds)
 
     names = [*encoders, "pixels 16x12"]

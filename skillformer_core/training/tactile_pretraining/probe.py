@@ -13,10 +13,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 import torch
 
-__all__ = ["ProbeScore", "ridge_r2", "logistic_accuracy", "standardise", "corpus_probes", "task_probes"]
+__all__ = ["ProbeScore", "pixel_features", "ridge_r2", "logistic_predict", "majority_label", "logistic_accuracy",
+           "standardise", "corpus_probes", "task_probes"]
 
 _RIDGE_GRID = (1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0, 1000.0)
 _LOGISTIC_GRID = (1e-4, 1e-3, 1e-2)
@@ -32,6 +34,19 @@ class ProbeScore:
     n_test: int
     #: Regression only: the test target's standard deviation (mean over its columns), for scale.
     target_std: float = float("nan")
+
+
+def pixel_features(frames: np.ndarray, backgrounds: np.ndarray | None = None,
+                   size: tuple[int, int] = (16, 12)) -> np.ndarray:
+    """The no-encoder baseline: uint8 ``frames (N, H, W, 3)`` (minus ``backgrounds``, same shape, when
+    given) area-averaged to ``size`` (W, H), flattened: ``(N, size[0] * size[1] * 3)`` float32."""
+    images = frames.astype(np.float32)
+    if backgrounds is not None:
+        images = images - backgrounds.astype(np.float32)
+    out = np.zeros((len(images), size[1], size[0], 3), np.float32)  # (N, h, w, 3)
+    for i, image in enumerate(images):
+        out[i] = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+    return out.reshape(len(images), -1)
 
 
 def standardise(fit: np.ndarray, test: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -107,20 +122,35 @@ def _accuracy(model: torch.nn.Linear, x: np.ndarray, y: np.ndarray) -> float:
     return float((model(torch.from_numpy(x)).argmax(1).numpy() == y).mean()) if len(y) else float("nan")
 
 
-def logistic_accuracy(x_fit: np.ndarray, y_fit: np.ndarray, x_test: np.ndarray, y_test: np.ndarray,
-                      seed: int = 0, groups: np.ndarray | None = None) -> ProbeScore:
-    """Test accuracy of a multinomial logistic regression; chance = the fit set's majority class on test."""
+def logistic_predict(x_fit: np.ndarray, y_fit: np.ndarray, x_test: np.ndarray, seed: int = 0,
+                     groups: np.ndarray | None = None) -> np.ndarray:
+    """Labels (values of ``y_fit``) that a multinomial logistic regression fit on ``(x_fit, y_fit)``
+    predicts for ``x_test``; the L2 penalty is chosen on a validation part of the fit set (its groups)."""
     x_fit, x_test = standardise(x_fit.astype(np.float64), x_test.astype(np.float64))
     labels = np.unique(y_fit)
-    remap = {int(v): i for i, v in enumerate(labels)}
-    yf = np.array([remap[int(v)] for v in y_fit], np.int64)
-    yt = np.array([remap.get(int(v), -1) for v in y_test], np.int64)
+    yf = np.searchsorted(labels, y_fit).astype(np.int64)  # label values -> class indices 0..C-1
     inner, val = _split(len(x_fit), seed, groups)
     best = max(_LOGISTIC_GRID, key=lambda l2: _accuracy(_logistic(x_fit[inner], yf[inner], len(labels), l2),
                                                         x_fit[val], yf[val]))
     model = _logistic(x_fit, yf, len(labels), best)
-    majority = int(np.bincount(yf).argmax())
-    return ProbeScore(_accuracy(model, x_test, yt), float((yt == majority).mean()), len(x_fit), len(x_test))
+    with torch.no_grad():
+        classes = model(torch.from_numpy(x_test)).argmax(1).numpy() if len(x_test) else np.zeros(0, np.int64)
+    return labels[classes]
+
+
+def majority_label(y_fit: np.ndarray) -> int:
+    """The most frequent label of ``y_fit`` (the smallest of tied ones)."""
+    labels, counts = np.unique(y_fit, return_counts=True)
+    return int(labels[int(counts.argmax())])
+
+
+def logistic_accuracy(x_fit: np.ndarray, y_fit: np.ndarray, x_test: np.ndarray, y_test: np.ndarray,
+                      seed: int = 0, groups: np.ndarray | None = None) -> ProbeScore:
+    """Test accuracy of a multinomial logistic regression; chance = the fit set's majority class on test."""
+    predicted = logistic_predict(x_fit, y_fit, x_test, seed, groups)
+    accuracy = float((predicted == y_test).mean()) if len(y_test) else float("nan")
+    chance = float((y_test == majority_label(y_fit)).mean()) if len(y_test) else float("nan")
+    return ProbeScore(accuracy, chance, len(x_fit), len(x_test))
 
 
 # ------------------------------------------------------------------------------------- probe suites

@@ -21,7 +21,14 @@ from skillformer_core.training.tactile_pretraining import (
     encode_corpus,
     pretrain_encoder,
 )
-from skillformer_core.training.tactile_pretraining.probe import corpus_probes, logistic_accuracy, ridge_r2
+from skillformer_core.training.tactile_pretraining.probe import (
+    corpus_probes,
+    logistic_accuracy,
+    logistic_predict,
+    majority_label,
+    pixel_features,
+    ridge_r2,
+)
 from skillformer_core.training.tactile_pretraining.task_frames import load_task_frames
 
 CORPUS = CorpusConfig(seed=11, sensors=3, frames_per_sensor=40, families=("sphere", "ring", "cross"))
@@ -116,3 +123,19 @@ def test_task_frames_rendered_in_memory_are_labelled() -> None:
     assert touched and touched <= {"cube", "cylinder", "pentagonal_prism"}
     diff = np.abs(frames.frames.astype(int) - frames.backgrounds.astype(int)).mean(axis=(1, 2, 3))
     assert np.median(diff[frames.contact]) > np.median(diff[~frames.contact])
+
+
+def test_pixel_baseline_and_predictions() -> None:
+    frames = np.full((2, 12, 16, 3), 100, np.uint8)
+    frames[1, :6] = 40  # top half darker
+    backgrounds = np.full_like(frames, 10)
+    pixels = pixel_features(frames, backgrounds, (4, 3))
+    assert pixels.shape == (2, 36) and pixels.dtype == np.float32
+    assert np.allclose(pixels[0], 90.0)
+    assert np.allclose(pixels[1].reshape(3, 4, 3)[0], 30.0) and np.allclose(pixels[1].reshape(3, 4, 3)[2], 90.0)
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=(200, 3))
+    labels = np.where(x[:, 1] > 0, 7, 3)  # label values need not be 0..C-1
+    predicted = logistic_predict(x[:150], labels[:150], x[150:])
+    assert set(predicted) <= {3, 7} and (predicted == labels[150:]).mean() > 0.95
+    assert majority_label(np.array([3, 7, 7, 3, 5])) == 3

@@ -1,0 +1,155 @@
+"""Cue probes: labels from hand-made annotations, the probe on planted and label-free features, the
+features of a tick's window, and one run end to end on a tiny checkpoint and export."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from skillformer_core.annotations import EpisodeAnnotation, SkillInstance
+from skillformer_core.dataset import open_dataset
+from skillformer_core.tasks import ProgressType
+from skillformer_core.training.cue_probes import (
+    CUES,
+    CueSamples,
+    ModalityFeatures,
+    bootstrap_interval,
+    cue_samples,
+    markdown_table,
+    outcome_labels,
+    probe_view,
+    run_cue_probes,
+    skill_end_labels,
+    stroke_end_windows,
+    view_features,
+    which_box_labels,
+)
+from skillformer_core.training.feature_cache import FrozenFeatures
+from tests.factories import tiny_checkpoint, tiny_export
+
+TICK_NS = 40_000_000  # 25 Hz
+STAMPS = np.arange(100, dtype=np.int64) * TICK_NS  # tick i at i * 40 ms
+
+
+def _instance(skill: str, first: int, last: int, outcome: int = 1,
+              kind: ProgressType = ProgressType.DISCRETE) -> SkillInstance:
+    return SkillInstance(skill, kind, first * TICK_NS, last * TICK_NS, outcome)
+
+
+def _annotation(*instances: SkillInstance) -> EpisodeAnnotation:
+    return EpisodeAnnotation("lamp_replacement", "e0", tuple(instances))
+
+
+def test_end_labels_take_the_last_seconds_against_as_many_earlier_ticks() -> None:
+    annotation = _annotation(_instance("align bulb", 0, 9), _instance("twist bulb", 10, 40))
+    labels = skill_end_labels(annotation, STAMPS, "twist bulb", end_s=0.5)
+    # (1.6 s - 0.5 s, 1.6 s]: ticks 28..40 (tick 27 is at 1.08 s)
+    positives = labels.ticks[labels.labels == 1]
+    negatives = labels.ticks[labels.labels == 0]
+    assert positives.tolist() == list(range(28, 41))
+    assert negatives.size == 13 and set(negatives) <= set(range(10, 28))
+    assert negatives.min() <= 11 and negatives.max() >= 26  # spread over the whole earlier part
+    assert (labels.instance_start_ns == 10 * TICK_NS).all()
+
+
+def test_end_labels_by_ticks_with_negatives_close_before() -> None:
+    annotation = _annotation(_instance("slide cap", 10, 60))
+    labels = skill_end_labels(annotation, STAMPS, "slide cap", end_ticks=1, within_s=0.4)
+    assert labels.ticks.tolist() == [60, 55] and labels.labels.tolist() == [1, 0]  # middle of ticks 50..59
+    ramp = skill_end_labels(annotation, STAMPS, "slide cap", end_ticks=5, within_s=0.4)
+    assert ramp.ticks[ramp.labels == 1].tolist() == [56, 57, 58, 59, 60]
+    assert set(ramp.ticks[ramp.labels == 0]) <= set(range(46, 56))
+    with pytest.raises(ValueError, match="exactly one"):
+        skill_end_labels(annotation, STAMPS, "slide cap", end_s=0.5, end_ticks=2)
+
+
+def test_matched_negatives_come_from_the_ends_of_earlier_strokes() -> None:
+    # strokes on the script clock (s), t0 = 0.4 s: stroke ends at 0.4 + 0.8 = 1.2 s and 2.0 s; the last ends at 2.8 s
+    strokes = [[0.0, 0.8], [0.9, 1.6], [1.8, 2.4]]
+    windows = stroke_end_windows(strokes, t0_ns=400_000_000, end_s=0.2)
+    assert windows == [(1_000_000_000, 1_200_000_000), (1_800_000_000, 2_000_000_000)]
+    annotation = _annotation(_instance("twist bulb", 10, 70))  # 0.4 s .. 2.8 s
+    labels = skill_end_labels(annotation, STAMPS, "twist bulb", end_s=0.2, negative_windows_ns=windows)
+    assert labels.ticks[labels.labels == 1].tolist() == [66, 67, 68, 69, 70]
+    allowed = {26, 27, 28, 29, 30, 46, 47, 48, 49, 50}  # (1.0, 1.2] and (1.8, 2.0] s
+    negatives = labels.ticks[labels.labels == 0]
+    assert negatives.size == 5 and set(negatives) <= allowed
+
+
+def test_outcome_and_which_box_labels() -> None:
+    conditional = ProgressType.CONDITIONAL
+    annotation = EpisodeAnnotation("blind_cube_search", "e0", (
+        _instance("reach box 1", 0, 19, kind=ProgressType.CONTINUOUS),
+        _instance("inspect box 1", 20, 30, -1, conditional),
+        _instance("withdraw box 1", 31, 40, kind=ProgressType.CONTINUOUS),
+        _instance("reach box 2", 41, 60, kind=ProgressType.CONTINUOUS),
+        _instance("inspect box 2", 61, 75, 1, conditional),
+    ))
+    outcome = outcome_labels(annotation, STAMPS, ("inspect box 1", "inspect box 2"))
+    assert outcome.ticks.tolist() == [28, 29, 30, 73, 74, 75]
+    assert outcome.labels.tolist() == [0, 0, 0, 1, 1, 1]
+    boxes = which_box_labels(annotation, STAMPS, reach_end_s=0.2, inspect_every=5, reach_every=2)
+    assert boxes.ticks.tolist() == [15, 17, 19, 20, 25, 30, 56, 58, 60, 65, 70, 75]  # (end - 0.2 s, end]: 5 ticks
+    assert boxes.labels.tolist() == [1] * 6 + [2] * 6
+
+
+def test_a_planted_cue_is_found_and_a_label_free_feature_is_at_chance() -> None:
+    rng = np.random.default_rng(0)
+    groups = np.repeat(np.arange(30), 10)  # 30 episodes of 10 samples
+    labels = rng.integers(0, 2, groups.size)
+    noise = rng.normal(size=(groups.size, 6))
+    planted = noise.copy()
+    planted[:, 2] += 3.0 * (2 * labels - 1)
+    fit, test = groups < 20, groups >= 20
+    found = probe_view("cue", "planted", planted[fit], labels[fit], groups[fit], planted[test], labels[test],
+                       groups[test], cv_folds=2)
+    assert found.accuracy > 0.97 and found.cv_accuracy > 0.97
+    assert found.interval[0] > 0.9 and found.interval[1] <= 1.0
+    assert 0.4 < found.chance < 0.6 and found.n_fit == 200 and found.n_test == 100 and found.test_episodes == 10
+    blind = probe_view("cue", "noise", noise[fit], labels[fit], groups[fit], noise[test], labels[test], groups[test],
+                       cv_folds=2)
+    assert abs(blind.accuracy - 0.5) < 0.12 and abs(blind.cv_accuracy - 0.5) < 0.1
+    assert blind.interval[0] < 0.5 < blind.interval[1]
+
+
+def test_bootstrap_resamples_whole_episodes() -> None:
+    correct = np.array([1, 1, 1, 1, 0, 0], bool)
+    lo, hi = bootstrap_interval(correct, np.array([0, 0, 1, 1, 2, 2]), draws=4000)
+    assert lo == 0.0 and hi == 1.0  # three episodes: all-wrong and all-right resamples both occur
+    assert bootstrap_interval(np.ones(8, bool), np.arange(8)) == (1.0, 1.0)
+
+
+def test_views_gather_the_models_window_with_its_changes() -> None:
+    # one episode of 10 ticks, one stream, 2-d features: frame t has feature (t, -2t)
+    ticks = np.arange(10)
+    table = torch.tensor(np.stack([ticks, -2 * ticks], 1), dtype=torch.float32)
+    frozen = FrozenFeatures(table, np.zeros((1, 1), np.int64), ("rgb",), [10])
+    samples = CueSamples(np.array([0, 0]), np.array([9, 1]), np.array([1, 0]), np.array([0.5, 0.1]),
+                         np.array([0.9, 0.1]))
+    rgb = ModalityFeatures(frozen, horizon=2, stride=4, episodes=[])
+    views = view_features(samples, rgb, None, ("timing", "rgb frame", "rgb window", "tactile window"))
+    assert set(views) == {"timing", "rgb frame", "rgb window"}  # no tactile modality: its views are left out
+    assert views["rgb frame"].tolist() == [[9, -18], [1, -2]]
+    # window (t - 4, t), clamped at 0, then |change| between them
+    assert views["rgb window"].tolist() == [[5, -10, 9, -18, 4, 8], [0, 0, 1, -2, 1, 2]]
+    assert views["timing"].tolist() == [[0.5, 0.9], [0.1, 0.1]]
+
+
+def test_a_run_on_a_tiny_checkpoint_and_export(tmp_path: Path) -> None:
+    checkpoint = tiny_checkpoint(tmp_path / "model")
+    episodes = open_dataset(tiny_export(tmp_path / "export", "lamp_replacement", episodes=3, ticks=100), "test")
+    samples = cue_samples(CUES["twist_end"], episodes)
+    assert len(samples) > 0 and set(samples.label) == {0, 1}
+    assert (samples.elapsed_s >= 0).all() and (samples.episode_s >= samples.elapsed_s).all()
+    report = run_cue_probes(["twist_end"], {"lamp_replacement": episodes[:2]}, {"lamp_replacement": episodes[2:]},
+                            {"lamp_replacement": checkpoint}, tmp_path / "cache",
+                            views=("timing", "tactile window", "rgb pixels window"))
+    assert [r["view"] for r in report["rows"]] == ["timing", "tactile window", "rgb pixels window"]
+    assert report["inputs"]["lamp_replacement"]["test_episodes"] == 1
+    assert report["inputs"]["lamp_replacement"]["checkpoint"]["tactile_window"] == [6, 2]
+    assert all(0.0 <= r["accuracy"] <= 1.0 for r in report["rows"])
+    assert any((tmp_path / "cache" / "lamp_replacement" / "tactile").glob("*.npy"))  # the trainer's cache
+    assert markdown_table(report).count("\n") == 2 + len(report["rows"]) - 1
