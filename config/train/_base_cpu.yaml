@@ -52,6 +52,11 @@ min_lr_ratio: 0.05
 alpha: 0.8
 event_refresh_every: 4
 queries_per_tick: 3
+# Conditional skills (blind search's "inspect box k") train on a ramp to their outcome over the export's
+# last ramp_frames ticks, like discrete skills, instead of the outcome on the terminal tick alone, so
+# their event fires before the skill ends, while the window still holds the touch that decided it
+# (evaluation scores the exported targets either way). No effect on tasks without conditional skills.
+conditional_targets: ramp
 memory_grad: false
 seed: 0
 # One intra-op thread: on an idle 2-core machine two threads are ~1.35x faster, but when anything else

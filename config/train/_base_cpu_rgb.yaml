@@ -7,3 +7,6 @@ model:
   rgb_encoder: {freeze: false}
 stage1_epochs: 12
 stage2_epochs: 0
+# This stage has no memory, so no event to time: it trains on the exported targets, as its shipped
+# runs did (the stage-2 runs use conditional_targets: ramp from _base_cpu.yaml).
+conditional_targets: exported

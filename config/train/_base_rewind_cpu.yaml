@@ -15,6 +15,7 @@ model:
   ff_mult: 4
   dropout: 0.1
   max_frames: 16
+conditional_targets: ramp   # as the SkillFormer configs (_base_cpu.yaml): the same training targets
 rewind:
   clip_frames: 16
   frame_stride: 4
