@@ -163,6 +163,10 @@ class ExportConfig:
         sync = asdict(self.sync)
         if sync["min_interval_ns"] is not None:
             sync["min_interval_ns"] = list(sync["min_interval_ns"])
+        if sync["max_lag_ns"] is None:
+            del sync["max_lag_ns"]  # added later: episodes exported before it stay current
+        else:
+            sync["max_lag_ns"] = list(sync["max_lag_ns"])
         return {
             "topics": list(self.topics),
             "rgb_size": list(self.rgb_size),

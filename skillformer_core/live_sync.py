@@ -31,19 +31,21 @@ class LiveSynchronizer:
                  age_penalty: float = 0.0, jump_tolerance_ns: int = 500_000_000,
                  min_interval_ns: tuple[int, ...] | None = None, policy: str = "approximate",
                  stamp_sources: tuple[str, ...] | None = None,
-                 stream_names: tuple[str, ...] = STREAMS) -> None:
+                 stream_names: tuple[str, ...] = STREAMS,
+                 max_lag_ns: tuple[int | None, ...] | None = None) -> None:
         sources = stamp_sources or ("header",) * num_streams
         names = stream_names if len(stream_names) == num_streams else tuple(f"stream{i}" for i in range(num_streams))
         #: per stream, how its stamps are chosen and what was seen in its header stamps
         self.stamps = [StreamStamps(name, source) for name, source in zip(names, sources)]
         config = SyncConfig(queue_size=queue_size, max_interval_ns=max_interval_ns, age_penalty=age_penalty,
-                            min_interval_ns=min_interval_ns, policy=policy)
+                            min_interval_ns=min_interval_ns, max_lag_ns=max_lag_ns, policy=policy)
         self.policy = policy
         self._sync = config.make(num_streams)
         self._jump_tolerance_ns = jump_tolerance_ns
         self._last: list[int | None] = [None] * num_streams
         self._dropped_before = [0] * num_streams
         self._violations_before = [0] * num_streams
+        self._lag_violations_before = [0] * num_streams
         self._out_of_order_before = [0] * num_streams
         self._emitted_before = 0
         self.clock_resets = 0
@@ -66,6 +68,7 @@ class LiveSynchronizer:
         """
         self._dropped_before = [d + q for d, q in zip(self.dropped, self._sync.queued())]
         self._violations_before = list(self.bound_violations)
+        self._lag_violations_before = list(self.lag_violations)
         self._out_of_order_before = list(self.out_of_order)
         self._emitted_before = self.emitted
         self._sync.reset()
@@ -98,6 +101,12 @@ class LiveSynchronizer:
         """Per-stream gaps below the configured ``min_interval_ns`` bound, since construction."""
         current = self._sync.stats()["bound_violations"]
         return tuple(a + b for a, b in zip(self._violations_before, current))
+
+    @property
+    def lag_violations(self) -> tuple[int, ...]:
+        """Per-stream messages that arrived later than the configured ``max_lag_ns`` bound, since construction."""
+        current = self._sync.stats()["lag_violations"]
+        return tuple(a + b for a, b in zip(self._lag_violations_before, current))
 
     # ------------------------------------------------------------------------------ diagnostics
     def last_stamps(self) -> tuple[int | None, ...]:

@@ -114,6 +114,17 @@ class _SensorInputs:
     #: publish-stamped GelSight frames at 25 Hz jitter down to ~13 ms on the synthetic recordings.
     rgb_min_interval_ms: float = 25.0
     tactile_min_interval_ms: float = 10.0
+    #: Upper bounds on how late a stream's messages arrive, as stamps, milliseconds (0 = none): each
+    #: arrives before any message of any stream stamped more than this after it. Without one, a set whose
+    #: oldest member's stream then loses a frame waits for that stream's frame after next (two periods
+    #: and its jitter); with one, the newest stamp received tells ApproximateTime that the frame is lost,
+    #: not late (same sets while the bound holds; a later message is counted in lag_violations).
+    #: Publish-stamped GelSight frames arrive within a few ms of their stamp (p99.9 18-50 ms behind the
+    #: newest stamp received, measured with driver-form publishers on the loaded 2-core machine);
+    #: capture-stamped camera frames lag by the driver's and the transport's time, so the camera has no
+    #: bound by default.
+    rgb_max_lag_ms: float = 0.0
+    tactile_max_lag_ms: float = 30.0
     #: "approximate" (ApproximateTime, the sets the shipped models were exported with; offline export
     #: reproduces them exactly) or "latest" (a set goes out as soon as every stream has a fresh frame:
     #: no policy wait, but up to one frame period of spread, and sets depend on arrival order; see
@@ -148,7 +159,7 @@ class _SensorInputs:
             raise ConfigError(f"slop_ms must be in (0, 10000], got {self.slop_ms}")
         if self.age_penalty < 0:
             raise ConfigError(f"age_penalty must be >= 0, got {self.age_penalty}")
-        for name in ("rgb_min_interval_ms", "tactile_min_interval_ms"):
+        for name in ("rgb_min_interval_ms", "tactile_min_interval_ms", "rgb_max_lag_ms", "tactile_max_lag_ms"):
             if not 0.0 <= getattr(self, name) <= 1_000.0:
                 raise ConfigError(f"{name} must be in [0, 1000], got {getattr(self, name)}")
 
@@ -175,6 +186,12 @@ class _SensorInputs:
     def min_interval_ns(self) -> tuple[int, int, int]:
         """Per-stream lower bounds (rgb, left, right) in nanoseconds."""
         rgb, tac = (int(round(v * 1e6)) for v in (self.rgb_min_interval_ms, self.tactile_min_interval_ms))
+        return (rgb, tac, tac)
+
+    @property
+    def max_lag_ns(self) -> tuple[int | None, int | None, int | None]:
+        """Per-stream arrival lag bounds (rgb, left, right) in nanoseconds (None: no bound)."""
+        rgb, tac = (int(round(v * 1e6)) or None for v in (self.rgb_max_lag_ms, self.tactile_max_lag_ms))
         return (rgb, tac, tac)
 
 
@@ -206,7 +223,8 @@ class SyncNodeConfig(_SensorInputs, _NodeConfig):
 
         return LiveSynchronizer(num_streams=3, queue_size=self.queue_size, max_interval_ns=self.slop_ns,
                                 age_penalty=self.age_penalty, min_interval_ns=self.min_interval_ns,
-                                policy=self.sync_policy, stamp_sources=self.stamp_sources)
+                                max_lag_ns=self.max_lag_ns, policy=self.sync_policy,
+                                stamp_sources=self.stamp_sources)
 
 
 @dataclass(frozen=True)

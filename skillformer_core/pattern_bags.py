@@ -24,7 +24,7 @@ from .errors import ConfigError
 from .node_config import DEFAULT_RGB_TOPIC, DEFAULT_TACTILE_LEFT_TOPIC, DEFAULT_TACTILE_RIGHT_TOPIC
 from .tasks import builtin_task
 
-__all__ = ["PatternBagSpec", "PatternBag", "pattern_frame", "write_pattern_bag"]
+__all__ = ["PatternBagSpec", "PatternBag", "pattern_frame", "pattern_timing", "write_pattern_bag"]
 
 _NS_PER_S = 1_000_000_000
 #: An arbitrary but realistic epoch (2023-11-14) for header stamps.
@@ -133,11 +133,12 @@ def _even_annotation(spec: PatternBagSpec, end_ns: int) -> EpisodeAnnotation:
     return EpisodeAnnotation(task=task.name, episode=spec.episode, skills=tuple(skills))
 
 
-def write_pattern_bag(path: str | Path, spec: PatternBagSpec) -> PatternBag:
-    """Write a pattern bag (atomically, with its annotations.json) and return its ground truth."""
-    path = Path(path)
+def pattern_timing(spec: PatternBagSpec) -> list[tuple[int, int, int, int]]:
+    """When each frame of ``spec`` is stamped and received: ``(log_time_ns, stream, index, stamp_ns)`` in
+    log (receive) order, streams 0 rgb, 1 left, 2 right. What :func:`write_pattern_bag` records, and, without
+    the pixels, the driver-form input the synchronizer's tests and ``benchmarks/bench_sync_wait.py`` replay.
+    """
     rng = random.Random(spec.seed)
-    topics = (spec.rgb_topic, DEFAULT_TACTILE_LEFT_TOPIC, DEFAULT_TACTILE_RIGHT_TOPIC)
     events: list[tuple[int, int, int, int]] = []  # (log_time_ns, stream, index, stamp_ns)
     delay_ns = int(spec.transport_delay_ms * 1e6)
     rgb_period = int(_NS_PER_S / spec.rgb_hz)
@@ -157,6 +158,14 @@ def write_pattern_bag(path: str | Path, spec: PatternBagSpec) -> PatternBag:
             last = stamp
             events.append((stamp + delay_ns, stream, k, stamp))
     events.sort()
+    return events
+
+
+def write_pattern_bag(path: str | Path, spec: PatternBagSpec) -> PatternBag:
+    """Write a pattern bag (atomically, with its annotations.json) and return its ground truth."""
+    path = Path(path)
+    topics = (spec.rgb_topic, DEFAULT_TACTILE_LEFT_TOPIC, DEFAULT_TACTILE_RIGHT_TOPIC)
+    events = pattern_timing(spec)
     frames: tuple[list[tuple[int, int]], ...] = ([], [], [])
     end_ns = max(e[3] for e in events)
     annotation = _even_annotation(spec, end_ns)

@@ -12,8 +12,14 @@ implementation of that algorithm, checked against a brute-force reference in the
   minimises ``(newest - candidate_newest) * (1 + age_penalty)`` against ``(oldest - candidate_oldest)``
   (with ``age_penalty = 0``: the smallest spread; ties go to the older set). The search sweeps the
   window start forward by discarding the oldest head until the pivot itself is oldest, or until no
-  future message can beat the best candidate (``min_interval_ns`` bounds let that proof use messages
-  that have not arrived yet).
+  future message can beat the best candidate. Two kinds of bound let that proof use messages that have
+  not arrived yet: ``min_interval_ns`` (a stream's next stamp is at least its last + the bound) and
+  ``max_lag_ns`` (a stream's message arrives before any message stamped more than the bound after it,
+  so once a message stamped T has arrived, the stream's next stamp is at least T - the bound). The
+  proof is retried on every arrival while a candidate waits: any message can raise the newest stamp
+  seen, and with it what the lag bounds promise. Without the lag bound a candidate whose oldest
+  member's stream then dropped a frame waits for that stream's frame after next (two periods and its
+  jitter); with it the wait ends once the other streams run the bound past the missing frame.
 * Every message is used at most once. Messages older than an emitted member of their stream (on that
   stream) are dropped, so per stream the members of successive sets are strictly increasing ("sets do
   not cross"). Note that, as in C++, two successive sets may still overlap as time intervals.
@@ -28,8 +34,10 @@ implementation of that algorithm, checked against a brute-force reference in the
 Out-of-order input (this implementation's choice; C++ only warns): a message whose stamp is not newer
 than the last stamp accepted on its stream is dropped and counted (``out_of_order``), so each stream
 the algorithm sees is strictly increasing. A message arriving sooner than ``min_interval_ns`` after its
-predecessor is kept but counted in ``bound_violations`` (a set emitted early on the strength of that
-bound may then not be optimal).
+predecessor is kept but counted in ``bound_violations``, and a message stamped more than ``max_lag_ns``
+before the newest stamp already received is kept but counted in ``lag_violations`` (a set emitted early
+on the strength of a bound may then not be optimal). While every bound holds, the sets are exactly
+those of the policy without bounds; the bounds only decide how soon each goes out.
 
 Every message that is never part of an emitted set is reported exactly once to
 ``on_drop(stream, stamp_ns, payload)``, called after the synchronizer's state is consistent (so the
@@ -91,6 +99,9 @@ class SyncConfig:
     age_penalty: float = 0.0
     #: per stream, a lower bound on the stamp gap between consecutive messages (None: 0 for all)
     min_interval_ns: tuple[int, ...] | None = None
+    #: per stream, how late its messages may arrive: each arrives before any message (of any stream)
+    #: stamped more than this after it (None: no bound for any stream; an entry of None: none for it)
+    max_lag_ns: tuple[int | None, ...] | None = None
     #: one of SYNC_POLICIES
     policy: str = "approximate"
 
@@ -110,6 +121,9 @@ class SyncConfig:
         if self.min_interval_ns is not None:
             bounds = tuple(_check_int(f"min_interval_ns[{i}]", b, 0) for i, b in enumerate(self.min_interval_ns))
             object.__setattr__(self, "min_interval_ns", bounds)
+        if self.max_lag_ns is not None:
+            lags = tuple(None if b is None else _check_int(f"max_lag_ns[{i}]", b, 0) for i, b in enumerate(self.max_lag_ns))
+            object.__setattr__(self, "max_lag_ns", lags)
 
     def make(self, num_streams: int, on_drop: DropCallback | None = None) -> "ApproximateTimeSynchronizer | LatestTimeSynchronizer":
         if self.policy == "latest":
@@ -121,6 +135,7 @@ class SyncConfig:
             max_interval_ns=self.max_interval_ns,
             age_penalty=self.age_penalty,
             min_interval_ns=self.min_interval_ns,
+            max_lag_ns=self.max_lag_ns,
             on_drop=on_drop,
         )
 
@@ -133,6 +148,7 @@ class _SyncCounters:
     _out_of_order: list[int]
     _overflow_drops: list[int]
     _bound_violations: list[int]
+    _lag_violations: list[int]
     _received: list[int]
     _emitted: int
 
@@ -142,6 +158,7 @@ class _SyncCounters:
         self._out_of_order = [0] * n
         self._overflow_drops = [0] * n
         self._bound_violations = [0] * n
+        self._lag_violations = [0] * n
         self._received = [0] * n
         self._emitted = 0
 
@@ -166,6 +183,7 @@ class _SyncCounters:
             "out_of_order": list(self._out_of_order),
             "queue_overflow": list(self._overflow_drops),
             "bound_violations": list(self._bound_violations),
+            "lag_violations": list(self._lag_violations),
             "queued": list(self.queued()),
         }
 
@@ -181,6 +199,7 @@ class ApproximateTimeSynchronizer(_SyncCounters):
         age_penalty: float = 0.0,
         min_interval_ns: Sequence[int] | None = None,
         on_drop: DropCallback | None = None,
+        max_lag_ns: Sequence[int | None] | None = None,
     ) -> None:
         num_streams = _check_int("num_streams", num_streams, 2)
         config = SyncConfig(
@@ -188,17 +207,19 @@ class ApproximateTimeSynchronizer(_SyncCounters):
             max_interval_ns=max_interval_ns,
             age_penalty=age_penalty,
             min_interval_ns=None if min_interval_ns is None else tuple(min_interval_ns),
+            max_lag_ns=None if max_lag_ns is None else tuple(max_lag_ns),
         )
-        if config.min_interval_ns is not None and len(config.min_interval_ns) != num_streams:
-            raise SyncError(
-                f"min_interval_ns has {len(config.min_interval_ns)} entries for {num_streams} streams"
-            )
+        for name in ("min_interval_ns", "max_lag_ns"):
+            bounds = getattr(config, name)
+            if bounds is not None and len(bounds) != num_streams:
+                raise SyncError(f"{name} has {len(bounds)} entries for {num_streams} streams")
         self.config = config
         self.num_streams = num_streams
         self._queue_size = config.queue_size
         self._max_interval = config.max_interval_ns
         self._age_factor = 1.0 + float(config.age_penalty)
         self._lower_bounds = list(config.min_interval_ns or (0,) * num_streams)
+        self._lags = list(config.max_lag_ns or (None,) * num_streams)
         self._on_drop = on_drop
         self.reset()
 
@@ -218,6 +239,7 @@ class ApproximateTimeSynchronizer(_SyncCounters):
         # After a queue overflow, a stream may not provide the pivot until a set forms without it.
         self._overflowed = [False] * n
         self._last_ns: list[int | None] = [None] * n
+        self._newest_ns: int | None = None  # the newest stamp accepted on any stream (for the lag bounds)
         self._zero_counters()
         self._pending_drops: list[tuple[int, int, Any]] = []
         self._out: list[SyncedSet] = []
@@ -242,14 +264,25 @@ class ApproximateTimeSynchronizer(_SyncCounters):
             return self._finish()
         if last is not None and stamp_ns - last < self._lower_bounds[stream]:
             self._bound_violations[stream] += 1
+        lag = self._lags[stream]
+        if lag is not None and self._newest_ns is not None and stamp_ns < self._newest_ns - lag:
+            self._lag_violations[stream] += 1
         self._last_ns[stream] = stamp_ns
+        if self._newest_ns is None or stamp_ns > self._newest_ns:
+            self._newest_ns = stamp_ns
 
         queue = self._queues[stream]
         was_exhausted = self._cursor[stream] == len(queue)
         queue.append((stamp_ns, payload))
         if was_exhausted:
-            # Only a stream going from "no head" to "has a head" can let the search advance.
+            # A stream going from "no head" to "has a head" lets the search advance.
             self._process()
+        elif self._pivot is not None:
+            # Any other message can still complete the waiting candidate's proof: a newer stamp raises
+            # what the lag bounds promise, and a stream the virtual sweep ran out of has one more message.
+            self._virtual_search()
+            if self._pivot is None:
+                self._process()
         if len(queue) > self._queue_size:
             self._overflow(stream)
         return self._finish()
@@ -372,13 +405,16 @@ class ApproximateTimeSynchronizer(_SyncCounters):
                 self._virtual_search()
 
     def _virtual_search(self) -> None:
-        """With a stream exhausted, use the per-stream lower bounds to prove the candidate optimal.
+        """With a stream exhausted, use the per-stream bounds to prove the candidate optimal.
 
-        An exhausted stream's next message cannot be older than its last stamp + bound (nor, to matter,
-        older than the pivot); sweeping on with those optimistic heads either proves that no future
-        set beats the candidate (publish) or finds one that might (undo the sweep and wait).
+        An exhausted stream's next message cannot be older than its last stamp + its interval bound, nor
+        than the newest stamp received - its lag bound (nor, to matter, older than the pivot); sweeping on
+        with those optimistic heads either proves that no future set beats the candidate (publish) or
+        finds one that might (undo the sweep and wait).
         """
         moved = [0] * self.num_streams
+        newest = self._newest_ns if self._newest_ns is not None else self._pivot_ns
+        floors = [max(self._pivot_ns, newest - lag) if lag is not None else self._pivot_ns for lag in self._lags]
         while True:
             start_i = end_i = -1
             start_ns = end_ns = 0
@@ -387,7 +423,7 @@ class ApproximateTimeSynchronizer(_SyncCounters):
                 if c < len(queue):
                     t = queue[c][0]
                 else:
-                    t = max(queue[c - 1][0] + self._lower_bounds[i], self._pivot_ns)
+                    t = max(queue[c - 1][0] + self._lower_bounds[i], floors[i])
                 if start_i < 0 or t < start_ns:
                     start_i, start_ns = i, t
                 if end_i < 0 or t >= end_ns:

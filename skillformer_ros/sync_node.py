@@ -153,7 +153,9 @@ class SyncNode(Node):
                        KeyValue(key=f"{st.name}.missing_estimated", value=str(st.missing_estimated)),
                        KeyValue(key=f"{st.name}.sync_dropped", value=str(self._sync.dropped[stream])),
                        KeyValue(key=f"{st.name}.min_interval_violations",
-                                value=str(self._sync.bound_violations[stream]))]
+                                value=str(self._sync.bound_violations[stream])),
+                       KeyValue(key=f"{st.name}.max_lag_violations",
+                                value=str(self._sync.lag_violations[stream]))]
         level, message = summarize(verdicts)
         status.level = bytes([int(level)])
         status.message = message

@@ -68,3 +68,39 @@ def write_driver_bag(path: Path, episode: str = "ep_gs", duration_s: float = 3.0
             frames[stream].append((index, stamp, log_ns))
         bag.add_json("annotations.json", annotation.to_dict())
     return DriverBag(path, frames)
+
+
+#: The driver form of issue #16: camera 30 Hz stamped at capture; GelSight 25 Hz stamped at publish time,
+#: 5-28 ms after capture (lag 16.5 +- 11.5 ms), 2% of tactile frames dropped.
+ISSUE16_FORM = dict(rgb_hz=30.0, tactile_hz=25.0, tactile_lag_ms=16.5, tactile_jitter_ms=11.5, drop_probability=0.02)
+
+
+def driver_form_arrivals(seed: int, duration_s: float = 20.0, camera_latency_ms: tuple[float, float] = (3.0, 12.0),
+                         tactile_latency_ms: tuple[float, float] = (0.5, 2.0),
+                         tactile_phases_ms: tuple[float, float] | None = None) -> list[tuple[int, int, int]]:
+    """``(arrival_ns, stream, stamp_ns)`` in arrival order for :data:`ISSUE16_FORM` (no pixels).
+
+    The stamps are :func:`~skillformer_core.pattern_bags.pattern_timing`'s. A camera frame arrives
+    ``camera_latency_ms`` (uniform) after its capture stamp and a GelSight frame ``tactile_latency_ms``
+    after its publish stamp, each stream in order. ``tactile_phases_ms`` fixes where in the 40 ms period
+    the left and right sensors capture (default: random per seed, as two free-running sensors are).
+    """
+    import random
+
+    from skillformer_core.pattern_bags import PatternBagSpec, pattern_timing
+
+    spec = PatternBagSpec(episode=f"form_{seed}", duration_s=duration_s, seed=seed, **ISSUE16_FORM)  # type: ignore[arg-type]
+    timing = pattern_timing(spec)
+    if tactile_phases_ms is not None:
+        period_ns = round(1e9 / spec.tactile_hz)
+        first = {s: min(stamp - index * period_ns for _, st, index, stamp in timing if st == s) for s in (1, 2)}
+        timing = [(log, s, k, t if s == 0 else t - first[s] + spec.start_ns + round(tactile_phases_ms[s - 1] * 1e6))
+                  for log, s, k, t in timing]
+    rng = random.Random(1000 + seed)
+    out, last = [], [0, 0, 0]
+    for _, stream, _, stamp in sorted(timing, key=lambda e: (e[1], e[3])):
+        low, high = camera_latency_ms if stream == 0 else tactile_latency_ms
+        arrival = max(last[stream], stamp + round(rng.uniform(low, high) * 1e6))  # each stream in order
+        last[stream] = arrival
+        out.append((arrival, stream, stamp))
+    return sorted(out)

@@ -16,6 +16,8 @@ skillformer_infer:
     slop_ms: 40.0
     rgb_min_interval_ms: 25.0     # in_process mode only; see config/nodes/sync.yaml
     tactile_min_interval_ms: 10.0
+    rgb_max_lag_ms: 0.0           # in_process mode only; see config/nodes/sync.yaml
+    tactile_max_lag_ms: 30.0
     sync_policy: approximate      # approximate (ApproximateTime) | latest (no policy wait, larger spread)
     rgb_stamp_source: auto        # header | receipt (arrival time) | auto (header; receipt if zero or frozen)
     tactile_stamp_source: auto

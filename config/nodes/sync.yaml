@@ -15,6 +15,8 @@ skillformer_sync:
     age_penalty: 0.0
     rgb_min_interval_ms: 25.0     # stamp-gap lower bounds: sets go out sooner (0 = none); see SyncNodeConfig
     tactile_min_interval_ms: 10.0
+    rgb_max_lag_ms: 0.0           # arrival lag bounds, as stamps (0 = none): a lost frame is known lost sooner; see SyncNodeConfig
+    tactile_max_lag_ms: 30.0
     sync_policy: approximate      # approximate (ApproximateTime) | latest (no policy wait, larger spread)
     rgb_stamp_source: auto        # header | receipt (arrival time) | auto (header; receipt if zero or frozen)
     tactile_stamp_source: auto

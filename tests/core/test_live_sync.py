@@ -81,6 +81,15 @@ def test_bound_violations_are_counted_across_resets() -> None:
     assert sync.clock_resets == 1 and sync.bound_violations == (1, 0, 0)
 
 
+def test_lag_violations_are_counted_across_resets() -> None:
+    sync = LiveSynchronizer(3, max_interval_ns=20 * MS, max_lag_ns=(None, 10 * MS, 10 * MS))
+    sync.add(0, 1000 * MS, None)
+    sync.add(1, 980 * MS, None)  # 20 ms behind the newest stamp received: later than the 10 ms bound
+    assert sync.lag_violations == (0, 1, 0)
+    sync.add(0, 10 * MS, None)  # a backward jump: the policy restarts, the count stays
+    assert sync.clock_resets == 1 and sync.lag_violations == (0, 1, 0)
+
+
 def test_every_message_is_accounted_for_across_resets() -> None:
     # Messages queued when the timeline restarts are dropped, and counted: before, they vanished, so
     # a node's diagnostics under-reported what a clock jump cost.

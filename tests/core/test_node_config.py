@@ -23,6 +23,7 @@ def test_shipped_params_files_load() -> None:
     assert infer.checkpoint == "checkpoints/cpu_lamp_replacement" and (checkpoint / "config.json").is_file()
     assert infer.sync_config().rgb_topic == infer.rgb_topic
     assert sync.min_interval_ns == (25_000_000, 10_000_000, 10_000_000)
+    assert sync.max_lag_ns == (None, 30_000_000, 30_000_000)  # no camera bound: its lag is the driver's
     assert sync.reliabilities == ("reliable", "best_effort", "best_effort")  # realsense-ros is reliable
 
 
@@ -32,6 +33,8 @@ def test_in_process_synchronizer_gets_every_sync_setting() -> None:
     sync = infer.sync_config()
     assert sync.reliabilities == ("best_effort", "best_effort", "best_effort")
     assert (sync.slop_ms, sync.age_penalty, sync.min_interval_ns) == (30.0, 0.5, (20_000_000, 0, 0))
+    lagged = InferNodeConfig(rgb_max_lag_ms=50.0, tactile_max_lag_ms=0.0).sync_config().make_synchronizer()
+    assert lagged._sync.config.max_lag_ns == (50_000_000, None, None)
     assert sync.make_synchronizer().policy == "latest" and SyncNodeConfig().make_synchronizer().policy == "approximate"
 
 
@@ -46,6 +49,7 @@ def test_in_process_synchronizer_gets_every_sync_setting() -> None:
         ({"slop_ms": "40"}, "must be float"),
         ({"colour": 1}, "unknown parameter"),
         ({"tactile_min_interval_ms": -5.0}, "tactile_min_interval_ms must be in"),
+        ({"rgb_max_lag_ms": 2000.0}, "rgb_max_lag_ms must be in"),
         ({"rgb_reliability": "sometimes"}, "rgb_reliability must be one of"),
         ({"sync_policy": "exact"}, "sync_policy must be one of"),
     ],

@@ -13,12 +13,17 @@ from __future__ import annotations
 
 import itertools
 import random
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from skillformer_core.errors import SyncError
 from skillformer_core.sync import ApproximateTimeSynchronizer, LatestTimeSynchronizer, SyncConfig, SyncedSet
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from driver_forms import driver_form_arrivals  # noqa: E402
 
 MS = 1_000_000
 
@@ -402,3 +407,108 @@ def test_config_selects_the_policy() -> None:
     assert isinstance(SyncConfig().make(3), ApproximateTimeSynchronizer)
     with pytest.raises(SyncError, match="policy must be one of"):
         SyncConfig(policy="nearest")
+
+
+# ----------------------------------------------------------------------------- lag bounds (issue #16)
+
+
+def true_lag_bounds(events: list[tuple[int, int]], num_streams: int = 3) -> list[int]:
+    """Per stream, the smallest valid ``max_lag_ns`` for this arrival order: how far behind the newest
+    stamp already received its messages arrived."""
+    newest: int | None = None
+    lags = [0] * num_streams
+    for i, t in events:
+        if newest is not None:
+            lags[i] = max(lags[i], newest - t)
+        newest = t if newest is None else max(newest, t)
+    return lags
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_lag_bounds_emit_the_same_sets_sooner(seed: int) -> None:
+    rng = random.Random(400 + seed)
+    streams = make_streams(rng)
+    events = arrival_order(rng, streams)
+    lags = true_lag_bounds(events)
+
+    def emission_positions(sync: ApproximateTimeSynchronizer) -> tuple[list[tuple[int, ...]], list[int]]:
+        sets, positions = [], []
+        for k, (i, t) in enumerate(events):
+            new = sync.add(i, t, (i, t))
+            sets += [s.stamps_ns for s in new]
+            positions += [k] * len(new)
+        tail = sync.flush()
+        return sets + [s.stamps_ns for s in tail], positions + [len(events)] * len(tail)
+
+    plain, plain_at = emission_positions(ApproximateTimeSynchronizer(3, queue_size=10_000))
+    bounded_sync = ApproximateTimeSynchronizer(3, queue_size=10_000, max_lag_ns=lags)
+    bounded, bounded_at = emission_positions(bounded_sync)
+    assert plain == reference_sets(streams) and bounded == plain  # a valid bound changes no set ...
+    assert all(b <= p for b, p in zip(bounded_at, plain_at))  # ... only how soon each goes out
+    assert sum(bounded_at) < sum(plain_at)
+    assert bounded_sync.stats()["lag_violations"] == [0, 0, 0]
+
+
+def test_lag_violation_is_counted_not_fatal() -> None:
+    sync = ApproximateTimeSynchronizer(2, max_lag_ns=[None, 5 * MS])
+    sync.add(0, 100 * MS, "a")
+    sync.add(1, 90 * MS, "late")  # 10 ms behind the newest stamp received: later than its 5 ms bound
+    sync.add(0, 80 * MS, "old")  # stream 0 has no bound (and this one is out of order on its stream)
+    assert sync.stats()["lag_violations"] == [0, 1]
+    assert sync.stats()["out_of_order"] == [1, 0]
+    assert [s.payloads for s in sync.add(1, 101 * MS, "b") + sync.flush()] == [("a", "b")]
+
+
+def test_invalid_lag_bounds_name_the_field() -> None:
+    with pytest.raises(SyncError, match=r"max_lag_ns\[1\]"):
+        ApproximateTimeSynchronizer(2, max_lag_ns=[0, -1])
+    with pytest.raises(SyncError, match="max_lag_ns has 1 entries"):
+        ApproximateTimeSynchronizer(2, max_lag_ns=[0])
+
+
+def _replay_driver_form(events: list[tuple[int, int, int]], **options) -> tuple[list[tuple[int, ...]], list[float]]:
+    """Sets and, per set, its hold-back: arrival of the message that released it - arrival of its newest member (ms)."""
+    sync = ApproximateTimeSynchronizer(3, max_interval_ns=40 * MS, **options)
+    arrival: dict[tuple[int, int], int] = {}
+    sets, holds = [], []
+    for now, stream, stamp in events:
+        arrival[(stream, stamp)] = now
+        for s in sync.add(stream, stamp, None):
+            sets.append(s.stamps_ns)
+            holds.append((now - max(arrival[(i, t)] for i, t in enumerate(s.stamps_ns))) / MS)
+    return sets, holds
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_driver_form_is_never_held_back_beyond_a_period_and_the_jitter(seed: int) -> None:
+    """Issue #16: camera 30 Hz stamped at capture, GelSight 25 Hz stamped at publish time 5-28 ms after
+    capture, 2% of tactile frames lost. When the oldest member's stream has lost its next frame, the
+    exact policy waits for the frame after that (up to 84 ms here before the lag bounds); with valid
+    bounds no set waits longer than the slowest stream's period plus the jitter, and the sets are the
+    same."""
+    events = driver_form_arrivals(seed)  # camera frames arrive 3-12 ms after capture, tactile 0.5-2 ms after publish
+    lags = true_lag_bounds([(i, t) for _, i, t in events])
+    assert lags[0] <= 12 * MS and max(lags[1:]) <= 2 * MS  # so these bounds are valid:
+    bounds = dict(min_interval_ns=(25 * MS, 10 * MS, 10 * MS), max_lag_ns=(15 * MS, 5 * MS, 5 * MS))
+    exact, _ = _replay_driver_form(events)
+    bounded, holds = _replay_driver_form(events, **bounds)
+    assert bounded == exact[: len(bounded)] and len(bounded) >= len(exact)
+    slowest_period_ms, jitter_ms = 40.0, 28.0 - 5.0
+    assert max(holds) <= slowest_period_ms + jitter_ms
+
+
+@pytest.mark.parametrize("phases_ms", [(0.0, 0.0), (0.0, 10.0), (0.0, 20.0), (0.0, 30.0)])
+def test_driver_form_rate_with_an_age_penalty(phases_ms: tuple[float, float]) -> None:
+    """The minimal-spread sets lose tactile frames when the two sensors capture out of phase (about 1 in
+    5 at half a period: the pivot's best partner is often the other sensor's *next* frame, and the
+    skipped one can join no later set); an age penalty of 5 keeps >= 95% of the slowest stream's frames
+    at every phase. In phase, the default keeps >= 95% as well."""
+    for seed in range(3):
+        events = driver_form_arrivals(seed, tactile_phases_ms=phases_ms)
+        slowest = min(sum(1 for _, i, _ in events if i == s) for s in (1, 2))
+        bounds = dict(min_interval_ns=(25 * MS, 10 * MS, 10 * MS), max_lag_ns=(15 * MS, 5 * MS, 5 * MS))
+        sets, holds = _replay_driver_form(events, age_penalty=5.0, **bounds)
+        assert len(sets) >= 0.95 * slowest
+        assert max(holds) <= 40.0 + 23.0
+        if phases_ms == (0.0, 0.0):
+            assert len(_replay_driver_form(events, **bounds)[0]) >= 0.95 * slowest
