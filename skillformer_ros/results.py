@@ -19,11 +19,16 @@ Written under ``--out``:
   then every acceptance claim (:data:`CLAIMS` below) checked against those figures: met or not, with the
   measured value;
 - ``train_cost.json``: every checkpoint's ``train_cost.json``.
+
+``--resume`` reuses an evaluation already under ``--out`` when its ``cell.json`` names the same
+checkpoint content (SHA-256 of its files), the same episodes and the same active source: the report is
+read back from ``report.json`` and the raw curves, and scored again with the same metrics.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import re
@@ -32,13 +37,18 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
+import numpy as np
+
 from skillformer_core.dataset import open_dataset
 from skillformer_core.errors import SkillformerError
-from skillformer_core.evaluation import EvalReport, _safe_name, evaluate, write_combined
-from skillformer_core.tasks import builtin_task_names
+from skillformer_core.evaluation import EpisodeEval, EvalReport, _safe_name, evaluate, write_combined
+from skillformer_core.fsutil import atomic_write_text
+from skillformer_core.metrics import aggregate, episode_metrics
+from skillformer_core.online import EpisodeRun, EventRecord
+from skillformer_core.tasks import builtin_task_names, task_from_dict
 
-__all__ = ["VARIANT_LABELS", "KEY_SKILLS", "Entry", "discover", "summarize", "summary_table", "check_claims",
-           "main"]
+__all__ = ["VARIANT_LABELS", "KEY_SKILLS", "Entry", "discover", "checkpoint_digest", "read_report", "summarize",
+           "summary_table", "check_claims", "main"]
 
 #: checkpoint-name suffix -> the method's name in the paper's tables
 VARIANT_LABELS = {
@@ -131,15 +141,90 @@ def _evaluate_one(job: tuple[str, str, str, str, str, str]) -> EvalReport:
     return evaluate(checkpoint, open_dataset(Path(data) / task, split=split), task, active_source=mode, label=label)
 
 
-def _evaluate_all(found: Sequence[Entry], data: Path, split: str, workers: int) -> list[EvalReport]:
-    jobs = [(e.task, e.label, str(e.path), str(data), split, mode) for e, mode in _jobs(found)]
-    if workers <= 1:
-        return [_evaluate_one(job) for job in jobs]
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
+CELL_FILE = "cell.json"
 
-    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        return list(pool.map(_evaluate_one, jobs))
+
+def checkpoint_digest(path: Path) -> str:
+    """SHA-256 over a checkpoint directory's files (names and contents), in name order."""
+    digest = hashlib.sha256()
+    for file in sorted(p for p in path.iterdir() if p.is_file() and p.suffix in (".json", ".safetensors")
+                       and p.name != "train_cost.json"):
+        digest.update(file.name.encode() + b"\0")
+        with file.open("rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                digest.update(block)
+    return digest.hexdigest()
+
+
+def _cell(entry: Entry, mode: str, episodes: Sequence[Any]) -> dict[str, Any]:
+    """What an evaluation depends on: the checkpoint's content, the active source and the episodes (name,
+    length and tick stamps' span, so a re-export under the same names is not mistaken for the old one)."""
+    return {"format": "skillformer.results_cell", "version": 1, "checkpoint_sha256": checkpoint_digest(entry.path),
+            "active_source": mode,
+            "episodes": [[e.episode, int(e.num_ticks), int(e.tick_stamps_ns[0]), int(e.tick_stamps_ns[-1])]
+                         for e in episodes]}
+
+
+def read_report(directory: Path, episodes: Sequence[Any]) -> EvalReport:
+    """An :class:`EvalReport` from what :meth:`EvalReport.write` left in ``directory`` (``report.json`` and
+    ``predictions/<episode>.npz``), scored again on ``episodes`` (their targets and annotated skills)."""
+    doc = json.loads((directory / "report.json").read_text())
+    task = task_from_dict(doc["task"], source=str(directory / "report.json"))
+    by_name = {e["episode"]: e for e in doc["episodes"]}
+    results = []
+    for episode in episodes:
+        saved = by_name[episode.episode]
+        with np.load(directory / "predictions" / f"{episode.episode}.npz", allow_pickle=False) as z:
+            events = tuple(EventRecord(**e) for e in saved["events"])
+            run = EpisodeRun(episode=episode.episode, progress=z["progress"], active=z["active"],
+                             memory_size=z["memory_size"], latency_ms=z["latency_ms"],
+                             tick_stamps_ns=z["tick_stamps_ns"], events=events)
+        targets = np.asarray(episode.targets, dtype=np.float32)
+        rate = float(saved["tick_rate_hz"])
+        results.append(EpisodeEval(
+            episode=episode.episode, num_ticks=run.num_ticks, tick_rate_hz=rate,
+            metrics=episode_metrics(run.progress, targets, task.skill_names, rate_hz=rate), events=events, run=run,
+            targets=targets, annotated_active=np.asarray(episode.active, dtype=np.int64)))
+    return EvalReport(
+        task=task, episodes=results, aggregate=aggregate([r.metrics for r in results], task.skill_names),
+        active_source=doc["active_source"], perturbation=doc["perturbation"], memory_capacity=doc["memory_capacity"],
+        checkpoint=doc["checkpoint"], label=doc["label"], model_config=doc["model_config"],
+        checkpoint_metadata=doc["checkpoint_metadata"], environment=doc["environment"])
+
+
+def _reusable(directory: Path, cell: dict[str, Any]) -> bool:
+    try:
+        return json.loads((directory / CELL_FILE).read_text()) == cell and (directory / "report.json").is_file()
+    except (OSError, ValueError):
+        return False
+
+
+def _evaluate_all(found: Sequence[Entry], data: Path, split: str, workers: int, out: Path,
+                  resume: bool) -> tuple[list[EvalReport], list[bool]]:
+    """Every evaluation of :func:`_jobs`, in order, and whether each was read back (``resume``)."""
+    jobs = _jobs(found)
+    episodes = {task: open_dataset(data / task, split=split) for task in {e.task for e in found}}
+    reports: list[EvalReport | None] = [None] * len(jobs)
+    reused = [False] * len(jobs)
+    if resume:
+        for i, (entry, mode) in enumerate(jobs):
+            directory = _report_dir(out, entry, mode)
+            cell = _cell(entry, mode, episodes[entry.task])
+            if _reusable(directory, cell):
+                reports[i], reused[i] = read_report(directory, episodes[entry.task]), True
+    todo = [i for i, report in enumerate(reports) if report is None]
+    args = [(jobs[i][0].task, jobs[i][0].label, str(jobs[i][0].path), str(data), split, jobs[i][1]) for i in todo]
+    if workers <= 1:
+        fresh = [_evaluate_one(a) for a in args]
+    else:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            fresh = list(pool.map(_evaluate_one, args))
+    for i, report in zip(todo, fresh):
+        reports[i] = report
+    return [r for r in reports if r is not None], reused
 
 
 def _mean(values: Sequence[float]) -> float | None:
@@ -304,6 +389,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--plots", type=int, default=2)
     parser.add_argument("--workers", type=int, default=1,
                         help="evaluate in N processes of one torch thread each (default 1: in this process)")
+    parser.add_argument("--resume", action="store_true",
+                        help="reuse the evaluations under --out whose checkpoint, episodes and active source match")
     args = parser.parse_args(argv)
     try:
         found = discover(args.checkpoints)
@@ -316,10 +403,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             cost = entry.path / "train_cost.json"
             if cost.is_file():
                 costs[str(entry.path)] = json.loads(cost.read_text())
-        reports = _evaluate_all(found, args.data, args.split, args.workers)
-        for (entry, mode), report in zip(_jobs(found), reports):
-            report.write(_report_dir(args.out, entry, mode), plots=args.plots if not entry.seed else 0)
-            print(f"evaluated {entry.label} (seed {entry.seed}, {mode}) on {entry.task}", flush=True)
+        reports, reused = _evaluate_all(found, args.data, args.split, args.workers, args.out, args.resume)
+        episodes_of = {task: open_dataset(args.data / task, split=args.split) for task in {e.task for e in found}}
+        for (entry, mode), report, old in zip(_jobs(found), reports, reused):
+            directory = _report_dir(args.out, entry, mode)
+            if not old:
+                report.write(directory, plots=args.plots if not entry.seed else 0)
+                cell = _cell(entry, mode, episodes_of[entry.task])
+                atomic_write_text(directory / CELL_FILE, json.dumps(cell, indent=1) + "\n")
+            print(f"{'reused' if old else 'evaluated'} {entry.label} (seed {entry.seed}, {mode}) on {entry.task}",
+                  flush=True)
         jobs = _jobs(found)
         seed0 = [(e, m, r) for (e, m), r in zip(jobs, reports) if e.seed == 0]
         write_combined([r for e, m, r in seed0 if m == "oracle"], args.out)

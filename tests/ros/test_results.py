@@ -125,3 +125,26 @@ def test_claims_name_the_gap() -> None:
     assert touch["value"] == pytest.approx(2 / 3) and touch["met"] is False  # 67% < the paper's 79%
     assert claims["Delay@0.9 (annot.)"]["met"] is False and claims["Pearson r (annot.)"]["met"] is True
     assert claims["tracker-mode MSE / annotated-mode MSE"]["met"] is False  # 1.4 > 1.25
+
+
+def test_resume_reuses_matching_evaluations_and_redoes_changed_ones(tmp_path, capsys) -> None:
+    data = tmp_path / "export"
+    tiny_export(data / "lamp_replacement", "lamp_replacement", episodes=1, ticks=30)
+    ckpts = tmp_path / "checkpoints"
+    tiny_checkpoint(ckpts / "cpu_lamp_replacement", seed=1)
+    tiny_checkpoint(ckpts / "cpu_lamp_replacement_no_events", seed=2)
+    out = tmp_path / "results"
+    argv = ["--checkpoints", str(ckpts), "--data", str(data), "--out", str(out), "--plots", "0", "--resume"]
+    assert results.main(argv) == 0
+    first = json.loads((out / "summary.json").read_text())
+    assert capsys.readouterr().out.count("evaluated ") == 4
+    assert results.main(argv) == 0
+    assert capsys.readouterr().out.count("reused ") == 4
+    assert json.loads((out / "summary.json").read_text()) == first  # read back and scored again: the same
+    tiny_checkpoint(ckpts / "cpu_lamp_replacement_no_events", seed=5)  # retrained: other weights
+    assert results.main(argv) == 0
+    printed = capsys.readouterr().out
+    assert printed.count("reused SkillFormer ") == 2 and printed.count("evaluated w/o Events ") == 2
+    again = json.loads((out / "summary.json").read_text())["tasks"]["lamp_replacement"]
+    assert again["SkillFormer"] == first["tasks"]["lamp_replacement"]["SkillFormer"]
+    assert again["w/o Events"]["annotated"] != first["tasks"]["lamp_replacement"]["w/o Events"]["annotated"]
