@@ -10,11 +10,15 @@ crops, so building one costs a slice and a copy, not a random fill.
 :class:`FakeUmiTacDrivers` is the in-process API: :meth:`~FakeUmiTacDrivers.publish` one message of a
 stream with any stamp (bursts, reordering and clock jumps are just stamps and call orders), and
 :meth:`~FakeUmiTacDrivers.restart` a stream (a new DDS writer, as a restarted driver process has).
-:meth:`~FakeUmiTacDrivers.run` publishes all three at their rates against absolute deadlines.
+:meth:`~FakeUmiTacDrivers.run` publishes all three at their rates against absolute deadlines; with a
+:class:`DriverTiming` it publishes them in *driver form*: the camera stamped at capture, each GelSight
+stamped at publish time some milliseconds after its capture, some tactile frames lost (issue #16's form:
+``--tactile-publish-delay-ms 5 28 --tactile-drop 0.02``).
 
 Process use::
 
     python -m skillformer_ros.fake_drivers --seconds 600 --stats /tmp/drivers.json
+    python -m skillformer_ros.fake_drivers --seconds 60 --tactile-publish-delay-ms 5 28 --tactile-drop 0.02
 """
 
 from __future__ import annotations
@@ -22,8 +26,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import random
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -38,10 +44,32 @@ from skillformer_core.pattern_bags import pattern_frame
 from .conversions import ns_to_stamp
 from skillformer_core.streams import STREAMS
 
-__all__ = ["STREAMS", "FakeUmiTacDrivers", "main"]
+__all__ = ["STREAMS", "DriverTiming", "FakeUmiTacDrivers", "main"]
 
 _FRAME_IDS = ("camera_color_optical_frame", "gsmini_left", "gsmini_right")
 _PATTERN_FRAMES = 64  # distinct frames per stream, cycled
+
+
+@dataclass(frozen=True)
+class DriverTiming:
+    """How :meth:`FakeUmiTacDrivers.run` stamps and loses frames, as real drivers do.
+
+    The camera is stamped with its capture time and published at once (realsense-ros); each GelSight
+    captures on its own free-running 25 Hz clock (phase drawn from ``seed``) and publishes
+    ``tactile_publish_delay_ms`` (uniform) after capture, stamped with the publish time (the community
+    drivers); a tactile frame is lost with ``tactile_drop_probability``.
+    """
+
+    tactile_publish_delay_ms: tuple[float, float] = (5.0, 28.0)
+    tactile_drop_probability: float = 0.02
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        low, high = self.tactile_publish_delay_ms
+        if not 0.0 <= low <= high <= 1000.0:
+            raise ValueError(f"tactile_publish_delay_ms must be 0 <= low <= high <= 1000, got {self.tactile_publish_delay_ms}")
+        if not 0.0 <= self.tactile_drop_probability < 1.0:
+            raise ValueError(f"tactile_drop_probability must be in [0, 1), got {self.tactile_drop_probability}")
 
 
 class FakeUmiTacDrivers:
@@ -113,14 +141,22 @@ class FakeUmiTacDrivers:
         self._publishers[stream] = self._make_publisher(stream)
 
     def run(self, seconds: float, spin: Callable[[float], None] | None = None,
-            should_stop: Callable[[], bool] | None = None, every_second: Callable[[], None] | None = None) -> list[int]:
+            should_stop: Callable[[], bool] | None = None, every_second: Callable[[], None] | None = None,
+            timing: DriverTiming | None = None) -> list[int]:
         """Publish every stream at its rate for ``seconds`` against absolute deadlines (a late frame is
         published late, never skipped, as a driver whose frame is ready does). ``spin(timeout_s)`` is
-        called while waiting (instead of sleeping), ``every_second()`` once a second. Returns the
-        per-stream counts published by this call."""
+        called while waiting (instead of sleeping), ``every_second()`` once a second. Without ``timing``
+        every frame is stamped when it is published; with it, in driver form (:class:`DriverTiming`).
+        Returns the per-stream counts published by this call."""
         start = time.monotonic()
+        start_ns = self.now_ns()
+        rng = random.Random(timing.seed if timing is not None else 0)
         periods = [1.0 / r for r in self.rates_hz]
-        due = [start + s * 0.004 for s in range(3)]  # the streams are not phase-locked
+        if timing is None:
+            capture = [start + s * 0.004 for s in range(3)]  # the streams are not phase-locked
+        else:
+            capture = [start] + [start + rng.uniform(0.0, periods[s]) for s in (1, 2)]
+        pending: list[tuple[float, int, int | None]] = []  # (publish at, stream, stamp or None = publish time)
         next_second = start + 1.0
         before = list(self.published)
         while time.monotonic() - start < seconds and not (should_stop and should_stop()):
@@ -128,16 +164,29 @@ class FakeUmiTacDrivers:
             if every_second is not None and now >= next_second:
                 every_second()
                 next_second += 1.0
-            stream = min(range(3), key=lambda s: due[s])
-            wait = due[stream] - now
+            for s in range(3):
+                while capture[s] <= now:  # frames captured by now: schedule their publish
+                    delay, stamp = 0.0, None
+                    if timing is not None and s == 0:
+                        stamp = start_ns + round((capture[s] - start) * 1e9)  # stamped at capture
+                    elif timing is not None:
+                        delay = rng.uniform(*timing.tactile_publish_delay_ms) / 1e3
+                        if rng.random() < timing.tactile_drop_probability:
+                            delay = -1.0  # lost: never published
+                    if delay >= 0.0:
+                        pending.append((capture[s] + delay, s, stamp))
+                    capture[s] += periods[s]
+            pending.sort()
+            if pending and pending[0][0] <= now:
+                _, stream, stamp = pending.pop(0)
+                self.publish(stream, stamp)
+                continue
+            wait = min([capture[s] for s in range(3)] + [p[0] for p in pending[:1]]) - now
             if wait > 0:
                 if spin is not None:
                     spin(min(wait, 0.005))
                 else:
                     time.sleep(min(wait, 0.05))
-                continue
-            self.publish(stream)
-            due[stream] += periods[stream]
         return [a - b for a, b in zip(self.published, before)]
 
 
@@ -157,10 +206,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--topics", nargs=3, default=(DEFAULT_RGB_TOPIC, DEFAULT_TACTILE_LEFT_TOPIC,
                                                       DEFAULT_TACTILE_RIGHT_TOPIC), metavar=("RGB", "LEFT", "RIGHT"))
     parser.add_argument("--stats", type=Path, help="write {published, seconds} JSON here, every second and at the end")
+    parser.add_argument("--tactile-publish-delay-ms", type=float, nargs=2, default=None, metavar=("LOW", "HIGH"),
+                        help="driver form: GelSight frames published LOW-HIGH ms (uniform) after capture, stamped "
+                             "at publish; the camera stamped at capture (default: every frame stamped at publish)")
+    parser.add_argument("--tactile-drop", type=float, default=0.0, metavar="P",
+                        help="driver form: probability that a tactile frame is lost (needs --tactile-publish-delay-ms)")
+    parser.add_argument("--seed", type=int, default=0, help="driver form: seed of the phases, delays and losses")
     parser.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="SECONDS",
                         help="before publishing, wait up to this long until every stream has a matched subscriber "
                              "(so a benchmark's count starts when the pipeline is connected; default: do not wait)")
     args = parser.parse_args(argv)
+    timing = None
+    if args.tactile_publish_delay_ms is not None:
+        timing = DriverTiming(tuple(args.tactile_publish_delay_ms), args.tactile_drop, args.seed)
+    elif args.tactile_drop:
+        parser.error("--tactile-drop needs --tactile-publish-delay-ms (driver form)")
     rclpy.init()
     node = Node("fake_umi_tac_drivers")
     drivers = FakeUmiTacDrivers(node, args.topics, args.rgb_size, args.tactile_size, rates_hz=args.rates)
@@ -181,7 +241,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     print("READY", flush=True)
     try:
-        drivers.run(args.seconds, every_second=lambda: write_stats(final=False))
+        drivers.run(args.seconds, every_second=lambda: write_stats(final=False), timing=timing)
     except KeyboardInterrupt:
         pass
     finally:
