@@ -8,6 +8,9 @@ held-out accuracy beside chance:
 
     OMP_NUM_THREADS=1 nice -n 19 .venv/bin/python scripts/probe_cues.py --cv-folds 5 \\
         --json artifacts/cue_probes/report.json
+    # the strongest learner: the model's conv encoder trained from scratch per cue and view
+    OMP_NUM_THREADS=1 nice -n 19 .venv/bin/python scripts/probe_cues.py --learner conv \\
+        --json artifacts/cue_probes/report_conv.json
 
 One process, one thread. Features are cached under ``--cache`` (keyed by encoder weights and episode).
 """
@@ -25,7 +28,14 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from skillformer_core.dataset import open_dataset  # noqa: E402
-from skillformer_core.training.cue_probes import CUES, VIEWS, markdown_table, run_cue_probes  # noqa: E402
+from skillformer_core.training.cue_probes import (  # noqa: E402
+    CONV_VIEWS,
+    CUES,
+    VIEWS,
+    ConvProbeConfig,
+    markdown_table,
+    run_cue_probes,
+)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -41,6 +51,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cache", type=Path, default=Path("artifacts/cue_probes/features"))
     parser.add_argument("--cv-folds", type=int, default=0,
                         help="also score by grouped k-fold cross-validation over the training episodes (0: off)")
+    parser.add_argument("--learner", choices=("logistic", "conv"), default="logistic",
+                        help="logistic: linear probes of frozen features and pixels (default); conv: the model's "
+                        f"encoder architecture trained from scratch per cue, views {', '.join(CONV_VIEWS)}")
+    parser.add_argument("--conv-steps", type=int, default=ConvProbeConfig.steps)
+    parser.add_argument("--conv-batch", type=int, default=ConvProbeConfig.batch_size)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--json", type=Path, default=None, help="write the report here too")
@@ -51,7 +66,9 @@ def main(argv: list[str] | None = None) -> int:
     test = {t: open_dataset(args.test_root / t, split="test") for t in tasks}
     checkpoints = {t: args.checkpoint.format(task=t) for t in tasks}
     started = time.perf_counter()
-    report = run_cue_probes(args.cues, train, test, checkpoints, args.cache, args.cv_folds, args.views, args.seed,
+    conv = ConvProbeConfig(steps=args.conv_steps, batch_size=args.conv_batch) if args.learner == "conv" else None
+    views = [v for v in args.views if v in CONV_VIEWS] if conv is not None else args.views
+    report = run_cue_probes(args.cues, train, test, checkpoints, args.cache, args.cv_folds, views, args.seed, conv,
                             log=lambda line: print(line, file=sys.stderr, flush=True))
     report["seconds"] = round(time.perf_counter() - started, 1)
     report["command"] = " ".join(["scripts/probe_cues.py", *(argv if argv is not None else sys.argv[1:])])

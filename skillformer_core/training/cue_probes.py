@@ -41,6 +41,7 @@ over the training episodes (more episodes, tighter intervals).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from dataclasses import dataclass, field
@@ -49,12 +50,14 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 import torch
+from torch import nn
 
 from ..annotations import EpisodeAnnotation, SkillInstance
-from ..errors import DatasetError
+from ..errors import ConfigError, DatasetError
+from ..model.encoders import build_encoder
 from ..windows import window_indices_batch
 from .feature_cache import FrozenFeatures
-from .frames import episode_stream
+from .frames import episode_stream, frames_to_tensor
 from .tactile_pretraining.probe import logistic_predict, majority_label, pixel_features
 
 __all__ = [
@@ -62,6 +65,7 @@ __all__ = [
     "CueSpec",
     "CUES",
     "VIEWS",
+    "PIXEL_SIZE",
     "ModalityFeatures",
     "ProbeRow",
     "instance_ticks",
@@ -75,6 +79,10 @@ __all__ = [
     "view_features",
     "bootstrap_interval",
     "probe_view",
+    "CONV_VIEWS",
+    "ConvProbeConfig",
+    "ConvProbe",
+    "conv_probe",
     "frozen_modalities",
     "run_cue_probes",
     "markdown_table",
@@ -337,12 +345,13 @@ def cue_samples(cue: CueSpec, episodes: Sequence[Any]) -> CueSamples:
 
 
 # ----------------------------------------------------------------------------------------- features
-def _with_change(window: np.ndarray) -> np.ndarray:
-    """``window (N, H, F)`` -> ``(N, H * F + (H - 1) * F)``: the frames' features, then the absolute change
-    between consecutive frames. A linear read-out of the frames alone sees a change only with its sign;
-    a slip's direction is random, so what reveals it is the size of the change."""
-    change = np.abs(np.diff(window, axis=1))  # (N, H - 1, F)
-    return np.concatenate([window.reshape(len(window), -1), change.reshape(len(window), -1)], axis=1)
+def _with_change(window: Any) -> Any:
+    """``window (N, H, F)`` (numpy or torch) -> ``(N, H * F + (H - 1) * F)``: the frames' features, then
+    the absolute change between consecutive frames. A linear read-out of the frames alone sees a change
+    only with its sign; a slip's direction is random, so what reveals it is the size of the change."""
+    change = abs(window[:, 1:] - window[:, :-1])  # (N, H - 1, F)
+    parts = [window.reshape(len(window), -1), change.reshape(len(window), -1)]
+    return torch.cat(parts, 1) if isinstance(window, torch.Tensor) else np.concatenate(parts, axis=1)
 
 
 @dataclass
@@ -356,9 +365,29 @@ class ModalityFeatures:
     episodes: Sequence[Any] = field(repr=False)
     #: Pixels minus each stream's first frame of the episode (as the tactile encoder sees them).
     background: bool = False
+    #: The frozen encoder's config (the conv probe trains this architecture from scratch).
+    encoder_config: Any = None
 
     def _frames(self, samples: CueSamples, window: bool) -> np.ndarray:
         return window_indices_batch(samples.tick, self.horizon if window else 1, self.stride)  # (N, H)
+
+    def images(self, samples: CueSamples, window: bool) -> tuple[np.ndarray, np.ndarray | None]:
+        """uint8 frames ``(N, streams, H, h, w, 3)`` of each tick's window (or frame), and each stream's
+        first frame of the episode ``(N, streams, h, w, 3)`` when the encoder subtracts a background."""
+        frames = self._frames(samples, window)
+        n, horizon = frames.shape
+        first = episode_stream(self.episodes[0], self.frozen.streams[0]) if n else None
+        shape = () if first is None else first.shape[1:]
+        out = np.zeros((n, len(self.frozen.streams), horizon, *shape), np.uint8)
+        backgrounds = np.zeros((n, len(self.frozen.streams), *shape), np.uint8) if self.background else None
+        for s, stream in enumerate(self.frozen.streams):
+            for e in np.unique(samples.episode):
+                rows = np.flatnonzero(samples.episode == e)
+                array = episode_stream(self.episodes[int(e)], stream)
+                out[rows, s] = np.asarray(array[frames[rows].reshape(-1)]).reshape(len(rows), horizon, *shape)
+                if backgrounds is not None:
+                    backgrounds[rows, s] = np.asarray(array[0])
+        return out, backgrounds
 
     def gather(self, samples: CueSamples, window: bool) -> np.ndarray:
         """Each stream's encoder features of the tick's window (or its frame), with their changes
@@ -375,20 +404,13 @@ class ModalityFeatures:
         """The frames of the window (or the tick) area-averaged to ``size``
         (:func:`~.tactile_pretraining.probe.pixel_features`), minus the background when the encoder uses
         one, with their changes: ``(N, streams * (2H - 1) * P)``."""
-        frames = self._frames(samples, window)
-        n, horizon = frames.shape
-        width = size[0] * size[1] * 3
-        parts = []
-        for stream in self.frozen.streams:
-            out = np.zeros((n, horizon * width), np.float32)  # (N, H * P)
-            for e in np.unique(samples.episode):
-                rows = np.flatnonzero(samples.episode == e)
-                array = episode_stream(self.episodes[int(e)], stream)
-                images = np.asarray(array[frames[rows].reshape(-1)])  # (n_e * H, h, w, 3)
-                background = np.repeat(np.asarray(array[:1]), len(images), 0) if self.background else None
-                out[rows] = pixel_features(images, background, size).reshape(len(rows), -1)
-            parts.append(_with_change(out.reshape(n, horizon, width)))
-        return np.concatenate(parts, axis=1)
+        images, backgrounds = self.images(samples, window)
+        n, streams, horizon = images.shape[:3]
+        if backgrounds is not None:
+            backgrounds = np.broadcast_to(backgrounds[:, :, None], images.shape).reshape(-1, *images.shape[3:])
+        pixels = pixel_features(images.reshape(-1, *images.shape[3:]), backgrounds, size)  # (N * S * H, P)
+        pixels = pixels.reshape(n * streams, horizon, -1)
+        return _with_change(pixels).reshape(n, -1)
 
 
 def view_features(samples: CueSamples, rgb: ModalityFeatures | None, tactile: ModalityFeatures | None,
@@ -449,12 +471,14 @@ class ProbeRow:
     cv_accuracy: float = float("nan")
     cv_interval: tuple[float, float] = (float("nan"), float("nan"))
     cv_chance: float = float("nan")
+    #: "logistic" (a linear probe of fixed features) or "conv" (the encoder trained from scratch).
+    learner: str = "logistic"
 
     def to_dict(self) -> dict[str, Any]:
         def r(x: float) -> float | None:
             return None if math.isnan(x) else round(float(x), 4)
 
-        return {"cue": self.cue, "view": self.view, "accuracy": r(self.accuracy),
+        return {"cue": self.cue, "view": self.view, "learner": self.learner, "accuracy": r(self.accuracy),
                 "interval": [r(x) for x in self.interval], "chance": r(self.chance), "n_fit": self.n_fit,
                 "n_test": self.n_test, "test_episodes": self.test_episodes, "cv_accuracy": r(self.cv_accuracy),
                 "cv_interval": [r(x) for x in self.cv_interval], "cv_chance": r(self.cv_chance)}
@@ -494,6 +518,98 @@ def probe_view(cue: str, view: str, x_fit: np.ndarray, y_fit: np.ndarray, fit_gr
     return ProbeRow(**row)
 
 
+# --------------------------------------------------------------------------------- conv from scratch
+#: Views the conv probe can take (one modality at a time; it learns its own features).
+CONV_VIEWS = ("rgb frame", "rgb window", "tactile frame", "tactile window")
+
+
+@dataclass(frozen=True)
+class ConvProbeConfig:
+    """Training of the conv probe: the model's encoder architecture from scratch plus a linear head."""
+
+    #: AdamW steps, each on ``batch_size`` samples drawn with replacement from the fit set.
+    steps: int = 300
+    batch_size: int = 32
+    lr: float = 5e-4
+    weight_decay: float = 0.01
+
+    def __post_init__(self) -> None:
+        for name in ("steps", "batch_size"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"ConvProbeConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if not self.lr > 0:
+            raise ConfigError(f"ConvProbeConfig.lr must be > 0, got {self.lr}")
+
+
+class ConvProbe(nn.Module):
+    """A frame encoder applied to every frame of each stream's window, the features with their changes
+    (:func:`_with_change`, as the fixed-feature views), then a linear head to ``classes`` logits."""
+
+    def __init__(self, encoder_config: Any, streams: int, horizon: int, classes: int) -> None:
+        super().__init__()
+        self.encoder = build_encoder(encoder_config)
+        self.head = nn.Linear(streams * (2 * horizon - 1) * self.encoder.feature_dim, classes)
+
+    def forward(self, frames: torch.Tensor, background: torch.Tensor | None = None) -> torch.Tensor:
+        """``frames (B, S, H, 3, h, w)``, ``background (B, S, 3, h, w)`` (when the encoder subtracts one)
+        -> ``(B, classes)``."""
+        b, s, h = frames.shape[:3]
+        flat = frames.flatten(0, 2)  # (B * S * H, 3, h, w)
+        if background is not None:
+            behind = background[:, :, None].expand(b, s, h, *background.shape[2:]).flatten(0, 2)
+            features = self.encoder(flat, background=behind)
+        else:
+            features = self.encoder(flat)  # (B * S * H, F)
+        return self.head(_with_change(features.view(b * s, h, -1)).view(b, -1))
+
+
+def _frames_tensor(images: np.ndarray) -> torch.Tensor:
+    """uint8 ``(B, ..., h, w, 3)`` -> float ``(B, ..., 3, h, w)`` in [0, 1], as :func:`frames_to_tensor`."""
+    lead = images.shape[:-3]
+    flat = frames_to_tensor(images.reshape(-1, *images.shape[-3:]), torch.device("cpu"))  # (M, 3, h, w)
+    return flat.reshape(*lead, *flat.shape[1:])
+
+
+def conv_probe(cue: str, view: str, modality: ModalityFeatures, samples: CueSamples, fit: np.ndarray,
+               config: ConvProbeConfig = ConvProbeConfig(), seed: int = 0) -> ProbeRow:
+    """Train the modality's encoder architecture from scratch with a linear head on the ``fit`` samples'
+    frames (the tick's, or its window's when ``view`` ends in "window"), score it on the others."""
+    window = view.endswith("window")
+    images, backgrounds = modality.images(samples, window)
+    labels = np.unique(samples.label[fit])
+    y = torch.from_numpy(np.searchsorted(labels, samples.label).astype(np.int64))
+    encoder_config = dataclasses.replace(modality.encoder_config, init_weights=None, init_weights_sha256=None,
+                                         freeze=False)
+    torch.manual_seed(seed)
+    model = ConvProbe(encoder_config, images.shape[1], images.shape[2], len(labels))
+    optimiser = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    rng = np.random.default_rng(seed)
+    fit_rows, test_rows = np.flatnonzero(fit), np.flatnonzero(~fit)
+
+    def logits(rows: np.ndarray) -> torch.Tensor:
+        background = None if backgrounds is None else _frames_tensor(backgrounds[rows])
+        return model(_frames_tensor(images[rows]), background)
+
+    model.train()
+    for _ in range(config.steps):
+        rows = rng.choice(fit_rows, config.batch_size)
+        loss = nn.functional.cross_entropy(logits(rows), y[rows])
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+    model.eval()
+    with torch.no_grad():
+        chunks = [logits(test_rows[i:i + 64]).argmax(1).numpy() for i in range(0, test_rows.size, 64)]
+    predicted = labels[np.concatenate(chunks)] if chunks else np.zeros(0, np.int64)
+    y_test, groups = samples.label[test_rows], samples.episode[test_rows]
+    correct = predicted == y_test
+    nan = float("nan")
+    return ProbeRow(cue=cue, view=view, learner="conv", accuracy=float(correct.mean()) if correct.size else nan,
+                    interval=bootstrap_interval(correct, groups, seed=seed),
+                    chance=float((y_test == majority_label(samples.label[fit])).mean()) if y_test.size else nan,
+                    n_fit=int(fit_rows.size), n_test=int(test_rows.size), test_episodes=int(np.unique(groups).size))
+
+
 # ------------------------------------------------------------------------------------------ running
 def frozen_modalities(checkpoint: str | Path, episodes: Sequence[Any], cache_dir: Path,
                       device: torch.device = torch.device("cpu")
@@ -511,13 +627,13 @@ def frozen_modalities(checkpoint: str | Path, episodes: Sequence[Any], cache_dir
                                     cache_dir / name, device, write=True, background=background)
 
     rgb = ModalityFeatures(build(model.rgb_encoder, cfg.rgb_encoder, ("rgb",), False, "rgb"),
-                           int(cfg.rgb_horizon), int(cfg.rgb_stride), episodes)
+                           int(cfg.rgb_horizon), int(cfg.rgb_stride), episodes, False, cfg.rgb_encoder)
     tactile = None
     if getattr(model, "tactile_encoder", None) is not None:
         background = bool(getattr(model, "tactile_needs_background", False))
         tactile = ModalityFeatures(build(model.tactile_encoder, cfg.tactile_encoder, ("tactile_left", "tactile_right"),
                                          background, "tactile"), int(cfg.tactile_horizon), int(cfg.tactile_stride),
-                                   episodes, background)
+                                   episodes, background, cfg.tactile_encoder)
     files = _read_json(Path(checkpoint) / "config.json").get("files", {})
     about = {"path": str(checkpoint), "weights_sha256": files.get("model.safetensors", {}).get("sha256"),
              "rgb_encoder": cfg.rgb_encoder.kind, "rgb_window": [cfg.rgb_horizon, cfg.rgb_stride],
@@ -536,10 +652,12 @@ def _read_json(path: Path) -> dict[str, Any]:
 
 def run_cue_probes(cues: Sequence[str], train: Mapping[str, Sequence[Any]], test: Mapping[str, Sequence[Any]],
                    checkpoints: Mapping[str, str | Path], cache_dir: Path, cv_folds: int = 0,
-                   views: Sequence[str] = VIEWS, seed: int = 0, log: Callable[[str], None] = lambda _: None
-                   ) -> dict[str, Any]:
+                   views: Sequence[str] = VIEWS, seed: int = 0, conv: ConvProbeConfig | None = None,
+                   log: Callable[[str], None] = lambda _: None) -> dict[str, Any]:
     """Probe ``cues``: ``train`` / ``test`` / ``checkpoints`` map each cue's task to its training episodes,
-    held-out episodes and SkillFormer checkpoint. Returns the JSON-ready report (rows and inputs)."""
+    held-out episodes and SkillFormer checkpoint. Logistic probes of ``views`` (with ``cv_folds``-fold
+    cross-validation when >= 2); with ``conv``, instead the conv probe trained from scratch on those of
+    ``views`` in :data:`CONV_VIEWS`. Returns the JSON-ready report (rows and inputs)."""
     rows: list[ProbeRow] = []
     inputs: dict[str, Any] = {}
     by_task: dict[str, list[CueSpec]] = {}
@@ -554,16 +672,21 @@ def run_cue_probes(cues: Sequence[str], train: Mapping[str, Sequence[Any]], test
         for spec in specs:
             samples = cue_samples(spec, episodes)
             fit = samples.episode < fit_count
+            if conv is not None:
+                modalities = {"rgb": rgb, "tactile": tactile}
+                for view in (v for v in views if v in CONV_VIEWS and modalities[v.split()[0]] is not None):
+                    rows.append(conv_probe(spec.name, view, modalities[view.split()[0]], samples, fit, conv, seed))
+                    log(f"{spec.name:20s} conv {view:15s} {rows[-1].accuracy:.3f} (chance {rows[-1].chance:.3f})")
+                continue
             features = view_features(samples, rgb, tactile, views)
-            for view in features:
-                x = features[view]
-                row = probe_view(spec.name, view, x[fit], samples.label[fit], samples.episode[fit], x[~fit],
-                                 samples.label[~fit], samples.episode[~fit], cv_folds, seed)
-                rows.append(row)
-                log(f"{spec.name:20s} {view:20s} {row.accuracy:.3f} (chance {row.chance:.3f})"
-                    + (f" cv {row.cv_accuracy:.3f}" if cv_folds >= 2 else ""))
+            for view, x in features.items():
+                rows.append(probe_view(spec.name, view, x[fit], samples.label[fit], samples.episode[fit], x[~fit],
+                                       samples.label[~fit], samples.episode[~fit], cv_folds, seed))
+                log(f"{spec.name:20s} {view:20s} {rows[-1].accuracy:.3f} (chance {rows[-1].chance:.3f})"
+                    + (f" cv {rows[-1].cv_accuracy:.3f}" if cv_folds >= 2 else ""))
     return {"cues": {n: {"task": CUES[n].task, "meant_for": CUES[n].meant_for, "label": CUES[n].label} for n in cues},
-            "inputs": inputs, "cv_folds": cv_folds, "seed": seed, "rows": [r.to_dict() for r in rows]}
+            "inputs": inputs, "cv_folds": cv_folds if conv is None else 0, "seed": seed,
+            "conv": None if conv is None else dataclasses.asdict(conv), "rows": [r.to_dict() for r in rows]}
 
 
 def markdown_table(report: Mapping[str, Any]) -> str:
@@ -576,14 +699,15 @@ def markdown_table(report: Mapping[str, Any]) -> str:
         lo, hi = interval
         return f"{acc:.2f} [{lo:.2f}, {hi:.2f}]"
 
-    header = "| cue | view | held-out accuracy [95% CI] | chance |"
-    rule = "| --- | --- | --- | --- |"
+    header = "| cue | probe | view | held-out accuracy [95% CI] | chance |"
+    rule = "| --- | --- | --- | --- | --- |"
     if cv:
         header += f" {report['cv_folds']}-fold CV (train episodes) [95% CI] | CV chance |"
         rule += " --- | --- |"
     lines = [header, rule]
     for row in report["rows"]:
-        line = f"| {row['cue']} | {row['view']} | {cell(row['accuracy'], row['interval'])} | {row['chance']:.2f} |"
+        line = (f"| {row['cue']} | {row['learner']} | {row['view']} | {cell(row['accuracy'], row['interval'])} | "
+                f"{row['chance']:.2f} |")
         if cv:
             line += f" {cell(row['cv_accuracy'], row['cv_interval'])} | {row['cv_chance']:.2f} |"
         lines.append(line)

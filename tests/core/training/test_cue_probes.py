@@ -11,12 +11,15 @@ import torch
 
 from skillformer_core.annotations import EpisodeAnnotation, SkillInstance
 from skillformer_core.dataset import open_dataset
+from skillformer_core.model import EncoderConfig
 from skillformer_core.tasks import ProgressType
 from skillformer_core.training.cue_probes import (
     CUES,
+    ConvProbeConfig,
     CueSamples,
     ModalityFeatures,
     bootstrap_interval,
+    conv_probe,
     cue_samples,
     markdown_table,
     outcome_labels,
@@ -102,11 +105,11 @@ def test_a_planted_cue_is_found_and_a_label_free_feature_is_at_chance() -> None:
     labels = rng.integers(0, 2, groups.size)
     noise = rng.normal(size=(groups.size, 6))
     planted = noise.copy()
-    planted[:, 2] += 3.0 * (2 * labels - 1)
+    planted[:, 2] += 2.0 * (2 * labels - 1)  # 4 sigma apart: ~98%, not separable (L-BFGS stays quick)
     fit, test = groups < 20, groups >= 20
     found = probe_view("cue", "planted", planted[fit], labels[fit], groups[fit], planted[test], labels[test],
                        groups[test], cv_folds=2)
-    assert found.accuracy > 0.97 and found.cv_accuracy > 0.97
+    assert found.accuracy > 0.95 and found.cv_accuracy > 0.95
     assert found.interval[0] > 0.9 and found.interval[1] <= 1.0
     assert 0.4 < found.chance < 0.6 and found.n_fit == 200 and found.n_test == 100 and found.test_episodes == 10
     blind = probe_view("cue", "noise", noise[fit], labels[fit], groups[fit], noise[test], labels[test], groups[test],
@@ -153,3 +156,38 @@ def test_a_run_on_a_tiny_checkpoint_and_export(tmp_path: Path) -> None:
     assert all(0.0 <= r["accuracy"] <= 1.0 for r in report["rows"])
     assert any((tmp_path / "cache" / "lamp_replacement" / "tactile").glob("*.npy"))  # the trainer's cache
     assert markdown_table(report).count("\n") == 2 + len(report["rows"]) - 1
+
+
+class _Frames:
+    """The one stream a conv probe reads, of one episode."""
+
+    def __init__(self, rgb: np.ndarray) -> None:
+        self.rgb = rgb
+        self.episode = "planted"
+
+
+def test_the_conv_probe_learns_a_planted_cue_from_scratch_and_not_noise() -> None:
+    rng = np.random.default_rng(0)
+    episodes, ticks = 8, 30
+    labels = rng.integers(0, 2, (episodes, ticks))
+    frames = rng.integers(0, 120, (episodes, ticks, 12, 16, 3)).astype(np.uint8)
+    planted = frames.copy()
+    planted[..., :4, :4, :] += (labels * 120).astype(np.uint8)[:, :, None, None, None]  # a bright corner at label 1
+    samples = CueSamples(np.repeat(np.arange(episodes), ticks), np.tile(np.arange(ticks), episodes), labels.reshape(-1),
+                         np.zeros(episodes * ticks), np.zeros(episodes * ticks))
+    fit = samples.episode < 6
+    encoder = EncoderConfig(kind="conv", image_size=(16, 12), channels=(8, 8), norm_groups=4)
+    frozen = FrozenFeatures(torch.zeros(1, 8), np.zeros((episodes, 1), np.int64), ("rgb",), [ticks] * episodes)
+    config = ConvProbeConfig(steps=60, batch_size=16, lr=3e-3)
+    for source, expect in ((planted, "found"), (frames, "chance")):
+        modality = ModalityFeatures(frozen, horizon=2, stride=1, episodes=[_Frames(f) for f in source],
+                                    encoder_config=encoder)
+        images, backgrounds = modality.images(samples, window=True)
+        assert images.shape == (episodes * ticks, 1, 2, 12, 16, 3) and backgrounds is None
+        assert np.array_equal(images[ticks + 5, 0, 0], source[1, 4]) and np.array_equal(images[ticks, 0, 0], source[1, 0])
+        row = conv_probe("cue", "rgb window", modality, samples, fit, config)
+        assert row.learner == "conv" and row.n_fit == 180 and row.n_test == 60 and row.test_episodes == 2
+        if expect == "found":
+            assert row.accuracy > 0.95, row
+        else:
+            assert abs(row.accuracy - 0.5) < 0.2, row
