@@ -16,7 +16,7 @@ from torch import Tensor, nn
 
 from ..errors import ModelError
 from .config import ModelConfig
-from .skillformer import VisuotactileBase, WindowFrames, WindowTokens, progress_output
+from .skillformer import VisuotactileBase, WindowTokens, progress_output
 
 __all__ = ["FiLMBlock", "FiLMBaseline"]
 
@@ -100,16 +100,3 @@ class FiLMBaseline(VisuotactileBase):
             pooled = torch.cat([visual.mean(dim=1), tactile.mean(dim=1)], dim=-1)  # (B, 2d)
         raw = self.head(self.out_norm(pooled)).squeeze(-1)
         return progress_output(raw, self.config.output_activation, self.training)  # (B,)
-
-    def forward(
-        self,
-        current: WindowFrames,
-        memory: WindowFrames | None,
-        skill_embedding: Tensor,
-        memory_valid: Tensor | None = None,
-        background_left: Tensor | None = None,
-        background_right: Tensor | None = None,
-    ) -> Tensor:
-        """Frames -> progress ``(B,)``; memory frames are ignored (and never encoded)."""
-        tokens = self.encode_window(current, background_left=background_left, background_right=background_right)
-        return self.fuse(tokens, None, skill_embedding)

@@ -347,6 +347,25 @@ class VisuotactileBase(nn.Module):
             streams.append(tensor.to(self.dtype))
         return torch.cat(streams, dim=-2)  # (B[, K], N_win, d)
 
+    def forward(
+        self,
+        current: WindowFrames,
+        memory: WindowFrames | None,
+        skill_embedding: Tensor,
+        memory_valid: Tensor | None = None,
+        background_left: Tensor | None = None,
+        background_right: Tensor | None = None,
+    ) -> Tensor:
+        """Frames -> progress ``(B,)``: encodes the windows (memory slots marked invalid are not encoded, and
+        a model without memory slots encodes none) and fuses. Convenience for training; online code encodes
+        each frame once and calls :meth:`fuse`."""
+        cur_tokens = self.encode_window(current, background_left=background_left, background_right=background_right)
+        mem_tokens = None
+        if self.num_slots > 0 and memory is not None:
+            mem_tokens = self.encode_window(memory, valid=memory_valid, background_left=background_left,
+                                            background_right=background_right)
+        return self.fuse(cur_tokens, mem_tokens, skill_embedding, memory_valid)
+
 
 class SkillFormer(VisuotactileBase):
     """The paper's model: ``[q_k; Z_t; E(M_t); z_out]`` -> bidirectional transformer -> LN -> head -> tanh.
@@ -457,24 +476,6 @@ class SkillFormer(VisuotactileBase):
             hidden = state_token_transformer(self.transformer, query, context)  # (B, d)
         state = self.out_norm(hidden)  # (B, d) = h_t^k
         return progress_output(self.head(state).squeeze(-1), self.config.output_activation, self.training)  # (B,)
-
-    def forward(
-        self,
-        current: WindowFrames,
-        memory: WindowFrames | None,
-        skill_embedding: Tensor,
-        memory_valid: Tensor | None = None,
-        background_left: Tensor | None = None,
-        background_right: Tensor | None = None,
-    ) -> Tensor:
-        """Frames -> progress ``(B,)``: encodes the windows (memory slots marked invalid are not encoded)
-        and fuses. Convenience for training; online code encodes each frame once and calls :meth:`fuse`."""
-        cur_tokens = self.encode_window(current, background_left=background_left, background_right=background_right)
-        mem_tokens = None
-        if self.num_slots > 0 and memory is not None:
-            mem_tokens = self.encode_window(memory, valid=memory_valid, background_left=background_left,
-                                            background_right=background_right)
-        return self.fuse(cur_tokens, mem_tokens, skill_embedding, memory_valid)
 
 
 def build_model(config: ModelConfig, load_pretrained: bool = True) -> VisuotactileBase:
