@@ -8,12 +8,21 @@ recordings through the one synchronizer (``skillformer_core.sync``) in their rec
     wait = arrival of the message whose arrival released the set - arrival of the set's newest member
 
 for several settings of the node's stamp-gap bounds (``rgb_min_interval_ms`` / ``tactile_min_interval_ms``),
-age penalty and the ``latest`` policy (no wait by construction; it pays in spread, reported per setting). The replay is deterministic (no timing noise): it isolates the policy's share of the
-end-to-end latency that ``benchmarks/bench_pipeline.py`` measures on the live nodes, and checks that the
-bounded settings form exactly the sets the exact policy forms.
+arrival lag bounds (``rgb_max_lag_ms`` / ``tactile_max_lag_ms``), age penalty and the ``latest`` policy (no
+wait by construction; it pays in spread, reported per setting). It also reports ``rate``: sets per frame of
+the slowest tactile stream, lowest and highest over the inputs (1.0 = a set for every frame of the sensor
+that limits the rate). The replay is deterministic (no timing noise): it isolates the policy's share of
+the end-to-end latency that ``benchmarks/bench_pipeline.py`` measures on the live nodes, and checks that
+the bounded settings form exactly the sets the exact policy forms.
+
+``--driver-form N`` replays N 20 s streams of issue #16's driver form instead of recordings (camera 30 Hz
+stamped at capture and received 3-12 ms later; GelSight 25 Hz stamped at publish time 5-28 ms after
+capture and received 0.5-2 ms later; 2% of tactile frames lost; the sensors' phases drawn per stream):
+``skillformer_core.pattern_bags.pattern_timing`` without the pixels.
 
     .venv/bin/python benchmarks/bench_sync_wait.py                         # the sample bags
     .venv/bin/python benchmarks/bench_sync_wait.py data/raw --max-bags 6   # synthetic training recordings
+    .venv/bin/python benchmarks/bench_sync_wait.py --driver-form 8         # issue #16's driver form
 """
 
 from __future__ import annotations
@@ -31,14 +40,22 @@ sys.path.insert(0, str(ROOT))
 
 from skillformer_core.bag import BagReader, find_bags  # noqa: E402
 from skillformer_core.node_config import SyncNodeConfig  # noqa: E402
+from skillformer_core.pattern_bags import PatternBagSpec, pattern_timing, receive_order  # noqa: E402
 
+_NO_LAG = dict(rgb_max_lag_ms=0.0, tactile_max_lag_ms=0.0)
 SETTINGS = {
-    "exact (no bounds)": dict(rgb_min_interval_ms=0.0, tactile_min_interval_ms=0.0),
-    "bounds 25/10 ms (default)": dict(rgb_min_interval_ms=25.0, tactile_min_interval_ms=10.0),
-    "bounds 30/15 ms": dict(rgb_min_interval_ms=30.0, tactile_min_interval_ms=15.0),
-    "bounds 25/10 + age penalty 5": dict(rgb_min_interval_ms=25.0, tactile_min_interval_ms=10.0, age_penalty=5.0),
+    "exact (no bounds)": dict(rgb_min_interval_ms=0.0, tactile_min_interval_ms=0.0, **_NO_LAG),
+    "intervals 25/10 ms, no lag bound": dict(rgb_min_interval_ms=25.0, tactile_min_interval_ms=10.0, **_NO_LAG),
+    "intervals 25/10 + tactile lag 30 ms (default)": dict(rgb_min_interval_ms=25.0, tactile_min_interval_ms=10.0),
+    "intervals 25/10 + lags 15/5 ms": dict(rgb_min_interval_ms=25.0, tactile_min_interval_ms=10.0,
+                                           rgb_max_lag_ms=15.0, tactile_max_lag_ms=5.0),
+    "default + age penalty 5": dict(age_penalty=5.0),
+    "lags 15/5 ms + age penalty 5": dict(rgb_max_lag_ms=15.0, tactile_max_lag_ms=5.0, age_penalty=5.0),
     "sync_policy: latest": dict(sync_policy="latest"),
 }
+#: issue #16's driver form (see the module docstring)
+DRIVER_FORM = dict(rgb_hz=30.0, tactile_hz=25.0, tactile_lag_ms=16.5, tactile_jitter_ms=11.5, drop_probability=0.02)
+DRIVER_FORM_LATENCY_MS = ((3.0, 12.0), (0.5, 2.0), (0.5, 2.0))
 #: settings that form other sets than exact ApproximateTime by design (no same-sets check)
 OTHER_SETS = ("age penalty", "latest")
 
@@ -53,6 +70,12 @@ def _streams(bag: Path) -> list[tuple[int, int, int]]:
     return sorted(out)
 
 
+def _driver_form(seed: int, duration_s: float = 20.0) -> list[tuple[int, int, int]]:
+    """(arrival_ns, stream, stamp_ns) of one driver-form stream."""
+    spec = PatternBagSpec(episode=f"driver_form_{seed}", duration_s=duration_s, seed=seed, **DRIVER_FORM)  # type: ignore[arg-type]
+    return receive_order(pattern_timing(spec), DRIVER_FORM_LATENCY_MS, seed=1000 + seed)
+
+
 def replay(messages: list[tuple[int, int, int]], settings: dict[str, Any]) -> dict[str, Any]:
     sync = SyncNodeConfig(**settings).make_synchronizer()
     arrival: dict[tuple[int, int], int] = {}
@@ -64,32 +87,43 @@ def replay(messages: list[tuple[int, int, int]], settings: dict[str, Any]) -> di
             waits.append((now - newest) / 1e6)
             sets.append(synced.stamps_ns)
             spreads.append(synced.spread_ns / 1e6)
-    return {"waits": waits, "sets": sets, "spreads": spreads, "violations": sync.bound_violations}
+    return {"waits": waits, "sets": sets, "spreads": spreads, "violations": sync.bound_violations,
+            "lag_violations": sync.lag_violations}
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("paths", nargs="*", type=Path, default=[ROOT / "bags"])
     parser.add_argument("--max-bags", type=int, default=6)
+    parser.add_argument("--driver-form", type=int, default=0, metavar="N",
+                        help="replay N 20 s streams of issue #16's driver form instead of recordings")
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args(argv)
-    bags = sorted(find_bags(args.paths))[: args.max_bags]
-    if not bags:
+    if args.driver_form:
+        sources = [f"driver_form:{seed}" for seed in range(args.driver_form)]
+    else:
+        sources = [str(b) for b in sorted(find_bags(args.paths))[: args.max_bags]]
+    if not sources:
         raise SystemExit(f"no recordings under {[str(p) for p in args.paths]}")
     waits: dict[str, list[float]] = {name: [] for name in SETTINGS}
     spreads: dict[str, list[float]] = {name: [] for name in SETTINGS}
     same = {name: True for name in SETTINGS}
     violations = {name: 0 for name in SETTINGS}
+    lag_violations = {name: 0 for name in SETTINGS}
     counts = {name: 0 for name in SETTINGS}
-    for bag in bags:
-        messages = _streams(bag)
+    rates: dict[str, list[float]] = {name: [] for name in SETTINGS}
+    for source in sources:
+        messages = _driver_form(int(source.split(":")[1])) if args.driver_form else _streams(Path(source))
+        slowest = min(sum(1 for _, stream, _ in messages if stream == s) for s in (1, 2))
         exact = None
         for name, settings in SETTINGS.items():
             result = replay(messages, settings)
             waits[name] += result["waits"]
             spreads[name] += result["spreads"]
             counts[name] += len(result["sets"])
+            rates[name].append(len(result["sets"]) / slowest)
             violations[name] += sum(result["violations"])
+            lag_violations[name] += sum(result["lag_violations"])
             if exact is None:
                 exact = result["sets"]
             elif not any(tag in name for tag in OTHER_SETS):
@@ -99,16 +133,19 @@ def main(argv: list[str] | None = None) -> int:
         a, sp = np.asarray(waits[name]), np.asarray(spreads[name])
         rows[name] = {"sets": counts[name], "p50_ms": round(float(np.percentile(a, 50)), 1),
                       "p90_ms": round(float(np.percentile(a, 90)), 1), "p99_ms": round(float(np.percentile(a, 99)), 1),
+                      "max_ms": round(float(a.max()), 1),
+                      "rate_min": round(min(rates[name]), 3), "rate_max": round(max(rates[name]), 3),
                       "spread_p50_ms": round(float(np.percentile(sp, 50)), 1),
                       "spread_p99_ms": round(float(np.percentile(sp, 99)), 1),
                       "same_sets_as_exact": None if any(tag in name for tag in OTHER_SETS) else same[name],
-                      "bound_violations": violations[name]}
-    doc = {"benchmark": "bench_sync_wait", "bags": [str(b) for b in bags], "settings": rows}
-    print(f"{'setting':34s} {'sets':>6s} {'p50':>6s} {'p90':>6s} {'p99':>6s}  spread p50/p99  same sets  violations")
+                      "bound_violations": violations[name], "lag_violations": lag_violations[name]}
+    doc = {"benchmark": "bench_sync_wait", "bags": sources, "settings": rows}
+    print(f"{'setting':46s} {'sets':>6s} {'rate':>10s} {'p50':>6s} {'p90':>6s} {'p99':>6s} {'max':>6s}  "
+          "spread p50/p99  same sets  violations (interval/lag)")
     for name, r in rows.items():
-        print(f"{name:34s} {r['sets']:6d} {r['p50_ms']:6.1f} {r['p90_ms']:6.1f} {r['p99_ms']:6.1f}  "
-              f"{r['spread_p50_ms']:6.1f} /{r['spread_p99_ms']:5.1f}   {str(r['same_sets_as_exact']):9s}  "
-              f"{r['bound_violations']}")
+        print(f"{name:46s} {r['sets']:6d} {r['rate_min']:4.2f}-{r['rate_max']:4.2f} {r['p50_ms']:6.1f} {r['p90_ms']:6.1f} "
+              f"{r['p99_ms']:6.1f} {r['max_ms']:6.1f}  {r['spread_p50_ms']:6.1f} /{r['spread_p99_ms']:5.1f}   "
+              f"{str(r['same_sets_as_exact']):9s}  {r['bound_violations']}/{r['lag_violations']}")
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(doc, indent=1) + "\n")

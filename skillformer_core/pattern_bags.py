@@ -24,7 +24,7 @@ from .errors import ConfigError
 from .node_config import DEFAULT_RGB_TOPIC, DEFAULT_TACTILE_LEFT_TOPIC, DEFAULT_TACTILE_RIGHT_TOPIC
 from .tasks import builtin_task
 
-__all__ = ["PatternBagSpec", "PatternBag", "pattern_frame", "pattern_timing", "write_pattern_bag"]
+__all__ = ["PatternBagSpec", "PatternBag", "pattern_frame", "pattern_timing", "receive_order", "write_pattern_bag"]
 
 _NS_PER_S = 1_000_000_000
 #: An arbitrary but realistic epoch (2023-11-14) for header stamps.
@@ -159,6 +159,20 @@ def pattern_timing(spec: PatternBagSpec) -> list[tuple[int, int, int, int]]:
             events.append((stamp + delay_ns, stream, k, stamp))
     events.sort()
     return events
+
+
+def receive_order(timing: list[tuple[int, int, int, int]], latency_ms: tuple[tuple[float, float], ...],
+                  seed: int = 0) -> list[tuple[int, int, int]]:
+    """``(receive_ns, stream, stamp_ns)`` in receive order: each frame of ``timing`` (:func:`pattern_timing`)
+    received ``latency_ms[stream]`` (uniform low-high) after its stamp, each stream in its own order."""
+    rng = random.Random(seed)
+    out, last = [], [0] * len(latency_ms)
+    for _, stream, _, stamp in sorted(timing, key=lambda e: (e[1], e[3])):
+        low, high = latency_ms[stream]
+        received = max(last[stream], stamp + round(rng.uniform(low, high) * 1e6))
+        last[stream] = received
+        out.append((received, stream, stamp))
+    return sorted(out)
 
 
 def write_pattern_bag(path: str | Path, spec: PatternBagSpec) -> PatternBag:

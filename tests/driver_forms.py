@@ -85,9 +85,7 @@ def driver_form_arrivals(seed: int, duration_s: float = 20.0, camera_latency_ms:
     after its publish stamp, each stream in order. ``tactile_phases_ms`` fixes where in the 40 ms period
     the left and right sensors capture (default: random per seed, as two free-running sensors are).
     """
-    import random
-
-    from skillformer_core.pattern_bags import PatternBagSpec, pattern_timing
+    from skillformer_core.pattern_bags import PatternBagSpec, pattern_timing, receive_order
 
     spec = PatternBagSpec(episode=f"form_{seed}", duration_s=duration_s, seed=seed, **ISSUE16_FORM)  # type: ignore[arg-type]
     timing = pattern_timing(spec)
@@ -96,11 +94,4 @@ def driver_form_arrivals(seed: int, duration_s: float = 20.0, camera_latency_ms:
         first = {s: min(stamp - index * period_ns for _, st, index, stamp in timing if st == s) for s in (1, 2)}
         timing = [(log, s, k, t if s == 0 else t - first[s] + spec.start_ns + round(tactile_phases_ms[s - 1] * 1e6))
                   for log, s, k, t in timing]
-    rng = random.Random(1000 + seed)
-    out, last = [], [0, 0, 0]
-    for _, stream, _, stamp in sorted(timing, key=lambda e: (e[1], e[3])):
-        low, high = camera_latency_ms if stream == 0 else tactile_latency_ms
-        arrival = max(last[stream], stamp + round(rng.uniform(low, high) * 1e6))  # each stream in order
-        last[stream] = arrival
-        out.append((arrival, stream, stamp))
-    return sorted(out)
+    return receive_order(timing, (camera_latency_ms, tactile_latency_ms, tactile_latency_ms), seed=1000 + seed)
