@@ -21,10 +21,18 @@ and the load average (the machines are shared: compare tasks and runs only withi
     .venv/bin/python benchmarks/bench_pipeline.py                      # all three sample bags, 2 loops
     .venv/bin/python benchmarks/bench_pipeline.py --tasks lamp_replacement --loops 5 --out e2e.json
     .venv/bin/python benchmarks/bench_pipeline.py --settings approximate/fp32 latest/bf16   # side by side
+    .venv/bin/python benchmarks/bench_pipeline.py --tasks lamp_replacement --driver-form-bag 30 \
+        --settings approximate/fp32 approximate@5/fp32 latest/fp32              # issue #16's driver form
 
-``--settings`` compares node settings (skillformer-sync's ``sync_policy`` / skillformer-infer's
-``precision`` / the process layout: two processes, or the synchronizer inside the inference node) in one
-run, alternating loop by loop so load changes hit every setting alike.
+``--settings`` compares node settings (skillformer-sync's ``sync_policy``, ``approximate@P`` for
+ApproximateTime with age penalty P / skillformer-infer's ``precision`` / the process layout: two
+processes, or the synchronizer inside the inference node) in one run, alternating loop by loop so load
+changes hit every setting alike. Per setting it also reports the progress rate the listener saw and the
+longest gap between two progress messages.
+
+``--driver-form-bag S`` plays, instead of a sample bag, an S-second pattern recording in issue #16's
+driver form (camera 640x480 at 30 Hz stamped at capture, raw or with ``--driver-form-jpeg`` JPEG; GelSight
+320x240 at 25 Hz stamped at publish time 5-28 ms after capture, 2% lost), written to a temporary folder.
 
 Target (issue #5): end-to-end p99 <= 25 ms at the 25-30 Hz sensor rates.
 """
@@ -75,7 +83,7 @@ LAYOUTS = ("two_process", "in_process")
 
 def launch_document(bag: Path, checkpoint: Path, task: str, topics: dict[str, tuple[str, str]],
                     num_threads: int | None, sync_policy: str = "approximate",
-                    precision: str = "fp32", layout: str = "two_process") -> dict[str, Any]:
+                    precision: str = "fp32", layout: str = "two_process", age_penalty: float = 0.0) -> dict[str, Any]:
     """``layout``: "two_process" (skillformer-sync -> SyncedObservation -> skillformer-infer, the default
     deployment) or "in_process" (skillformer-infer subscribes to the sensors and synchronizes itself)."""
     by_role = {role: (topic, "compressed" if t.endswith("CompressedImage") else "raw")
@@ -83,7 +91,8 @@ def launch_document(bag: Path, checkpoint: Path, task: str, topics: dict[str, tu
     sensor_params = {"rgb_topic": by_role["rgb"][0], "rgb_transport": by_role["rgb"][1],
                      "tactile_left_topic": by_role["tactile_left"][0],
                      "tactile_right_topic": by_role["tactile_right"][0],
-                     "tactile_transport": by_role["tactile_left"][1], "sync_policy": sync_policy}
+                     "tactile_transport": by_role["tactile_left"][1], "sync_policy": sync_policy,
+                     "age_penalty": age_penalty}
     infer_params: dict[str, Any] = {"checkpoint": str(checkpoint), "task": task, "precision": precision}
     if num_threads is not None:
         infer_params["num_threads"] = num_threads
@@ -171,12 +180,14 @@ def _stats(values: list[float]) -> dict[str, float]:
 
 def run_task(task: str, bag: Path, checkpoint: Path, loops: int, num_threads: int | None,
              verbose: bool, sync_policy: str = "approximate", precision: str = "fp32",
-             keep_samples: bool = False, layout: str = "two_process") -> dict[str, Any]:
+             keep_samples: bool = False, layout: str = "two_process", age_penalty: float = 0.0) -> dict[str, Any]:
     topics = sensor_topics(bag)
     e2e: list[float] = []
     compute: list[float] = []
     received = 0
     unmatched = 0
+    rates: list[float] = []
+    gaps: list[float] = []
     for loop in range(loops):
         listener = Listener(topics)
         done = threading.Event()
@@ -185,7 +196,7 @@ def run_task(task: str, bag: Path, checkpoint: Path, loops: int, num_threads: in
         with tempfile.TemporaryDirectory() as tmp:
             spec = Path(tmp) / "launch.yaml"
             spec.write_text(yaml.safe_dump(launch_document(bag, checkpoint, task, topics, num_threads,
-                                                           sync_policy, precision, layout)))
+                                                           sync_policy, precision, layout, age_penalty)))
             out = None if verbose else subprocess.DEVNULL
             code = subprocess.run([sys.executable, "-m", "skillformer_ros.launch", str(spec)],
                                   cwd=ROOT, stdout=out, stderr=out).returncode
@@ -203,6 +214,10 @@ def run_task(task: str, bag: Path, checkpoint: Path, loops: int, num_threads: in
             e2e.append((arrival - sent) * 1e3)
             compute.append(latency)
         received += len(listener.progress)
+        arrivals = np.asarray(sorted(a for _, a, _ in listener.progress))
+        if arrivals.size > 1:
+            rates.append((arrivals.size - 1) / float(arrivals[-1] - arrivals[0]))
+            gaps.append(float(np.diff(arrivals).max()) * 1e3)
         print(f"  {task} [{sync_policy}/{precision}/{layout}] loop {loop + 1}/{loops}: {len(listener.progress)} "
               "progress messages", flush=True)
     result = {
@@ -212,6 +227,9 @@ def run_task(task: str, bag: Path, checkpoint: Path, loops: int, num_threads: in
         "progress_messages": received,
         "unmatched_stamps": unmatched,
         "sync_policy": sync_policy,
+        "age_penalty": age_penalty,
+        "progress_rate_hz": [round(r, 2) for r in rates],
+        "max_progress_gap_ms": [round(g, 1) for g in gaps],
         "precision": precision,
         "layout": layout,
         "num_threads": num_threads,
@@ -229,6 +247,8 @@ def _merge(parts: list[dict[str, Any]]) -> dict[str, Any]:
     compute = [x for p in parts for x in p["samples"]["compute"]]
     merged = {k: v for k, v in parts[0].items() if k != "samples"}
     merged.update(loops=len(parts), progress_messages=sum(p["progress_messages"] for p in parts),
+                  progress_rate_hz=[r for p in parts for r in p["progress_rate_hz"]],
+                  max_progress_gap_ms=[g for p in parts for g in p["max_progress_gap_ms"]],
                   unmatched_stamps=sum(p["unmatched_stamps"] for p in parts),
                   end_to_end=_stats(e2e), compute=_stats(compute))
     return merged
@@ -246,6 +266,10 @@ def main(argv: list[str] | None = None) -> int:
                              "(default approximate/fp32; layout two_process (default) or in_process; threads: the "
                              "inference node's torch threads, default --threads), e.g. approximate/fp32 "
                              "latest/bf16 approximate/fp32/in_process latest/fp32/in_process/1")
+    parser.add_argument("--driver-form-bag", type=float, default=0.0, metavar="SECONDS",
+                        help="play a SECONDS-long pattern recording in issue #16's driver form (written to a "
+                             "temporary folder) instead of the sample bags")
+    parser.add_argument("--driver-form-jpeg", action="store_true", help="the driver-form camera as JPEG")
     parser.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     parser.add_argument("--verbose", action="store_true", help="show the nodes' output")
     args = parser.parse_args(argv)
@@ -253,6 +277,11 @@ def main(argv: list[str] | None = None) -> int:
     for text in args.settings:
         fields = text.split("/")
         policy, precision = fields[0], fields[1] if len(fields) > 1 else ""
+        policy, _, penalty_text = policy.partition("@")
+        try:
+            age_penalty = float(penalty_text) if penalty_text else 0.0
+        except ValueError:
+            raise SystemExit(f"--settings {text!r}: the age penalty after '@' must be a number") from None
         layout = fields[2] if len(fields) > 2 else "two_process"
         threads_text = fields[3] if len(fields) > 3 else ""
         if len(fields) > 4 or policy not in ("approximate", "latest") or precision not in ("fp32", "bf16", "mixed") \
@@ -260,19 +289,28 @@ def main(argv: list[str] | None = None) -> int:
             raise SystemExit(f"--settings {text!r}: expected approximate|latest / fp32|bf16|mixed "
                              f"[/ {'|'.join(LAYOUTS)} [/ threads > 0]]")
         threads = int(threads_text) if threads_text else args.threads
-        settings.append((text, policy, precision, layout, threads))
+        settings.append((text, policy, precision, layout, threads, age_penalty))
     load_before = os.getloadavg()
     results: dict[str, Any] = {}
+    scratch = tempfile.TemporaryDirectory(prefix="bench_pipeline_")
     for task in args.tasks:
         bag = args.bag if args.bag is not None else ROOT / "bags" / f"{task}_0000"
+        if args.driver_form_bag:
+            from skillformer_core.pattern_bags import PatternBagSpec, write_pattern_bag
+
+            spec = PatternBagSpec(episode=f"{task}_driver_form", task=task, duration_s=args.driver_form_bag,
+                                  tactile_lag_ms=16.5, tactile_jitter_ms=11.5, drop_probability=0.02,
+                                  rgb_compressed="jpeg" if args.driver_form_jpeg else None)
+            bag = write_pattern_bag(Path(scratch.name) / spec.episode, spec).path
         checkpoint = ROOT / "checkpoints" / f"cpu_{task}"
         # Settings alternate loop by loop, so a change of machine load hits all of them alike.
         runs: dict[str, list[dict[str, Any]]] = {name: [] for name, *_ in settings}
         for _ in range(args.loops):
-            for name, policy, precision, layout, threads in settings:
+            for name, policy, precision, layout, threads, age_penalty in settings:
                 runs[name].append(run_task(task, bag, checkpoint, 1, threads, args.verbose, policy, precision,
-                                           keep_samples=True, layout=layout))
+                                           keep_samples=True, layout=layout, age_penalty=age_penalty))
         results[task] = {name: _merge(parts) for name, parts in runs.items()}
+    scratch.cleanup()
     doc = {
         "benchmark": "bench_pipeline",
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version()},
