@@ -3,6 +3,7 @@ features of a tick's window, and one run end to end on a tiny checkpoint and exp
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +12,7 @@ import torch
 
 from skillformer_core.annotations import EpisodeAnnotation, SkillInstance
 from skillformer_core.dataset import open_dataset
+from skillformer_core.errors import DatasetError
 from skillformer_core.model import EncoderConfig
 from skillformer_core.tasks import ProgressType
 from skillformer_core.training.cue_probes import (
@@ -21,6 +23,7 @@ from skillformer_core.training.cue_probes import (
     bootstrap_interval,
     conv_probe,
     cue_samples,
+    generator_facts,
     markdown_table,
     outcome_labels,
     probe_view,
@@ -30,6 +33,7 @@ from skillformer_core.training.cue_probes import (
     view_features,
     which_box_labels,
 )
+from skillformer_core.synth.generate import RenderedEpisode, SynthOptions
 from skillformer_core.training.feature_cache import FrozenFeatures
 from tests.factories import tiny_checkpoint, tiny_export
 
@@ -191,3 +195,29 @@ def test_the_conv_probe_learns_a_planted_cue_from_scratch_and_not_noise() -> Non
             assert row.accuracy > 0.95, row
         else:
             assert abs(row.accuracy - 0.5) < 0.2, row
+
+
+class _Exported:
+    """What generator_facts reads of an exported synthetic episode."""
+
+    def __init__(self, path: Path, meta: dict) -> None:
+        self.path, self.meta = path, meta
+
+
+def test_generator_facts_rebuild_the_script_and_refuse_another_annotation(tmp_path: Path) -> None:
+    options = SynthOptions(rgb_size=(64, 48), tactile_size=(32, 24))  # small renderers: quick to rebuild
+    rendered = RenderedEpisode("lamp_replacement", 3, 77, options)
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    (bag / "synth.json").write_text(json.dumps({"task": "lamp_replacement", "index": 3, "seed": 77,
+                                                "options": options.to_dict()}))
+    annotation = rendered.annotation.to_dict()
+    facts, t0_ns = generator_facts(_Exported(tmp_path / "e", {"source_bag": str(bag), "annotation": annotation}))
+    assert t0_ns == rendered.t0_ns and len(facts["twist_strokes"]) == facts["n_twists"]
+    twist = next(s for s in annotation["skills"] if s["skill"] == "twist bulb")
+    assert t0_ns + round(facts["twist_strokes"][-1][1] * 1e9) == pytest.approx(twist["end_ns"], abs=1_000)
+    annotation["skills"][-1]["end_ns"] += 1
+    with pytest.raises(DatasetError, match="generator changed"):
+        generator_facts(_Exported(tmp_path / "e", {"source_bag": str(bag), "annotation": annotation}))
+    with pytest.raises(DatasetError, match="could not rebuild"):
+        generator_facts(_Exported(tmp_path / "e", {"source_bag": str(tmp_path / "gone"), "annotation": annotation}))
