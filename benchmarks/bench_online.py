@@ -1,29 +1,39 @@
-"""Per-tick latency of the online estimator: token cache vs. re-encoding every window (naive).
+"""Per-tick latency of the online estimator: both inference engines, token cache vs. re-encoding (naive).
 
-For each task (all its skills queried, its event-memory K) and each model size -- the CPU default
-(``ModelConfig()``: d=128, conv encoders at 64x48) and the paper-size fusion (d=512, 4 layers, 8
-heads, same conv encoders: CLIP/FAF weights are not on this machine) -- three variants run side by
-side on the same random frames, interleaved tick by tick so machine noise hits them alike:
+Two kinds of run, each with its variants side by side on the same frames, interleaved tick by tick so
+machine noise hits them alike (all skills of the task queried, its event-memory K):
 
-- ``cache``: :meth:`OnlineEstimator.step` with frames already at the encoder size (export size);
-- ``cache_raw``: the same with camera-size frames (640x480 RGB, 320x240 tactile), so the resize the
-  live node pays is included;
-- ``naive``: every tick re-encodes all ``H_rgb + 2 H_tac`` frames of the current window, then the
-  same batched fusion;
-- ``cache_bf16``: ``cache`` with the model in bfloat16 (a separate copy of the same weights);
-- ``cache_mixed``: bf16 fusion with fp32 encoders (the inference node's ``precision: mixed``);
-- ``cache_whole_sequence``: ``cache`` with ``state_token_inference = False``: every token of the
-  sequence through every layer, instead of only what the state token's output needs.
+``--checkpoints DIR ...`` (the shipped models, their own task; frames at the encoder size):
 
-plus the components of a cached tick measured alone (``encode_rgb`` of 1 frame, ``encode_tactile`` of
-2, one ``fuse`` of all S skills with K memory slots). Prints one JSON document: p50 / p99 / mean
-milliseconds per variant, the naive / cache and fp32 / bf16 ratios, and the load average before and
-after (the machines are shared: compare variants within one run, not across runs).
+- ``torch`` / ``onnxruntime``: :meth:`OnlineEstimator.step` with that engine (``skillformer_core.engine``);
+- ``naive_torch`` / ``naive_onnxruntime``: every tick re-encodes all ``H_rgb + 2 H_tac`` frames of the
+  current window with that engine, then the same batched fusion (what the token cache avoids);
 
+``--sizes`` (random models: the CPU default ``ModelConfig()``, d=128 with conv encoders at 64x48, and
+the paper-size fusion d=512, 4 layers, 8 heads with the same encoders; CLIP/FAF weights are not on this
+machine):
+
+- ``cache``: the torch engine with frames at the encoder size; ``cache_onnxruntime``: the same with the
+  onnxruntime engine;
+- ``cache_raw``: ``cache`` with camera-size frames (640x480 RGB, 320x240 tactile): includes the resize;
+- ``naive``: re-encoding the whole window each tick (torch);
+- ``cache_bf16`` / ``cache_mixed``: bfloat16 model / bf16 fusion with fp32 encoders (torch);
+- ``cache_whole_sequence``: ``cache`` with ``state_token_inference = False`` (every token through every
+  layer instead of only what the state token's output needs).
+
+plus each engine's calls of a cached tick timed alone (``encode_rgb`` of 1 frame, ``encode_tactile``
+of 2, one ``fuse`` of all S skills with K memory slots). Prints one JSON document: p50 / p99 / mean ms
+per variant, the ratios (torch / onnxruntime, naive / cache per engine), and the load average before
+and after (the machines are shared: compare variants within one run, never across runs).
+
+    .venv/bin/python benchmarks/bench_online.py --checkpoints checkpoints/cpu_lamp_replacement \\
+        checkpoints/cpu_bottle_capping checkpoints/cpu_blind_cube_search --sizes --ticks 300
     .venv/bin/python benchmarks/bench_online.py --ticks 120 --warmup 10
     .venv/bin/python benchmarks/bench_online.py --sizes cpu_default --out artifacts/benchmarks/bench_online.json
 
-``--out`` also writes the document to a file (atomically), where ``make report`` reads it.
+``--sizes`` with no names skips the random models. The onnxruntime engine's graphs are exported on first
+use (cached next to each checkpoint; for the random models in a temporary directory) before timing
+starts. ``--out`` also writes the document to a file (atomically), where ``make report`` reads it.
 """
 
 from __future__ import annotations
@@ -34,32 +44,35 @@ import json
 import os
 import platform
 import sys
+import tempfile
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from skillformer_core.engine import TickEngine, TorchEngine  # noqa: E402
+from skillformer_core.engine.onnxruntime_engine import OnnxRuntimeEngine  # noqa: E402
 from skillformer_core.memory import EventMemory  # noqa: E402
-from skillformer_core.model import ModelConfig, WindowTokens, build_model  # noqa: E402
+from skillformer_core.model import ModelConfig, WindowTokens, build_model, load_checkpoint  # noqa: E402
 from skillformer_core.online import OnlineEstimator  # noqa: E402
+from skillformer_core.runtime import task_for  # noqa: E402
 from skillformer_core.tasks import builtin_task, builtin_task_names  # noqa: E402
 from skillformer_core.windows import window_indices  # noqa: E402
 
 
-def _to_tensor(frames: np.ndarray) -> torch.Tensor:
-    return torch.from_numpy(np.ascontiguousarray(frames)).permute(0, 3, 1, 2).float().div_(255.0)  # (N, 3, H, W)
-
-
 class NaiveWindowEstimator:
-    """Re-encodes the whole current window each tick (what the token cache avoids), same fusion."""
+    """Re-encodes the whole current window each tick with ``engine`` (what the token cache avoids), then
+    the same batched fusion. Backgrounds (encoders that subtract one) are the first tick's frames."""
 
-    def __init__(self, model: torch.nn.Module, skill_embeddings: torch.Tensor, capacity: int) -> None:
-        self.model = model.eval()
+    def __init__(self, engine: TickEngine, model: torch.nn.Module, skill_embeddings: torch.Tensor,
+                 capacity: int) -> None:
+        self.engine = engine
         self.config = model.config
+        self.needs_background = bool(model.tactile_needs_background)
         self.embeddings = skill_embeddings
         self.capacity = capacity
         self.rgb: list[np.ndarray] = []
@@ -76,13 +89,22 @@ class NaiveWindowEstimator:
         rgb_idx = window_indices(t, c.rgb_horizon, c.rgb_stride)
         tac_idx = window_indices(t, c.tactile_horizon, c.tactile_stride)
         with torch.inference_mode():
-            rgb_tokens = self.model.encode_rgb(_to_tensor(np.stack([self.rgb[i] for i in rgb_idx])))  # (H_rgb, d)
+            rgb_tokens = self.engine.encode_rgb(np.stack([self.rgb[i] for i in rgb_idx]))  # (H_rgb, d)
+            if not c.use_tactile:
+                current = WindowTokens(rgb_tokens[None])
+                memory = EventMemory(self.capacity).tokens(like=current) if self.capacity else None
+                self.engine.fuse(current, memory, self.embeddings)
+                return (time.perf_counter() - started) * 1e3
             tactile = np.stack([self.left[i] for i in tac_idx] + [self.right[i] for i in tac_idx])  # (2 H_tac, h, w, 3)
-            tac_tokens = self.model.encode_tactile(_to_tensor(tactile))  # (2 H_tac, d)
+            background = None
+            if self.needs_background:
+                h = c.tactile_horizon
+                background = np.concatenate([np.repeat(self.left[0][None], h, 0), np.repeat(self.right[0][None], h, 0)])
+            tac_tokens = self.engine.encode_tactile(tactile, background)  # (2 H_tac, d)
             h = c.tactile_horizon
             current = WindowTokens(rgb_tokens[None], tac_tokens[None, :h], tac_tokens[None, h:])
             memory = EventMemory(self.capacity).tokens(like=current) if self.capacity else None
-            self.model.fuse(current, memory, self.embeddings)
+            self.engine.fuse(current, memory, self.embeddings)
         return (time.perf_counter() - started) * 1e3
 
 
@@ -92,23 +114,32 @@ def _stats(values: list[float]) -> dict[str, float]:
             "mean_ms": float(a.mean()), "ticks": int(a.size)}
 
 
-def components(model: torch.nn.Module, embeddings: torch.Tensor, capacity: int, reps: int) -> dict[str, Any]:
-    """Time the three calls of a cached tick alone."""
+def _frames(config: ModelConfig, rng: np.random.Generator, count: int = 8) -> list[np.ndarray]:
+    (w, h), (tw, th) = config.rgb_encoder.image_size, config.tactile_encoder.image_size
+    return [rng.integers(0, 256, (count, h, w, 3), dtype=np.uint8),
+            rng.integers(0, 256, (count, th, tw, 3), dtype=np.uint8),
+            rng.integers(0, 256, (count, th, tw, 3), dtype=np.uint8)]
+
+
+def components(engines: dict[str, TickEngine], model: torch.nn.Module, embeddings: torch.Tensor, capacity: int,
+               reps: int) -> dict[str, Any]:
+    """Each engine's three calls of a cached tick, timed alone (interleaved across engines)."""
     c = model.config
-    (w, h), (tw, th) = c.rgb_encoder.image_size, c.tactile_encoder.image_size
-    rgb, tactile = torch.rand(1, 3, h, w), torch.rand(2, 3, th, tw)
+    rng = np.random.default_rng(1)
+    rgb, left, right = (f[:1] for f in _frames(c, rng, 1))
+    pair = np.concatenate([left, right])  # (2, h, w, 3)
+    background = pair.copy() if model.tactile_needs_background else None
     d = c.d_model
     current = WindowTokens(torch.randn(1, c.rgb_horizon, d), torch.randn(1, c.tactile_horizon, d),
-                           torch.randn(1, c.tactile_horizon, d))
+                           torch.randn(1, c.tactile_horizon, d)) if c.use_tactile else WindowTokens(
+                               torch.randn(1, c.rgb_horizon, d))
     memory = EventMemory(capacity).tokens(like=current) if capacity else None
-    whole = copy.deepcopy(model)
-    whole.state_token_inference = False
-    calls = {
-        "encode_rgb_1": lambda: model.encode_rgb(rgb),
-        "encode_tactile_2": lambda: model.encode_tactile(tactile),
-        "fuse_all_skills": lambda: model.fuse(current, memory, embeddings),
-        "fuse_all_skills_whole_sequence": lambda: whole.fuse(current, memory, embeddings),
-    }
+    calls: dict[str, Callable[[], Any]] = {}
+    for name, engine in engines.items():
+        calls[f"{name}/encode_rgb_1"] = lambda e=engine: e.encode_rgb(rgb)
+        if c.use_tactile:
+            calls[f"{name}/encode_tactile_2"] = lambda e=engine: e.encode_tactile(pair, background)
+        calls[f"{name}/fuse_all_skills"] = lambda e=engine: e.fuse(current, memory, embeddings)
     times: dict[str, list[float]] = {name: [] for name in calls}
     with torch.inference_mode():
         for rep in range(reps + 3):
@@ -120,57 +151,120 @@ def components(model: torch.nn.Module, embeddings: torch.Tensor, capacity: int, 
     return {name: _stats(v) for name, v in times.items()}
 
 
-def bench(config: ModelConfig, task_name: str, ticks: int, warmup: int, seed: int) -> dict[str, Any]:
+def _interleave(steppers: dict[str, Callable[[int], float]], ticks: int, warmup: int) -> dict[str, list[float]]:
+    times: dict[str, list[float]] = {name: [] for name in steppers}
+    for t in range(warmup + ticks):
+        for name, step in steppers.items():
+            ms = step(t)
+            if t >= warmup:
+                times[name].append(ms)
+    return times
+
+
+def _cached(estimator: OnlineEstimator, frames: list[np.ndarray]) -> Callable[[int], float]:
+    def step(t: int) -> float:
+        k = t % frames[0].shape[0]
+        return estimator.step(frames[0][k], frames[1][k], frames[2][k], (t * 40_000_000,) * 3).latency_ms
+    return step
+
+
+def _naive(estimator: NaiveWindowEstimator, frames: list[np.ndarray]) -> Callable[[int], float]:
+    def step(t: int) -> float:
+        k = t % frames[0].shape[0]
+        return estimator.step(frames[0][k], frames[1][k], frames[2][k])
+    return step
+
+
+def bench_checkpoint(path: Path, ticks: int, warmup: int, seed: int, threads: int) -> dict[str, Any]:
+    """Both engines, cached and naive, on a shipped checkpoint with its own task."""
+    loaded = load_checkpoint(path)
+    model = loaded.model.eval()
+    task = task_for(loaded)
+    embeddings = loaded.embeddings_for(task).float()
+    started = time.perf_counter()
+    ort_engine = OnnxRuntimeEngine.for_checkpoint(path, model, num_threads=threads)
+    torch_cached = OnlineEstimator(model, task, embeddings)
+    ort_cached = OnlineEstimator(model, task, embeddings, engine=ort_engine)
+    load_s = time.perf_counter() - started
+    torch_engine = TorchEngine(model, torch.device("cpu"), torch.float32)
+    capacity = torch_cached.memory.capacity
+    frames = _frames(model.config, np.random.default_rng(seed))
+    steppers = {
+        "torch": _cached(torch_cached, frames),
+        "onnxruntime": _cached(ort_cached, frames),
+        "naive_torch": _naive(NaiveWindowEstimator(torch_engine, model, embeddings, capacity), frames),
+        "naive_onnxruntime": _naive(NaiveWindowEstimator(ort_engine, model, embeddings, capacity), frames),
+    }
+    out: dict[str, Any] = {name: _stats(v) for name, v in _interleave(steppers, ticks, warmup).items()}
+    for stat in ("p50", "p99", "mean"):
+        out[f"torch_over_onnxruntime_{stat}"] = out["torch"][f"{stat}_ms"] / out["onnxruntime"][f"{stat}_ms"]
+    for engine in ("torch", "onnxruntime"):
+        out[f"naive_over_cache_{engine}_p50"] = out[f"naive_{engine}"]["p50_ms"] / out[engine]["p50_ms"]
+        out[f"naive_over_cache_{engine}_mean"] = out[f"naive_{engine}"]["mean_ms"] / out[engine]["mean_ms"]
+    out["components"] = components({"torch": torch_engine, "onnxruntime": ort_engine}, model, embeddings,
+                                   capacity, reps=max(10, ticks // 2))
+    out["task"] = task.name
+    out["skills"] = task.num_skills
+    out["memory_slots"] = capacity
+    out["onnx_graphs"] = [{"graph": r.name, "exported": r.exported, "reason": r.reason} for r in ort_engine.records]
+    out["engine_load_s"] = load_s
+    c = model.config
+    out["frames_encoded_per_tick"] = {"cache": 3 if c.use_tactile else 1,
+                                      "naive": c.rgb_horizon + (2 * c.tactile_horizon if c.use_tactile else 0)}
+    return out
+
+
+def bench(config: ModelConfig, task_name: str, ticks: int, warmup: int, seed: int, threads: int,
+          onnx_dir: Path) -> dict[str, Any]:
     torch.manual_seed(seed)
     task = builtin_task(task_name)
     model = build_model(config).eval()
-    model_bf16 = copy.deepcopy(model)
     embeddings = torch.randn(task.num_skills, config.text_dim)
+    ort_model = copy.deepcopy(model)
+    ort_engine = OnnxRuntimeEngine.for_model(ort_model, onnx_dir, num_threads=threads)
     cache = OnlineEstimator(model, task, embeddings)
+    cache_ort = OnlineEstimator(ort_model, task, embeddings, engine=ort_engine)
     cache_raw = OnlineEstimator(model, task, embeddings)
-    cache_bf16 = OnlineEstimator(model_bf16, task, embeddings, dtype=torch.bfloat16)
+    cache_bf16 = OnlineEstimator(copy.deepcopy(model), task, embeddings, dtype=torch.bfloat16)
     cache_mixed = OnlineEstimator(copy.deepcopy(model), task, embeddings, dtype=torch.bfloat16,
                                   encoder_dtype=torch.float32)
     whole_model = copy.deepcopy(model)
     whole_model.state_token_inference = False
     cache_whole = OnlineEstimator(whole_model, task, embeddings)
-    naive = NaiveWindowEstimator(model, embeddings, cache.memory.capacity)
+    torch_engine = TorchEngine(model, torch.device("cpu"), torch.float32)
+    naive = NaiveWindowEstimator(torch_engine, model, embeddings, cache.memory.capacity)
     rng = np.random.default_rng(seed)
-    (w, h), (tw, th) = config.rgb_encoder.image_size, config.tactile_encoder.image_size
-    small = [rng.integers(0, 256, (8, h, w, 3), dtype=np.uint8),
-             rng.integers(0, 256, (8, th, tw, 3), dtype=np.uint8),
-             rng.integers(0, 256, (8, th, tw, 3), dtype=np.uint8)]
+    small = _frames(config, rng)
     raw = [rng.integers(0, 256, (8, 480, 640, 3), dtype=np.uint8),
            rng.integers(0, 256, (8, 240, 320, 3), dtype=np.uint8),
            rng.integers(0, 256, (8, 240, 320, 3), dtype=np.uint8)]
-    times: dict[str, list[float]] = {"cache": [], "cache_raw": [], "naive": [], "cache_bf16": [], "cache_mixed": [],
-                                     "cache_whole_sequence": []}
-    for t in range(warmup + ticks):
+
+    def raw_step(t: int) -> float:  # wall time: includes the resize from camera size
         k = t % 8
-        stamps = (t * 40_000_000,) * 3
-        a = cache.step(small[0][k], small[1][k], small[2][k], stamps).latency_ms
         started = time.perf_counter()
-        cache_raw.step(raw[0][k], raw[1][k], raw[2][k], stamps)
-        b = (time.perf_counter() - started) * 1e3  # includes the resize from camera size
-        c = naive.step(small[0][k], small[1][k], small[2][k])
-        d = cache_bf16.step(small[0][k], small[1][k], small[2][k], stamps).latency_ms
-        e = cache_mixed.step(small[0][k], small[1][k], small[2][k], stamps).latency_ms
-        f = cache_whole.step(small[0][k], small[1][k], small[2][k], stamps).latency_ms
-        if t >= warmup:
-            times["cache_whole_sequence"].append(f)
-            times["cache_mixed"].append(e)
-            times["cache"].append(a)
-            times["cache_raw"].append(b)
-            times["naive"].append(c)
-            times["cache_bf16"].append(d)
-    out = {name: _stats(v) for name, v in times.items()}
+        cache_raw.step(raw[0][k], raw[1][k], raw[2][k], (t * 40_000_000,) * 3)
+        return (time.perf_counter() - started) * 1e3
+
+    steppers = {
+        "cache": _cached(cache, small),
+        "cache_onnxruntime": _cached(cache_ort, small),
+        "cache_raw": raw_step,
+        "naive": _naive(naive, small),
+        "cache_bf16": _cached(cache_bf16, small),
+        "cache_mixed": _cached(cache_mixed, small),
+        "cache_whole_sequence": _cached(cache_whole, small),
+    }
+    out: dict[str, Any] = {name: _stats(v) for name, v in _interleave(steppers, ticks, warmup).items()}
     out["naive_over_cache_p50"] = out["naive"]["p50_ms"] / out["cache"]["p50_ms"]
     out["naive_over_cache_mean"] = out["naive"]["mean_ms"] / out["cache"]["mean_ms"]
     out["fp32_over_bf16_p50"] = out["cache"]["p50_ms"] / out["cache_bf16"]["p50_ms"]
     out["fp32_over_mixed_p50"] = out["cache"]["p50_ms"] / out["cache_mixed"]["p50_ms"]
     out["whole_sequence_over_cache_p50"] = out["cache_whole_sequence"]["p50_ms"] / out["cache"]["p50_ms"]
     out["whole_sequence_over_cache_p99"] = out["cache_whole_sequence"]["p99_ms"] / out["cache"]["p99_ms"]
-    out["components_fp32"] = components(model, embeddings, cache.memory.capacity, reps=max(10, ticks // 2))
+    out["torch_over_onnxruntime_p50"] = out["cache"]["p50_ms"] / out["cache_onnxruntime"]["p50_ms"]
+    out["torch_over_onnxruntime_p99"] = out["cache"]["p99_ms"] / out["cache_onnxruntime"]["p99_ms"]
+    out["components"] = components({"torch": torch_engine, "onnxruntime": ort_engine}, model, embeddings,
+                                   cache.memory.capacity, reps=max(10, ticks // 2))
     out["skills"] = task.num_skills
     out["memory_slots"] = cache.memory.capacity
     out["frames_encoded_per_tick"] = {"cache": 3, "naive": config.rgb_horizon + 2 * config.tactile_horizon}
@@ -181,10 +275,12 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ticks", type=int, default=120)
     parser.add_argument("--warmup", type=int, default=10)
-    parser.add_argument("--threads", type=int, default=2, help="torch intra-op threads")
-    parser.add_argument("--tasks", nargs="+", default=builtin_task_names())
-    parser.add_argument("--sizes", nargs="+", choices=("cpu_default", "paper_fusion"),
-                        default=["cpu_default", "paper_fusion"])
+    parser.add_argument("--threads", type=int, default=2, help="torch and onnxruntime intra-op threads")
+    parser.add_argument("--checkpoints", nargs="+", type=Path, default=[], metavar="DIR",
+                        help="checkpoints to time with both engines (their own task)")
+    parser.add_argument("--tasks", nargs="+", default=builtin_task_names(), help="tasks of the --sizes runs")
+    parser.add_argument("--sizes", nargs="*", choices=("cpu_default", "paper_fusion"),
+                        default=["cpu_default", "paper_fusion"], help="random-model sizes (none: skip them)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=None, help="also write the JSON document to this file")
     args = parser.parse_args(argv)
@@ -193,21 +289,31 @@ def main(argv: list[str] | None = None) -> int:
         "cpu_default": ModelConfig(),
         "paper_fusion": ModelConfig(d_model=512, n_heads=8, n_layers=4),
     }
+    import onnxruntime
+
     results: dict[str, Any] = {
         "benchmark": "online_estimator_tick_latency",
-        "machine": {"platform": platform.platform(), "processor": platform.processor(),
-                    "torch": torch.__version__, "threads": torch.get_num_threads()},
-        "ticks": args.ticks, "warmup": args.warmup, "load_average_before": os.getloadavg(), "results": {},
+        "command": " ".join([Path(sys.argv[0]).name, *(sys.argv[1:] if argv is None else argv)]),
+        "machine": {"platform": platform.platform(), "processor": platform.processor(), "cpus": os.cpu_count(),
+                    "torch": torch.__version__, "onnxruntime": onnxruntime.__version__,
+                    "threads": torch.get_num_threads()},
+        "ticks": args.ticks, "warmup": args.warmup, "load_average_before": os.getloadavg(),
+        "checkpoints": {}, "results": {},
     }
-    for size in args.sizes:
-        config = configs[size]
-        results["results"][size] = {
-            "config": {"d_model": config.d_model, "n_layers": config.n_layers, "n_heads": config.n_heads,
-                       "rgb_horizon": config.rgb_horizon, "rgb_stride": config.rgb_stride,
-                       "tactile_horizon": config.tactile_horizon, "tactile_stride": config.tactile_stride,
-                       "encoders": "conv 64x48"},
-            "tasks": {task: bench(config, task, args.ticks, args.warmup, args.seed) for task in args.tasks},
-        }
+    for path in args.checkpoints:
+        results["checkpoints"][path.name] = bench_checkpoint(path, args.ticks, args.warmup, args.seed, args.threads)
+    with tempfile.TemporaryDirectory(prefix="bench-online-onnx-") as onnx_dir:
+        for size in args.sizes:
+            config = configs[size]
+            results["results"][size] = {
+                "config": {"d_model": config.d_model, "n_layers": config.n_layers, "n_heads": config.n_heads,
+                           "rgb_horizon": config.rgb_horizon, "rgb_stride": config.rgb_stride,
+                           "tactile_horizon": config.tactile_horizon, "tactile_stride": config.tactile_stride,
+                           "encoders": "conv 64x48"},
+                "tasks": {task: bench(config, task, args.ticks, args.warmup, args.seed, args.threads,
+                                      Path(onnx_dir))
+                          for task in args.tasks},
+            }
     results["load_average_after"] = os.getloadavg()
     document = json.dumps(results, indent=1)
     print(document)

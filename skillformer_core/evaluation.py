@@ -38,6 +38,7 @@ import torch
 from torch import Tensor, nn
 
 from . import __version__
+from .engine import check_engine, make_engine
 from .errors import CheckpointError, ConfigError, DatasetError
 from .fsutil import atomic_write_text as _atomic_write_text
 from .metrics import (
@@ -529,12 +530,19 @@ def evaluate(
     label: str | None = None,
     on_episode: Callable[[EpisodeEval], None] | None = None,
     encoder_dtype: torch.dtype | None = None,
+    engine: str = "torch",
+    onnx_cache_dir: str | Path | None = None,
 ) -> EvalReport:
     """Run ``episodes`` (exported :class:`~skillformer_core.dataset.EpisodeData`) and score every skill.
 
     ``checkpoint_or_model``: a checkpoint directory, a loaded checkpoint, a :class:`ResolvedModel`, or a
     model (then pass ``skill_embeddings``). ``task`` defaults to the episodes' task. ``perturbation`` is
     applied to every episode (robustness suite); ``None`` is the clean evaluation.
+
+    ``engine`` computes the ticks (:mod:`skillformer_core.engine`): "torch", or "onnxruntime" with its
+    graphs cached next to the checkpoint or in ``onnx_cache_dir`` (required for a model given without a
+    checkpoint directory). The ReWiND baseline is a clip model outside the per-tick engines: it always
+    runs in torch. The report's ``environment`` names the engine that ran and its version.
     """
     if not episodes:
         raise DatasetError("evaluate() needs at least one episode")
@@ -543,8 +551,12 @@ def evaluate(
     embeddings = skill_embeddings_for(resolved.skill_embeddings, task)
     if _is_rewind(resolved.model):
         return _evaluate_rewind(resolved, embeddings, episodes, task, perturbation, device, label, on_episode)
+    low_precision = any(value not in (None, torch.float32) for value in (dtype, encoder_dtype))
+    check_engine(engine, device, "bf16" if low_precision else "fp32")
+    tick_engine = make_engine(engine, resolved.model, resolved.checkpoint, onnx_cache_dir)
     estimator = OnlineEstimator(resolved.model, task, embeddings, device=device, memory_capacity=memory_capacity,
-                                active_source=active_source, dtype=dtype, encoder_dtype=encoder_dtype)
+                                active_source=active_source, dtype=dtype, encoder_dtype=encoder_dtype,
+                                engine=tick_engine)
     results: list[EpisodeEval] = []
     for i, episode in enumerate(episodes):
         name = _episode_id(episode, i)
@@ -572,7 +584,8 @@ def evaluate(
         label=label,
         model_config=config.to_dict() if hasattr(config, "to_dict") else {},
         checkpoint_metadata=_jsonable(resolved.metadata),
-        environment=run_environment(),
+        environment={**run_environment(), "engine": estimator.engine.name,
+                     "engine_version": estimator.engine.version},
     )
 
 

@@ -39,6 +39,7 @@ DEFAULT_TACTILE_RIGHT_TOPIC = "/gsmini_right/image_raw"
 _TRANSPORTS = ("raw", "compressed")
 _RELIABILITY = ("best_effort", "reliable")
 _PRECISIONS = ("fp32", "bf16", "mixed")  # skillformer_core.online.PRECISIONS (kept torch-free here)
+_ENGINES = ("torch", "onnxruntime")  # skillformer_core.engine.ENGINES (kept torch-free here)
 
 C = TypeVar("C", bound="_NodeConfig")
 
@@ -261,6 +262,13 @@ class InferNodeConfig(_SensorInputs, _NodeConfig):
     #: Inference precision: "fp32"; "bf16"; "mixed" = bf16 fusion transformer with fp32 frame
     #: encoders (fastest on CPUs with AVX512-BF16; see benchmarks/bench_online.py).
     precision: str = "fp32"
+    #: Inference engine: "onnxruntime" (the checkpoint's ONNX graphs in ONNX Runtime, CPU, fp32: the faster
+    #: per-tick compute on the 2-core machines, docs/performance.md) or "torch" (the model's own modules;
+    #: any device and precision). Both give the same progress to 1e-4 (tests/core/engine).
+    engine: str = "onnxruntime"
+    #: Where the onnxruntime engine caches the graphs it exports from the checkpoint (keyed by the
+    #: checkpoint's hash): "" = <checkpoint>/onnx; set it when the checkpoint directory is read-only.
+    onnx_cache_dir: str = ""
     #: Sets arriving at another rate than the model's training tick rate (windows count ticks):
     #: "resample" to the trained rate (skip surplus sets, or hold a set for the ticks it covers, down to
     #: min_rate_ratio of the trained rate), "refuse" (publish no progress, say why), or "off" (estimate
@@ -295,6 +303,10 @@ class InferNodeConfig(_SensorInputs, _NodeConfig):
         if self.device != "cpu" and not self.device.startswith("cuda"):
             raise ConfigError(f"device must be 'cpu' or 'cuda[:N]', got {self.device!r}")
         _check_choice("precision", self.precision, _PRECISIONS)
+        _check_choice("engine", self.engine, _ENGINES)
+        if self.engine == "onnxruntime" and (self.device != "cpu" or self.precision != "fp32"):
+            raise ConfigError(f"engine 'onnxruntime' runs on the CPU in fp32; device {self.device!r} / precision "
+                              f"{self.precision!r} need engine: torch")
         _check_choice("rate_adaptation", self.rate_adaptation, RATE_ADAPTATIONS)
         if not 0.0 <= self.trained_tick_rate_hz <= 1000.0:
             raise ConfigError(f"trained_tick_rate_hz must be 0 (from the checkpoint) or a rate in (0, 1000], "

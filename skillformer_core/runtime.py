@@ -35,6 +35,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
+from .engine import check_engine, make_engine
 from .errors import ConfigError
 from .images import as_rgb_uint8
 from .model import load_checkpoint
@@ -122,11 +123,17 @@ class InferenceRuntime:
         trained_rate_hz: float | None = None,
         rate_tolerance: float = 0.1,
         min_rate_ratio: float = 0.5,
+        engine: str = "torch",
+        onnx_cache_dir: str | Path | None = None,
     ) -> None:
         self.checkpoint = checkpoint
         self.device = device
         self.precision = precision
         self._dtypes = precision_dtypes(precision)
+        check_engine(engine, device, precision)
+        # One engine for the runtime's life: a task switch only adds the fusion graph of its skill count.
+        self.engine_name = engine
+        self.engine = make_engine(engine, checkpoint.model, checkpoint.path, onnx_cache_dir or None)
         # Two locks: ``_lock`` guards the estimator and episode state and is held for a whole tick's
         # compute; ``_health_lock`` guards only the stream monitors (and the bad-input count), so that
         # the subscription callbacks' record()/reject() never wait for a tick in progress (they used to
@@ -159,7 +166,10 @@ class InferenceRuntime:
              stream_names: Sequence[str] = ("rgb", "tactile_left", "tactile_right"),
              stale_after_s: float = 0.5, precision: str = "fp32", rate_adaptation: str = "resample",
              trained_rate_hz: float | None = None, rate_tolerance: float = 0.1,
-             min_rate_ratio: float = 0.5) -> "InferenceRuntime":
+             min_rate_ratio: float = 0.5, engine: str = "torch",
+             onnx_cache_dir: str | Path | None = None) -> "InferenceRuntime":
+        """Load ``checkpoint_dir`` and run it with ``engine`` ("torch" or "onnxruntime", whose ONNX graphs
+        are cached next to the checkpoint or in ``onnx_cache_dir``) on ``num_threads`` threads."""
         if not str(checkpoint_dir):
             raise ConfigError("checkpoint must be set to a checkpoint directory")
         if num_threads is not None:
@@ -168,11 +178,14 @@ class InferenceRuntime:
         # No task given: the one the checkpoint was trained on (its stored graph).
         return cls(loaded, task_for(loaded, task), stream_names=stream_names, device=device,
                    stale_after_s=stale_after_s, precision=precision, rate_adaptation=rate_adaptation,
-                   trained_rate_hz=trained_rate_hz, rate_tolerance=rate_tolerance, min_rate_ratio=min_rate_ratio)
+                   trained_rate_hz=trained_rate_hz, rate_tolerance=rate_tolerance, min_rate_ratio=min_rate_ratio,
+                   engine=engine, onnx_cache_dir=onnx_cache_dir)
 
     def _make_estimator(self, task: TaskSpec) -> OnlineEstimator:
         embeddings = self.checkpoint.embeddings_for(task)  # CheckpointError names the checkpoint and task
         fusion, encoders = self._dtypes
+        if self.engine is not None:  # onnxruntime: float32 on the CPU (check_engine refused anything else)
+            return OnlineEstimator(self.checkpoint.model, task, embeddings, engine=self.engine)
         return OnlineEstimator(self.checkpoint.model, task, embeddings, device=self.device, dtype=fusion,
                                encoder_dtype=encoders)
 

@@ -1,4 +1,6 @@
-"""``skillformer-bag``: the offline bag tool (synth, info, export, eval, robustness, play, record, migrate-checkpoint).
+"""``skillformer-bag``: the offline bag tool for recordings, exports, evaluation and checkpoints.
+
+Subcommands: synth, info, export, eval, robustness, play, record, migrate-checkpoint, export-onnx.
 
 Each subcommand lives in its own module under :mod:`skillformer_ros.cli`; this file only dispatches.
 Errors of the core (:class:`skillformer_core.errors.SkillformerError`) are printed as one line naming
@@ -26,6 +28,7 @@ SUBCOMMANDS = {
     "play": "play_cmd",
     "record": "record_cmd",
     "migrate-checkpoint": "migrate_cmd",
+    "export-onnx": "export_onnx_cmd",
 }
 
 

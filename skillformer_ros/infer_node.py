@@ -100,7 +100,8 @@ class _InferShell:
                                              num_threads=cfg.num_threads, stale_after_s=cfg.stale_after_s,
                                              precision=cfg.precision, rate_adaptation=cfg.rate_adaptation,
                                              trained_rate_hz=cfg.trained_tick_rate_hz or None,
-                                             rate_tolerance=cfg.rate_tolerance, min_rate_ratio=cfg.min_rate_ratio)
+                                             rate_tolerance=cfg.rate_tolerance, min_rate_ratio=cfg.min_rate_ratio,
+                                             engine=cfg.engine, onnx_cache_dir=cfg.onnx_cache_dir or None)
         self._passthrough = cfg.passthrough_encodings
         self._queue: DropOldestQueue[_Observation] = DropOldestQueue(cfg.queue_size)
         self._progress_pub = self._keep(self.create_publisher(SkillProgress, cfg.progress_topic, progress_qos()))
@@ -150,7 +151,8 @@ class _InferShell:
         task = self.runtime.task
         self.get_logger().info(
             f"task {task.name} ({task.num_skills} skills, K={self.runtime.estimator.memory.capacity}) from "
-            f"{cfg.checkpoint}, trained at {self.runtime.trained_rate.describe()}; input {cfg.input_mode}; "
+            f"{cfg.checkpoint} (engine {cfg.engine}), trained at {self.runtime.trained_rate.describe()}; "
+            f"input {cfg.input_mode}; "
             f"publishing {cfg.progress_topic}, {cfg.events_topic}; "
             "episode 0 began at node start with empty event memory (events before this start are unknown)"
         )

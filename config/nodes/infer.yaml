@@ -31,7 +31,9 @@ skillformer_infer:
     diagnostics_period_s: 1.0
     num_threads: 1                # 1 beat 2 end to end on a 2-core machine shared with sync + drivers
     device: cpu
-    precision: fp32               # fp32 | bf16 | mixed (bf16 fusion, fp32 encoders)
+    precision: fp32               # fp32 | bf16 | mixed (bf16 fusion, fp32 encoders); bf16/mixed need engine: torch
+    engine: onnxruntime           # onnxruntime (ONNX graphs of the checkpoint, CPU fp32; faster) | torch
+    onnx_cache_dir: ""            # "" = <checkpoint>/onnx; a writable directory for read-only checkpoints
     rate_adaptation: resample     # sets at another rate than trained: resample | refuse | off
     trained_tick_rate_hz: 0.0     # 0 = from the checkpoint (assumed 25 Hz where it stores none)
     rate_tolerance: 0.1           # within 10% of the trained rate every set is one tick

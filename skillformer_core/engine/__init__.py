@@ -36,6 +36,7 @@ class TickEngine(Protocol):
     """The three calls of an online tick."""
 
     name: str
+    version: str  # of the package that computes (torch, onnxruntime)
 
     def prepare(self, num_skills: int, memory_slots: int | None) -> None:
         """Build what :meth:`fuse` needs for ``num_skills`` queries and K memory slots (None: no memory)."""

@@ -59,6 +59,7 @@ class OnnxRuntimeEngine:
 
     def __init__(self, model: nn.Module, cache: OnnxCache, num_threads: int | None = None) -> None:
         self._ort = import_onnxruntime()
+        self.version = str(self._ort.__version__)
         if not isinstance(model, (SkillFormer, FiLMBaseline)):
             raise EngineError(f"engine 'onnxruntime' runs SkillFormer and FiLM models, not {type(model).__name__}; "
                               "set engine: torch")

@@ -27,6 +27,7 @@ class TorchEngine:
     name = "torch"
 
     def __init__(self, model: nn.Module, device: torch.device, encoder_dtype: torch.dtype) -> None:
+        self.version = torch.__version__
         self.model = model
         self.device = device
         self.encoder_dtype = encoder_dtype

@@ -22,7 +22,9 @@ the checkpoint embedded). ``--mcap`` writes each episode's per-tick predictions 
 recording (``<bag>.skillformer.mcap``; ``--mcap DIR``: into DIR), to scrub through both in an MCAP viewer.
 
 Episodes are replayed tick by tick through the same online estimator the
-inference node runs, so the numbers are the ones the robot would get. The Markdown table is printed
+inference node runs, so the numbers are the ones the robot would get. Its encoders and fusion run on
+``--engine`` (default onnxruntime: the checkpoint's ONNX graphs, exported on first use and cached in
+``<checkpoint>/onnx`` or ``--onnx-cache-dir``; ``torch``: the model's own modules). The Markdown table is printed
 at the end; ``--json`` prints the aggregates as one JSON line instead.
 """
 
@@ -37,9 +39,12 @@ from typing import Any
 
 from .inputs import add_input_options, input_options
 
-__all__ = ["add_parser", "run", "load_episodes", "check_episode_rates", "checkpoint_task_of", "mcap_path_for"]
+__all__ = ["add_parser", "run", "load_episodes", "check_episode_rates", "checkpoint_task_of", "mcap_path_for",
+           "engine_for", "ENGINE_CHOICES"]
 
 _SPLITS = ("train", "test", "all")
+#: skillformer_core.engine.ENGINES, named here so building the parser does not import torch.
+ENGINE_CHOICES = ("torch", "onnxruntime")
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -81,6 +86,13 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--precision", choices=("fp32", "bf16", "mixed"), default=None,
                    help="as the inference node's precision parameter (mixed: bf16 fusion, fp32 encoders); "
                         "overrides --dtype")
+    p.add_argument("--engine", choices=ENGINE_CHOICES, default=None,
+                   help="inference engine (skillformer_core.engine): onnxruntime (the checkpoint's ONNX graphs, CPU fp32; "
+                        "the default) or torch (needed for --device cuda, --precision bf16/mixed, --dtype bfloat16, "
+                        "which then select it)")
+    p.add_argument("--onnx-cache-dir", default=None, metavar="DIR",
+                   help="where the onnxruntime engine caches the checkpoint's ONNX graphs (default: <checkpoint>/onnx; "
+                        "for a read-only checkpoint directory)")
     p.add_argument("--label", default=None, help="method name in the report (default: the checkpoint's name)")
     p.add_argument("--export-dir", default=None, metavar="DIR",
                    help="keep the episodes exported from bags here (default: a temporary directory)")
@@ -215,6 +227,22 @@ def check_episode_rates(episodes: list[Any], trained_hz: float, what: str, toler
             f"does), export them with --tick-rate-hz {trained_hz:g}, or pass --rate-adaptation off")
 
 
+def engine_for(device: str, dtype: Any, encoder_dtype: Any) -> str:
+    """The engine ``eval`` runs when none is named: the default engine, or torch where only torch runs
+    what was asked for (a GPU device, bf16), with a note on stderr saying so."""
+    import torch
+
+    from skillformer_core.engine import DEFAULT_ENGINE
+
+    needs_torch = [what for what, asked in (("--device " + device, torch.device(device).type != "cpu"),
+                                            ("bf16", any(t not in (None, torch.float32) for t in (dtype, encoder_dtype))))
+                   if asked]
+    if DEFAULT_ENGINE != "torch" and needs_torch:
+        print(f"skillformer-bag eval: {' and '.join(needs_torch)} run with engine torch", file=sys.stderr)
+        return "torch"
+    return DEFAULT_ENGINE
+
+
 def run(args: argparse.Namespace) -> int:
     import torch
     from tqdm import tqdm
@@ -270,12 +298,13 @@ def run(args: argparse.Namespace) -> int:
         encoder_dtype = None
         if args.precision is not None:
             dtype, encoder_dtype = precision_dtypes(args.precision)
+        engine = args.engine or engine_for(args.device, dtype, encoder_dtype)
         bar = tqdm(total=len(episodes), unit="episode", desc="eval", disable=args.quiet, file=sys.stderr)
         report = evaluate(
             resolved, episodes, task, args.active_source, perturbation,
             device=args.device, dtype=dtype, encoder_dtype=encoder_dtype,
             memory_capacity=args.memory_capacity, label=args.label or Path(args.checkpoint).name,
-            on_episode=lambda _result: bar.update(1),
+            on_episode=lambda _result: bar.update(1), engine=engine, onnx_cache_dir=args.onnx_cache_dir,
         )
         bar.close()
         if args.mcap is not None:

@@ -74,3 +74,20 @@ def test_params_file_without_section(tmp_path) -> None:
     path.write_text("other_node:\n  ros__parameters: {}\n")
     with pytest.raises(ConfigError, match="no 'skillformer_sync: ros__parameters:'"):
         load_ros_params(path, "skillformer_sync", SyncNodeConfig)
+
+
+def test_engine_parameters() -> None:
+    # Every field survives to_dict -> from_mapping, the engine fields included (set away from their defaults).
+    changed = InferNodeConfig(engine="torch", onnx_cache_dir="/var/cache/skillformer", precision="mixed")
+    assert InferNodeConfig.from_mapping(changed.to_dict()) == changed
+    assert InferNodeConfig().engine == "onnxruntime" and InferNodeConfig().onnx_cache_dir == ""
+    with pytest.raises(ConfigError, match="engine must be one of"):
+        InferNodeConfig.from_mapping({"engine": "tensorrt"})
+    with pytest.raises(ConfigError, match="need engine: torch"):
+        InferNodeConfig.from_mapping({"device": "cuda"})  # onnxruntime (the default) runs on the CPU
+    with pytest.raises(ConfigError, match="need engine: torch"):
+        InferNodeConfig.from_mapping({"precision": "bf16"})
+    from skillformer_core.engine import ENGINES
+    from skillformer_core.node_config import _ENGINES
+
+    assert _ENGINES == ENGINES  # the torch-free copy names the same engines

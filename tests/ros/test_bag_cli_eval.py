@@ -163,3 +163,39 @@ def test_eval_flags_a_constant_model(export_root, tmp_path, capsys) -> None:
     assert report["aggregate"]["overall"]["pearson_r"]["count"] == 0  # every r left out
     assert "**Warning: near-constant predictions.** 15 of 15 (episode, skill) pairs" in (out / "report.md").read_text()
     assert "warning: 15 of 15 (episode, skill) pairs whose target moves have a (nearly) constant" in captured.err
+
+
+def test_eval_engines_agree_and_are_recorded(checkpoint, export_root, tmp_path, capsys) -> None:
+    reports = {}
+    for engine in ("torch", "onnxruntime"):
+        out = tmp_path / engine
+        assert main(["eval", "--checkpoint", str(checkpoint), "--data", str(export_root), "--out", str(out),
+                     "--plots", "0", "--max-episodes", "1", "--engine", engine, "--onnx-cache-dir",
+                     str(tmp_path / "onnx"), "--quiet", "--json"]) == 0
+        reports[engine] = json.loads((out / "report.json").read_text())
+        assert reports[engine]["environment"]["engine"] == engine
+        curves = np.load(out / "predictions" / "lamp_0.npz")
+        reports[engine]["progress"] = curves["progress"]
+    np.testing.assert_allclose(reports["onnxruntime"]["progress"], reports["torch"]["progress"], atol=1e-4)
+    from skillformer_core.engine.onnx_cache import checkpoint_key
+
+    assert (tmp_path / "onnx" / checkpoint_key(checkpoint)[:16] / "rgb_encoder.onnx").is_file()  # the given cache
+    # A precision only torch runs selects torch when no engine is named, and says so.
+    assert main(["eval", "--checkpoint", str(checkpoint), "--data", str(export_root), "--out", str(tmp_path / "bf"),
+                 "--plots", "0", "--max-episodes", "1", "--precision", "mixed", "--quiet", "--json"]) == 0
+    assert "bf16 run with engine torch" in capsys.readouterr().err
+    assert json.loads((tmp_path / "bf" / "report.json").read_text())["environment"]["engine"] == "torch"
+    assert main(["eval", "--checkpoint", str(checkpoint), "--data", str(export_root), "--out", str(tmp_path / "x"),
+                 "--engine", "onnxruntime", "--precision", "mixed", "--quiet"]) == 2
+    assert "needs engine: torch" in capsys.readouterr().err
+
+
+def test_export_onnx_command(checkpoint, tmp_path, capsys) -> None:
+    cache = tmp_path / "cache"
+    assert main(["export-onnx", str(checkpoint), "--cache-dir", str(cache)]) == 0
+    first = capsys.readouterr().out.splitlines()
+    assert [line.rsplit("/", 1)[1] for line in first] == [
+        "rgb_encoder.onnx: exported (not exported yet)", "tactile_encoder.onnx: exported (not exported yet)",
+        "fusion_s5_k1.onnx: exported (not exported yet)"]
+    assert main(["export-onnx", str(checkpoint), "--cache-dir", str(cache)]) == 0
+    assert all(line.endswith(": reused") for line in capsys.readouterr().out.splitlines())
