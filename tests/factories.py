@@ -54,6 +54,21 @@ def tiny_checkpoint(path: Path, seed: int = 0, tick_rate_hz: float | None = 25.0
     return path
 
 
+def tiny_rewind_checkpoint(path: Path, task_name: str, seed: int = 0) -> Path:
+    """Save a tiny random ReWiND baseline (frozen conv image encoder, 4-frame clips) for ``task_name``."""
+    from skillformer_core.model.rewind import ReWiNDModel, RewindConfig
+
+    torch.manual_seed(seed)
+    config = RewindConfig(image_encoder=EncoderConfig(channels=(8, 16), norm_groups=4, freeze=True), d_model=32,
+                          n_heads=2, n_layers=1, dropout=0.0, max_frames=4)
+    task = builtin_task(task_name)
+    emb = torch.nn.functional.normalize(torch.randn(task.num_skills, 384), dim=1)
+    save_checkpoint(path, ReWiNDModel(config, load_pretrained=False),
+                    skill_embeddings=[SkillEmbeddings(task=task.name, skill_names=task.skill_names, embeddings=emb)],
+                    metadata={"rewind": {"clip_frames": 3, "frame_stride": 2}, "tick_rate_hz": 25.0})
+    return path
+
+
 def tiny_export(root: Path, task_name: str = "lamp_replacement", episodes: int = 2, ticks: int = 24,
                 seed: int = 0) -> Path:
     """An export root of ``episodes`` random-image 64x48 episodes at 25 Hz, every skill executed once in

@@ -263,10 +263,13 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--test-episodes and --split-file exclude each other")
     rule = (SplitRule(test_episodes=tuple(args.test_episodes)) if args.test_episodes is not None
             else load_split_file(args.split_file) if args.split_file is not None else None)
-    resolved = resolve_model(args.checkpoint)
+    resolved = resolve_model(args.checkpoint, clip_models=True)  # window models and the ReWiND baseline
     task = checkpoint_task_of(resolved, args.task, args.checkpoint)
     config = resolved.model.config
-    sizes = (tuple(config.rgb_encoder.image_size), tuple(config.tactile_encoder.image_size))
+    if hasattr(config, "image_encoder"):  # ReWiND: RGB clips only (its report has no active skill or memory)
+        sizes = (tuple(config.image_encoder.image_size),) * 2
+    else:
+        sizes = (tuple(config.rgb_encoder.image_size), tuple(config.tactile_encoder.image_size))
 
     with tempfile.TemporaryDirectory(prefix="skillformer-eval-") as tmp:
         export_root = Path(args.export_dir) if args.export_dir else Path(tmp)

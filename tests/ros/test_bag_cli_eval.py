@@ -199,3 +199,16 @@ def test_export_onnx_command(checkpoint, tmp_path, capsys) -> None:
         "fusion_s5_k1.onnx: exported (not exported yet)"]
     assert main(["export-onnx", str(checkpoint), "--cache-dir", str(cache)]) == 0
     assert all(line.endswith(": reused") for line in capsys.readouterr().out.splitlines())
+
+
+def test_eval_scores_the_rewind_baseline(export_root, tmp_path, capsys) -> None:
+    from tests.factories import tiny_rewind_checkpoint
+
+    ckpt = tiny_rewind_checkpoint(tmp_path / "rewind_lamp", "lamp_replacement")
+    out = tmp_path / "rw"
+    assert main(["eval", "--checkpoint", str(ckpt), "--data", str(export_root), "--out", str(out), "--json",
+                 "--plots", "0"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    report = json.loads((out / "report.json").read_text())
+    assert summary["episodes"] == 3 and report["active_source"] == "none" and report["memory_capacity"] == 0
+    assert report["aggregate"]["overall"]["mse"]["mean"] >= 0.0

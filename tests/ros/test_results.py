@@ -7,27 +7,11 @@ from __future__ import annotations
 import json
 
 import pytest
-import torch
 
 from skillformer_core.dataset import open_dataset
 from skillformer_core.evaluation import evaluate
-from skillformer_core.model import EncoderConfig, SkillEmbeddings, save_checkpoint
-from skillformer_core.model.rewind import ReWiNDModel, RewindConfig
-from skillformer_core.tasks import builtin_task
 from skillformer_ros import results
-from tests.factories import tiny_checkpoint, tiny_export
-
-
-def _rewind_checkpoint(path, task_name: str):
-    torch.manual_seed(0)
-    config = RewindConfig(image_encoder=EncoderConfig(channels=(8, 16), norm_groups=4, freeze=True), d_model=32,
-                          n_heads=2, n_layers=1, dropout=0.0, max_frames=4)
-    task = builtin_task(task_name)
-    emb = torch.nn.functional.normalize(torch.randn(task.num_skills, 384), dim=1)
-    save_checkpoint(path, ReWiNDModel(config, load_pretrained=False),
-                    skill_embeddings=[SkillEmbeddings(task=task.name, skill_names=task.skill_names, embeddings=emb)],
-                    metadata={"rewind": {"clip_frames": 3, "frame_stride": 2}})
-    return path
+from tests.factories import tiny_checkpoint, tiny_export, tiny_rewind_checkpoint
 
 
 def test_results_table_covers_k1_rewind_and_seeds(tmp_path) -> None:
@@ -37,7 +21,7 @@ def test_results_table_covers_k1_rewind_and_seeds(tmp_path) -> None:
     tiny_checkpoint(ckpts / "cpu_blind_cube_search", seed=1)
     tiny_checkpoint(ckpts / "cpu_blind_cube_search_seed1", seed=3)
     tiny_checkpoint(ckpts / "cpu_blind_cube_search_k1", seed=2, memory_slots=1)
-    _rewind_checkpoint(ckpts / "rewind_blind_cube_search", "blind_cube_search")
+    tiny_rewind_checkpoint(ckpts / "rewind_blind_cube_search", "blind_cube_search")
     (ckpts / "cpu_blind_cube_search" / "train_cost.json").write_text(
         json.dumps({"config": "cpu_blind_cube_search", "train_seconds": 600, "step": "step_00001152"}))
     (tmp_path / "checkpoints" / "not_a_model").mkdir()
