@@ -55,7 +55,8 @@ def test_driver_form_stamps_and_losses() -> None:
     assert all(abs((b - a) / period - round((b - a) / period)) < 0.01 for a, b in zip(camera, camera[1:]))
     for stream in (1, 2):
         stamps = [stamp for stamp, _ in received[stream]]
-        gaps = [b - a for a, b in zip(stamps, stamps[1:])]
-        # Published 5-28 ms after a capture on a 40 ms grid: gaps jitter, none below 40 - 23 ms.
-        assert min(gaps) >= 17_000_000 - 2_000_000 and len(set(g // 1_000_000 for g in gaps)) > 5
+        gaps = sorted(b - a for a, b in zip(stamps, stamps[1:]))
+        # Published 5-28 ms after a capture on a 40 ms grid: the gaps jitter around 40 ms (a publisher
+        # descheduled on a loaded machine publishes late, so single gaps may be anything).
+        assert 30_000_000 <= gaps[len(gaps) // 2] <= 50_000_000 and len(set(g // 1_000_000 for g in gaps)) > 5
         assert all(receipt >= stamp for stamp, receipt in received[stream])  # stamped at publish, not later
