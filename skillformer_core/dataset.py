@@ -47,6 +47,7 @@ __all__ = [
     "EPISODE_FILENAME",
     "ARRAY_NAMES",
     "EpisodeData",
+    "episode_stream",
     "check_episode_id",
     "split_of",
     "SplitRule",
@@ -551,3 +552,17 @@ def open_dataset(root: str | Path, split: str | None = None) -> list[EpisodeData
             )
         episodes.append(data)
     return episodes
+
+
+def episode_stream(episode: Any, stream: str) -> np.ndarray:
+    """The ``(T, H, W, 3)`` uint8 array of ``stream`` of an episode, checked."""
+    try:
+        array = getattr(episode, stream)
+    except AttributeError:
+        raise DatasetError(f"episode {getattr(episode, 'episode', '?')!r} has no {stream!r} array") from None
+    if array.ndim != 4 or array.shape[-1] != 3 or array.dtype != np.uint8:
+        raise DatasetError(
+            f"episode {getattr(episode, 'episode', '?')!r}: {stream} must be uint8 (T, H, W, 3), "
+            f"got {array.dtype} {array.shape}"
+        )
+    return array

@@ -607,10 +607,10 @@ def _evaluate_rewind(
 ) -> EvalReport:
     """The ReWiND baseline: causal clips of its frozen frame features (as it was trained), then the
     same metrics as every other model. A perturbation acts through the hooks a clip model has (see
-    :func:`~skillformer_core.training.rewind_trainer.rewind_predict_episode`): wrist-image appearance
+    :func:`~skillformer_core.model.rewind_inference.rewind_predict_episode`): wrist-image appearance
     and flips, sampling speed and frame reversal; it has no touch or event memory, so tactile
     blackout, memory blackout and event jitter leave its predictions as they are."""
-    from .training.rewind_trainer import rewind_predict_episode
+    from .model.rewind_inference import rewind_predict_episode
 
     settings = dict(resolved.metadata.get("rewind") or {})
     model = resolved.model.to(device)

@@ -6,18 +6,10 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from ..model.inputs import frames_to_tensor
 from ..model.skillformer import WindowTokens
 
 __all__ = ["TorchEngine"]
-
-
-def _to_tensor(frames: np.ndarray, device: torch.device, dtype: torch.dtype) -> Tensor:
-    """uint8 ``(N, H, W, 3)`` -> float ``(N, 3, H, W)`` in [0, 1]."""
-    frames = np.ascontiguousarray(frames)
-    if not frames.flags.writeable:
-        frames = frames.copy()  # memory-mapped episodes are read-only; torch wants writable memory
-    batch = torch.from_numpy(frames).to(device)
-    return batch.permute(0, 3, 1, 2).to(dtype).div_(255.0)  # (N, 3, H, W)
 
 
 class TorchEngine:
@@ -38,15 +30,15 @@ class TorchEngine:
         """Nothing to build ahead of the first tick."""
 
     def encode_rgb(self, frames: np.ndarray) -> Tensor:
-        return self.model.encode_rgb(_to_tensor(frames, self.device, self.encoder_dtype))  # (N, d)
+        return self.model.encode_rgb(frames_to_tensor(frames, self.device, self.encoder_dtype))  # (N, d)
 
     def encode_tactile(self, frames: np.ndarray, background: np.ndarray | None = None) -> Tensor:
-        pixels = _to_tensor(frames, self.device, self.encoder_dtype)  # (N, 3, h, w)
+        pixels = frames_to_tensor(frames, self.device, self.encoder_dtype)  # (N, 3, h, w)
         if background is None:
             return self.model.encode_tactile(pixels)  # (N, d)
         if background is not self._background_of:  # converted once per episode, not per tick
             self._background_of = background
-            self._background = _to_tensor(background, self.device, self.encoder_dtype)
+            self._background = frames_to_tensor(background, self.device, self.encoder_dtype)
         return self.model.encode_tactile(pixels, background=self._background)  # (N, d)
 
     def fuse(self, current: WindowTokens, memory: WindowTokens | None, skill_embeddings: Tensor) -> Tensor:

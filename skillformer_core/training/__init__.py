@@ -14,7 +14,7 @@ from __future__ import annotations
 from .config import EvalConfig, RewindTrainConfig, TrainConfig, load_train_config, train_config_from_dict
 from .events import SelectedEvent, select_episode_events, select_events
 from .sampler import TickSampler, TickSamples, epoch_rng, shard_indices
-from .rewind_trainer import RewindTrainer, rewind_predict_episode
+from .rewind_trainer import RewindTrainer
 from .trainer import SkillFormerTrainer, TrainResult, lr_factor, memory_capacity_for, train
 
 __all__ = [
@@ -32,7 +32,6 @@ __all__ = [
     "select_events",
     "SkillFormerTrainer",
     "RewindTrainer",
-    "rewind_predict_episode",
     "TrainResult",
     "lr_factor",
     "memory_capacity_for",

@@ -23,7 +23,8 @@ from torch import Tensor, nn
 
 from ..windows import window_indices_batch
 from .feature_cache import FrozenFeatures
-from .frames import frames_to_tensor, prepare_frames, read_frames, unique_refs
+from ..model.inputs import frames_to_tensor
+from .frames import prepare_frames, read_frames, unique_refs
 from .sampler import TickSamples
 from ..streams import TACTILE_STREAMS
 

@@ -57,7 +57,8 @@ from ..errors import ConfigError, DatasetError
 from ..model.encoders import build_encoder
 from ..windows import window_indices_batch
 from .feature_cache import FrozenFeatures
-from .frames import episode_stream, frames_to_tensor
+from ..dataset import episode_stream
+from ..model.inputs import frames_to_tensor
 from .tactile_pretraining.probe import logistic_predict, majority_label, pixel_features
 
 __all__ = [

@@ -35,7 +35,9 @@ from ..errors import ModelError
 from ..memory import EventMemory, is_event
 from ..tasks import ProgressType, TaskSpec
 from ..windows import window_indices_batch
-from .frames import episode_stream, frames_to_tensor, prepare_frames
+from ..dataset import episode_stream
+from ..model.inputs import frames_to_tensor
+from .frames import prepare_frames
 
 __all__ = ["SelectedEvent", "EpisodeTokens", "encode_episode", "select_episode_events", "select_events",
            "annotated_events"]

@@ -3,8 +3,9 @@
 Training must feed the encoders exactly what inference feeds them, or the model learns one input
 distribution and is deployed on another. The online estimator (:mod:`skillformer_core.online`) resizes a
 frame that is not at the encoder's input size with :func:`skillformer_core.images.resize`, then turns
-uint8 ``(N, H, W, 3)`` into float ``(N, 3, H, W) / 255``; :func:`frames_to_tensor` and
-:func:`prepare_frames` are the same two steps for batches.
+uint8 ``(N, H, W, 3)`` into float ``(N, 3, H, W) / 255``; :func:`prepare_frames` and
+:func:`skillformer_core.model.inputs.frames_to_tensor` (the one conversion, which the estimator calls
+too) are the same two steps for batches.
 
 Batches gather each distinct frame once (:func:`gather_unique`): a batch of B windows with horizon H
 references up to B * H frames, but ticks drawn from the same episode share frames, and memory windows
@@ -17,31 +18,13 @@ from __future__ import annotations
 from typing import Any, Sequence
 
 import numpy as np
-import torch
-from torch import Tensor
 
+from ..dataset import episode_stream
 from ..errors import DatasetError
+from ..model.inputs import frames_to_tensor
 from ..images import resize
-from ..streams import STREAMS
 
-__all__ = ["STREAMS", "frames_to_tensor", "prepare_frames", "unique_refs", "read_frames", "gather_unique",
-           "episode_stream"]
-
-#: Episode array attributes per stream, in the model's order.
-
-
-def episode_stream(episode: Any, stream: str) -> np.ndarray:
-    """The ``(T, H, W, 3)`` uint8 array of ``stream`` of an episode, checked."""
-    try:
-        array = getattr(episode, stream)
-    except AttributeError:
-        raise DatasetError(f"episode {getattr(episode, 'episode', '?')!r} has no {stream!r} array") from None
-    if array.ndim != 4 or array.shape[-1] != 3 or array.dtype != np.uint8:
-        raise DatasetError(
-            f"episode {getattr(episode, 'episode', '?')!r}: {stream} must be uint8 (T, H, W, 3), "
-            f"got {array.dtype} {array.shape}"
-        )
-    return array
+__all__ = ["prepare_frames", "unique_refs", "read_frames", "gather_unique"]
 
 
 def prepare_frames(frames: np.ndarray, size: tuple[int, int]) -> np.ndarray:
@@ -49,15 +32,6 @@ def prepare_frames(frames: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     if frames.shape[2] == size[0] and frames.shape[1] == size[1]:
         return frames
     return np.stack([resize(np.ascontiguousarray(f), size) for f in frames])  # (N, H', W', 3)
-
-
-def frames_to_tensor(frames: np.ndarray, device: torch.device, dtype: torch.dtype = torch.float32) -> Tensor:
-    """uint8 ``(N, H, W, 3)`` -> float ``(N, 3, H, W)`` in [0, 1] (channels-last strides, no copy of layout)."""
-    frames = np.ascontiguousarray(frames)
-    if not frames.flags.writeable:  # a memmap slice: torch wants memory it may write (it never does here)
-        frames = frames.copy()
-    batch = torch.from_numpy(frames).to(device)
-    return batch.permute(0, 3, 1, 2).to(dtype).div_(255.0)  # (N, 3, H, W)
 
 
 def unique_refs(

@@ -3,7 +3,7 @@
 The encoder is the class :func:`~skillformer_core.model.encoders.build_encoder` makes for the model's
 tactile ``EncoderConfig`` (by default the CPU model's: conv, 64x48, channels 16-32-64-128, GroupNorm 8,
 with FAF's background subtraction), fed exactly as the model feeds it: uint8 export frames through
-:func:`~skillformer_core.training.frames.frames_to_tensor`, the sensor's no-contact frame as
+:func:`~skillformer_core.model.inputs.frames_to_tensor`, the sensor's no-contact frame as
 ``background=``. A linear :class:`ContactHead` on its pooled feature predicts what the renderer was
 told: contact or not, normal force, shear (x, y), torsion, contact position (x, y), and the indenter
 family. A *linear* head, because the model reads the feature through a linear projection: what the

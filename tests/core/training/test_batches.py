@@ -14,7 +14,8 @@ from skillformer_core.memory import memory_schedule
 from skillformer_core.model import ModelConfig, WindowFrames, build_model
 from skillformer_core.training.batches import FrameSet, SkillFormerStep, WindowBatcher
 from skillformer_core.training.feature_cache import FrozenFeatures
-from skillformer_core.training.frames import frames_to_tensor, gather_unique, unique_refs
+from skillformer_core.model.inputs import frames_to_tensor
+from skillformer_core.training.frames import gather_unique, unique_refs
 from skillformer_core.training.sampler import TickSampler
 from skillformer_core.windows import window_indices
 

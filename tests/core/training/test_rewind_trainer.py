@@ -11,7 +11,8 @@ import torch
 
 from skillformer_core.model.checkpoint import load_checkpoint
 from skillformer_core.training.config import train_config_from_dict
-from skillformer_core.training.rewind_trainer import RewindTrainer, causal_clip, rewind_predict_episode
+from skillformer_core.model.rewind_inference import causal_clip, rewind_predict_episode
+from skillformer_core.training.rewind_trainer import RewindTrainer
 
 from .conftest import SIZE, tiny_train_dict
 
@@ -166,7 +167,7 @@ def test_evaluation_during_training_scores_the_causal_predictor(lamp_export: Pat
                                                                 tmp_path: Path) -> None:
     from skillformer_core.dataset import open_dataset
     from skillformer_core.metrics import aggregate, episode_metrics
-    from skillformer_core.training.rewind_trainer import rewind_predict_episode
+    from skillformer_core.model.rewind_inference import rewind_predict_episode
 
     trainer = _trainer(lamp_export, tmp_path / "run", lamp_embeddings,
                        eval={"every_epochs": 1, "split": "test", "max_episodes": 1})

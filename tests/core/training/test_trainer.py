@@ -349,7 +349,8 @@ def test_encoder_epochs_freeze_the_encoders_then_train_from_cached_features(lamp
     _assert_identical(snapshots[0], snapshots[2])
     assert any(not torch.equal(fused[0][k], fused[2][k]) for k in fused[0])  # while the fusion keeps learning
     # The cached features are the trained encoders' output on the frames (what inference computes).
-    from skillformer_core.training.frames import frames_to_tensor, prepare_frames
+    from skillformer_core.model.inputs import frames_to_tensor
+    from skillformer_core.training.frames import prepare_frames
 
     episode = trainer.episodes[0]
     size = tuple(trainer.model.config.rgb_encoder.image_size)
