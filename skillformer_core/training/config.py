@@ -211,6 +211,12 @@ class TrainConfig:
     #: Encode the stage-2 memory windows with gradients (True) or without (False: cheaper on CPU; the
     #: encoders still learn from the current windows, and memory tokens are the current encoders' output).
     memory_grad: bool = False
+    #: Stage 2: the share of the selected events left out of the memory at each refresh (drawn anew at
+    #: every refresh, seeded). 0 (the paper): every selected event is in memory. The online model misses
+    #: some events that its own selection on the training episodes finds (a held-out episode is harder),
+    #: and with a missed event the memory holds an older window than any training tick showed it; leaving
+    #: some out in training shows it those memories too.
+    event_dropout: float = 0.0
     seed: int = 0
     #: torch intra-op threads. 1 on the shared 2-core machines (see config/train/README.md "Threads").
     num_threads: int = 1
@@ -262,6 +268,7 @@ class TrainConfig:
         _check_number(owner, "alpha", self.alpha, 0.0, 1.0)
         _check_int(owner, "queries_per_tick", self.queries_per_tick, 1)
         _check_number(owner, "terminal_weight", self.terminal_weight, 0.0, 1000.0, low_open=True)
+        _check_number(owner, "event_dropout", self.event_dropout, 0.0, 0.9)
         if self.conditional_targets not in CONDITIONAL_TARGETS:
             raise ConfigError(f"{owner}.conditional_targets must be one of {', '.join(CONDITIONAL_TARGETS)}, "
                               f"got {self.conditional_targets!r}")

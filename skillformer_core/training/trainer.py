@@ -672,8 +672,11 @@ class SkillFormerTrainer(TrainerBase):
     def _set_events(self, events: list[list[SelectedEvent]], epoch: int) -> None:
         self.events = events
         self.events_epoch = epoch
+        rng = np.random.default_rng([self.config.seed, epoch, 0x5E1EC7])  # resume: the same draw
+        dropout = self.config.event_dropout
         self._schedules = [
-            memory_schedule([ev.tick for ev in episode_events], ep.num_ticks, self.capacity)
+            memory_schedule([ev.tick for ev in episode_events if not (dropout and rng.random() < dropout)],
+                            ep.num_ticks, self.capacity)
             for ep, episode_events in zip(self.episodes, events)
         ]
 

@@ -458,3 +458,27 @@ def test_conditional_targets_ramp_trains_on_a_ramp_and_leaves_the_rest(tmp_path:
         training_targets(ep, task, "ramp")
     with pytest.raises(ConfigError, match="conditional_targets must be one of exported, terminal, ramp"):
         train_config_from_dict(tiny_train_dict(root, tmp_path / "x", conditional_targets="soft"))
+
+
+def test_event_dropout_leaves_some_selected_events_out_of_memory(lamp_export: Path, lamp_embeddings,
+                                                                  tmp_path: Path) -> None:
+    from skillformer_core.memory import memory_schedule
+
+    task = str(eager_events_task(tmp_path))
+    full = _trainer(lamp_export, tmp_path / "a", lamp_embeddings, task=task)
+    dropped = _trainer(lamp_export, tmp_path / "b", lamp_embeddings, task=task, event_dropout=0.5)
+    selected = full.select_events()  # whatever the rule selects with these tiny thresholds
+    assert sum(map(len, selected)) >= 4
+    full._set_events(selected, epoch=1)
+    dropped._set_events(selected, epoch=1)
+    expected = [memory_schedule([e.tick for e in evs], ep.num_ticks, full.capacity)
+                for ep, evs in zip(full.episodes, selected)]
+    assert all(np.array_equal(a, b) for a, b in zip(full._schedules, expected))  # 0: every event in memory
+    assert any(not np.array_equal(a, b) for a, b in zip(dropped._schedules, expected))  # 0.5: some left out
+    again = _trainer(lamp_export, tmp_path / "c", lamp_embeddings, task=task, event_dropout=0.5)
+    again._set_events(selected, epoch=1)  # a resumed run draws the same
+    assert all(np.array_equal(a, b) for a, b in zip(again._schedules, dropped._schedules))
+    again._set_events(selected, epoch=5)  # the next refresh draws anew
+    assert any(not np.array_equal(a, b) for a, b in zip(again._schedules, dropped._schedules))
+    with pytest.raises(ConfigError, match=r"event_dropout must be a number in \[0.0, 0.9\]"):
+        train_config_from_dict(tiny_train_dict(lamp_export, tmp_path / "x", event_dropout=1.0))
