@@ -43,6 +43,7 @@ from .model.checkpoint import LoadedCheckpoint
 from .monitor import Health, StreamMonitor, StreamStatus, is_backward_jump, with_upstream
 from .online import OnlineEstimator, TickResult, precision_dtypes
 from .rates import TickResampler, TrainedRate, held_stamps, trained_tick_rate
+from .streams import STREAMS
 from .tasks import TaskSpec, checkpoint_task, resolve_task
 
 __all__ = ["EpisodeOrigin", "RuntimeCounters", "RuntimeStatus", "InferenceRuntime", "resolve_task", "task_for"]
@@ -114,7 +115,7 @@ class InferenceRuntime:
         self,
         checkpoint: LoadedCheckpoint,
         task: TaskSpec,
-        stream_names: Sequence[str] = ("rgb", "tactile_left", "tactile_right"),
+        stream_names: Sequence[str] = STREAMS,
         device: str = "cpu",
         stale_after_s: float = 0.5,
         clock_jump_tolerance_s: float = 0.5,
@@ -163,7 +164,7 @@ class InferenceRuntime:
     @classmethod
     def load(cls, checkpoint_dir: str | Path, task: str | None = None, device: str = "cpu",
              num_threads: int | None = None,
-             stream_names: Sequence[str] = ("rgb", "tactile_left", "tactile_right"),
+             stream_names: Sequence[str] = STREAMS,
              stale_after_s: float = 0.5, precision: str = "fp32", rate_adaptation: str = "resample",
              trained_rate_hz: float | None = None, rate_tolerance: float = 0.1,
              min_rate_ratio: float = 0.5, engine: str = "torch",

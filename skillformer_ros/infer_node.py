@@ -50,12 +50,12 @@ from skillformer_core.online import EventRecord, TickResult
 from skillformer_core.monitor import Health, Level, SequenceGaps, stream_verdict, summarize
 from skillformer_core.queues import DropOldestQueue
 from skillformer_core.runtime import EpisodeOrigin, InferenceRuntime
+from skillformer_core.streams import STREAMS
 from skillformer_msgs.msg import SkillEvent, SkillProgress, SyncedObservation
 from skillformer_msgs.srv import ResetEpisode, SetActiveSkill, SetTask
 
 from .conversions import (
     check_image_msg,
-    declare_passthrough,
     fill_message,
     image_msg_to_rgb,
     stamp_to_ns,
@@ -66,7 +66,6 @@ from .qos import event_qos, output_qos, progress_qos, sensor_input_qos, synced_q
 
 __all__ = ["InferNode", "LifecycleInferNode", "main"]
 
-_STREAMS = ("rgb", "tactile_left", "tactile_right")
 
 
 @dataclass(frozen=True)
@@ -191,12 +190,12 @@ class _InferShell:
         try:
             members = synced_members(msg)
             for stream, member in enumerate(members):
-                check_image_msg(member, f"{self._topics[0]}.{_STREAMS[stream]}", passthrough=self._passthrough[stream])
+                check_image_msg(member, f"{self._topics[0]}.{STREAMS[stream]}", passthrough=self._passthrough[stream])
         except SkillformerError as exc:
             self.runtime.reject("rgb", str(exc))
             self.get_logger().warning(f"dropping bad observation: {exc}", throttle_duration_sec=2.0)
             return
-        for name in _STREAMS:
+        for name in STREAMS:
             self.runtime.record(name, now)
         stamps = tuple(int(s) for s in msg.stamps_ns)
         self._queue.put(_Observation(members, stamps, int(msg.spread_ns), now))  # type: ignore[arg-type]
@@ -208,7 +207,7 @@ class _InferShell:
                 continue
             values = {kv.key: kv.value for kv in status.values}
             health = {}
-            for name in _STREAMS:
+            for name in STREAMS:
                 try:
                     health[name] = Health(values.get(f"{name}.health", ""))
                 except ValueError:
@@ -223,13 +222,13 @@ class _InferShell:
         try:
             check_image_msg(msg, self._topics[stream], passthrough=self._passthrough[stream])
         except SkillformerError as exc:
-            self.runtime.reject(_STREAMS[stream], str(exc))
+            self.runtime.reject(STREAMS[stream], str(exc))
             self.get_logger().warning(f"dropping bad message: {exc}", throttle_duration_sec=2.0)
             return
         assert self._sync is not None
         # A backward stamp jump restarts the synchronizer here and the episode in the runtime.
         sets = self._sync.add_message(stream, stamp_to_ns(msg.header.stamp), receipt_ns, msg)
-        self.runtime.record(_STREAMS[stream], now, self._sync.last_stamps()[stream])
+        self.runtime.record(STREAMS[stream], now, self._sync.last_stamps()[stream])
         for synced in sets:
             self._queue.put(_Observation(tuple(synced.payloads), tuple(synced.stamps_ns),  # type: ignore[arg-type]
                                          int(synced.spread_ns), now))
@@ -399,7 +398,7 @@ class _InferShell:
         if self._sync is not None:  # in_process: this node sees every sensor frame
             for s in status.streams:
                 values[f"{s.name}.missing_estimated"] = s.missing_estimated
-            for name, dropped, stamps in zip(_STREAMS, self._sync.dropped, self._sync.stamps):
+            for name, dropped, stamps in zip(STREAMS, self._sync.dropped, self._sync.stamps):
                 values[f"{name}.sync_dropped"] = dropped
                 values[f"{name}.stamps"] = stamps.using
                 values[f"{name}.stamp_fault"] = stamps.fault.value if stamps.fault else ""

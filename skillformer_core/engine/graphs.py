@@ -27,13 +27,14 @@ from torch import Tensor, nn
 from ..errors import EngineError
 from ..model.film import FiLMBaseline
 from ..model.skillformer import SkillFormer, progress_output
+from ..streams import RGB, STREAMS
 
 __all__ = ["EncoderGraph", "SkillFormerFusionGraph", "FiLMFusionGraph", "stream_names"]
 
 
 def stream_names(use_tactile: bool) -> tuple[str, ...]:
     """The token streams of a window, in sequence order (the fusion graphs' input order)."""
-    return ("rgb", "tactile_left", "tactile_right") if use_tactile else ("rgb",)
+    return STREAMS if use_tactile else (RGB,)
 
 
 def _frames_to_float(frames: Tensor) -> Tensor:
