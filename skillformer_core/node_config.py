@@ -141,8 +141,16 @@ class _SensorInputs:
     #: rgb8, bgr8, rgba8, bgra8, mono8. cv_bridge passes an OpenCV frame through as it is, in BGR.
     rgb_passthrough_encoding: str = "bgr8"
     tactile_passthrough_encoding: str = "bgr8"
+    #: Seconds without data from a sensor before it is reported stale (and skillformer-infer pauses progress).
+    stale_after_s: float = 0.5
+    #: Period of the node's /diagnostics status.
+    diagnostics_period_s: float = 1.0
 
     def _check_inputs(self) -> None:
+        if self.stale_after_s <= 0:
+            raise ConfigError(f"stale_after_s must be > 0, got {self.stale_after_s}")
+        if self.diagnostics_period_s <= 0:
+            raise ConfigError(f"diagnostics_period_s must be > 0, got {self.diagnostics_period_s}")
         for name in ("rgb_topic", "tactile_left_topic", "tactile_right_topic"):
             _check_topic(name, getattr(self, name))
         _check_choice("rgb_transport", self.rgb_transport, _TRANSPORTS)
@@ -251,9 +259,6 @@ class InferNodeConfig(_SensorInputs, _NodeConfig):
     events_topic: str = "/skill_events"
     #: Topic (std_msgs/String) on which a planner may state the active skill ("" = back to tracking).
     active_skill_topic: str = "/skillformer/active_skill"
-    #: Seconds without data from a sensor before it is reported stale and progress publishing pauses.
-    stale_after_s: float = 0.5
-    diagnostics_period_s: float = 1.0
     #: Torch threads for inference and the compute device ("cpu" or "cuda"). One: on the 2-core machine,
     #: with the synchronizer and drivers beside it, one thread gave lower end-to-end latency than two in
     #: every task (benchmarks/bench_pipeline.py --settings latest/fp32 latest/fp32/two_process/1).
@@ -294,10 +299,6 @@ class InferNodeConfig(_SensorInputs, _NodeConfig):
                               f"checkpoint's own task), got {self.task!r}")
         if self.queue_size < 1:
             raise ConfigError(f"queue_size must be >= 1, got {self.queue_size}")
-        if self.stale_after_s <= 0:
-            raise ConfigError(f"stale_after_s must be > 0, got {self.stale_after_s}")
-        if self.diagnostics_period_s <= 0:
-            raise ConfigError(f"diagnostics_period_s must be > 0, got {self.diagnostics_period_s}")
         if self.num_threads < 1:
             raise ConfigError(f"num_threads must be >= 1, got {self.num_threads}")
         if self.device != "cpu" and not self.device.startswith("cuda"):

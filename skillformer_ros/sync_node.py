@@ -51,7 +51,7 @@ class SyncNode(Node):
         self._params = ConfigParameters(self, SyncNodeConfig)  # every field fixed at start
         cfg = self._params.config
         self._sync = self._make_synchronizer(cfg)
-        self._monitors = [StreamMonitor(name, stale_after_s=0.5) for name in STREAMS]
+        self._monitors = [StreamMonitor(name, stale_after_s=cfg.stale_after_s) for name in STREAMS]
         self._sequence = 0
         self._out: DropOldestQueue[SyncedSet] = DropOldestQueue(cfg.output_queue_size)
         self._publisher = self.create_publisher(SyncedObservation, cfg.output_topic, synced_qos())
@@ -68,7 +68,7 @@ class SyncNode(Node):
         self._passthrough = cfg.passthrough_encodings
         self._slop_ns = cfg.slop_ns
         self._stamp_logged = [False, False, False]
-        self.create_timer(1.0, self._publish_diagnostics)
+        self.create_timer(cfg.diagnostics_period_s, self._publish_diagnostics)
         self._stop = threading.Event()
         self._worker = threading.Thread(target=self._run_worker, name="sync_publisher", daemon=True)
         self._worker.start()

@@ -24,3 +24,5 @@ skillformer_sync:
     tactile_passthrough_encoding: bgr8
     output_topic: /skillformer/synced_observation
     output_queue_size: 4
+    stale_after_s: 0.5            # no frame from a sensor for this long: reported stale on /diagnostics
+    diagnostics_period_s: 1.0

@@ -52,6 +52,8 @@ def test_in_process_synchronizer_gets_every_sync_setting() -> None:
         ({"rgb_max_lag_ms": 2000.0}, "rgb_max_lag_ms must be in"),
         ({"rgb_reliability": "sometimes"}, "rgb_reliability must be one of"),
         ({"sync_policy": "exact"}, "sync_policy must be one of"),
+        ({"stale_after_s": 0.0}, "stale_after_s must be > 0"),
+        ({"diagnostics_period_s": -1.0}, "diagnostics_period_s must be > 0"),
     ],
 )
 def test_sync_config_errors(values, message) -> None:
