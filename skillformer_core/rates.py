@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import collections
 import math
+import threading
 from dataclasses import dataclass
 from typing import Any, Mapping
 
@@ -80,6 +81,12 @@ class TickResampler:
     The input rate is the median of the last ``history`` set-stamp intervals; until ``min_intervals`` are
     known every set is one tick. A gap longer than ``max_gap_s`` (a stalled sensor, a pause) restarts the
     trained-rate grid at the next set instead of repeating it for the whole gap.
+
+    The intervals are those of the sets given to :meth:`ticks_for`, unless the caller reports every set as
+    it arrives with :meth:`observe` (a live node whose queue may drop sets while the model is busy): then
+    the rate is the sensors' own, and sets dropped before estimation do not make the input look slower
+    (which would repeat held sets, cost more compute and drop more). :meth:`observe` may be called from
+    another thread than :meth:`ticks_for`.
     """
 
     def __init__(self, trained_rate_hz: float, mode: str = "resample", tolerance: float = 0.1,
@@ -102,6 +109,9 @@ class TickResampler:
         self.period_ns = _NS_PER_S / self.trained_rate_hz
         self.max_gap_ns = int(max_gap_s * _NS_PER_S)
         self._intervals: collections.deque[int] = collections.deque(maxlen=history)
+        self._intervals_lock = threading.Lock()
+        self._observing = False  # observe() reports arrivals: ticks_for() then measures nothing
+        self._last_observed: int | None = None
         self._last: int | None = None
         self._next_grid: float | None = None
         self.sets = 0  # sets seen
@@ -114,9 +124,10 @@ class TickResampler:
     @property
     def input_rate_hz(self) -> float | None:
         """Median set rate over the recent sets (None until ``min_intervals`` intervals are known)."""
-        if len(self._intervals) < self.min_intervals:
+        with self._intervals_lock:
+            ordered = sorted(self._intervals)
+        if len(ordered) < self.min_intervals:
             return None
-        ordered = sorted(self._intervals)
         median = ordered[len(ordered) // 2]
         return _NS_PER_S / median if median > 0 else None
 
@@ -161,14 +172,28 @@ class TickResampler:
         return (f"input sets at {rate:.1f} Hz, {trained}: refused, below {self.min_ratio:g}x the trained rate "
                 "(too few frames to resample); run the sensors faster")
 
+    def _measure(self, gap: int | None) -> None:
+        if gap is not None and 0 < gap <= self.max_gap_ns:
+            with self._intervals_lock:
+                self._intervals.append(gap)
+
+    def observe(self, stamp_ns: int) -> None:
+        """A set stamped ``stamp_ns`` arrived (whether or not it will be estimated): the rate is measured
+        from arrivals from now on."""
+        stamp_ns = int(stamp_ns)
+        with self._intervals_lock:
+            self._observing = True
+            last, self._last_observed = self._last_observed, stamp_ns
+        self._measure(None if last is None else stamp_ns - last)
+
     # ------------------------------------------------------------------------------ ticks
     def ticks_for(self, stamp_ns: int) -> int:
         """Ticks the set stamped ``stamp_ns`` (its newest member) becomes: 0, 1 or more."""
         stamp_ns = int(stamp_ns)
         last, self._last = self._last, stamp_ns
         gap = None if last is None else stamp_ns - last
-        if gap is not None and 0 < gap <= self.max_gap_ns:
-            self._intervals.append(gap)
+        if not self._observing:
+            self._measure(gap)
         self.sets += 1
         state = self.state
         if state == "refused":

@@ -203,6 +203,12 @@ class InferenceRuntime:
         with self._health_lock:
             self.monitors[stream].record(now_s, stamp_ns)
 
+    def observe_set(self, stamps_ns: Sequence[int]) -> None:
+        """A synchronized set arrived (before any queue that may drop it): the input rate is measured from
+        arrivals, so sets dropped while the model is busy do not look like slow sensors. Never waits for a
+        tick being estimated."""
+        self.resampler.observe(max(int(s) for s in stamps_ns))
+
     def reject(self, stream: str, reason: str = "") -> None:
         """A bad ``stream`` message was dropped (``reason``: the error). Never waits for a tick being estimated."""
         with self._health_lock:

@@ -198,6 +198,7 @@ class _InferShell:
         for name in STREAMS:
             self.runtime.record(name, now)
         stamps = tuple(int(s) for s in msg.stamps_ns)
+        self.runtime.observe_set(stamps)
         self._queue.put(_Observation(members, stamps, int(msg.spread_ns), now))  # type: ignore[arg-type]
 
     def _on_upstream(self, msg: DiagnosticArray) -> None:
@@ -230,6 +231,7 @@ class _InferShell:
         sets = self._sync.add_message(stream, stamp_to_ns(msg.header.stamp), receipt_ns, msg)
         self.runtime.record(STREAMS[stream], now, self._sync.last_stamps()[stream])
         for synced in sets:
+            self.runtime.observe_set(synced.stamps_ns)
             self._queue.put(_Observation(tuple(synced.payloads), tuple(synced.stamps_ns),  # type: ignore[arg-type]
                                          int(synced.spread_ns), now))
         stamps = self._sync.stamps[stream]

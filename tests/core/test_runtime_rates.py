@@ -102,3 +102,24 @@ def test_a_checkpoint_without_its_rate_is_not_resampled(tmp_path) -> None:
     counts = _run(runtime, 20.0, 2.0)
     assert counts == [1] * 40 and runtime.counters.rate_repeated == 0
     assert runtime.status(0.0).trained_rate.source == "assumed"
+
+
+def test_sets_dropped_before_estimation_do_not_look_like_slow_sensors(loaded) -> None:
+    # A busy node's drop-oldest queue estimates every other set of 25 Hz input. Measured from the sets it
+    # estimates, the input looks like 12.5 Hz (held sets repeated: more compute, more drops); measured
+    # from arrivals (observe_set, as the node calls it), the input is at the trained rate: one tick per set.
+    period = 40_000_000
+    for observe, repeated in ((False, True), (True, False)):
+        runtime = InferenceRuntime(loaded, builtin_task("lamp_replacement"), trained_rate_hz=25.0)
+        counts = []
+        for k in range(100):
+            t = 10**18 + k * period
+            stamps = (t, t + 1_000_000, t + 2_000_000)
+            if observe:
+                runtime.observe_set(stamps)
+            if k % 2 == 0:  # the other set is dropped from the queue while the model is busy
+                counts.append(len(runtime.process_ticks(FRAME, FRAME, FRAME, stamps)))
+        assert (runtime.counters.rate_repeated > 0) is repeated
+        if observe:
+            assert set(counts) == {1} and runtime.resampler.state == "matched"
+            assert runtime.resampler.input_rate_hz == pytest.approx(25.0)
