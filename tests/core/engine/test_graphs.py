@@ -21,6 +21,8 @@ from skillformer_core.model import EncoderConfig, WindowTokens, build_model
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 from factories import tiny_model_config  # noqa: E402
 
+from tests.core.model.builders import random_tokens  # noqa: E402
+
 CONV = dict(kind="conv", image_size=(64, 48), channels=(8, 16), norm_groups=4)
 BACKGROUND = EncoderConfig(**CONV, background_subtraction=True)
 
@@ -29,16 +31,6 @@ def make_model(seed: int = 0, **changes):
     """A tiny random model in eval mode (two layers unless told otherwise)."""
     torch.manual_seed(seed)
     return build_model(tiny_model_config(**{"n_layers": 2, **changes})).eval()
-
-
-def random_tokens(model, *lead: int, seed: int, scale: float = 1.0) -> WindowTokens:
-    g = torch.Generator().manual_seed(seed)
-    c, d = model.config, model.config.d_model
-    rgb = scale * torch.randn(*lead, c.rgb_horizon, d, generator=g)
-    if not c.use_tactile:
-        return WindowTokens(rgb)
-    return WindowTokens(rgb, scale * torch.randn(*lead, c.tactile_horizon, d, generator=g),
-                        scale * torch.randn(*lead, c.tactile_horizon, d, generator=g))
 
 
 def _embeddings(count: int, dim: int = 384, seed: int = 3) -> torch.Tensor:
