@@ -10,15 +10,17 @@ Cues and their labels (ticks are the export's tick stamps; a tick is *inside* an
 lies in ``[start_ns, end_ns]``, the rule of :func:`~skillformer_core.annotations.progress_targets`):
 
 * ``twist_end`` (lamp, touch): ticks of "twist bulb" in its last ``0.5 s`` (the last stroke's force and
-  torsion rise, over its final 0.3-0.6 s) = 1, vs as many earlier ticks of the same instance, evenly
-  spread = 0.
+  torsion rise, over its final 0.3-0.6 s) = 1, vs as many of its ticks of the ``1.5 s`` before, evenly
+  spread = 0. Those include the release and return between strokes, which the camera sees.
 * ``twist_end_matched`` (lamp, touch): the same positives vs the last ``0.5 s`` of every *earlier* stroke
   (stroke times from the generator's script, rebuilt from the bag's ``synth.json``). The camera motion
   of those ticks is the same, so a probe that passes ``twist_end`` by the stroke phase fails here.
-* ``slip`` (bottle, touch): ticks of "slide cap" in its last ``0.1 s`` (the instance ends at the slip's
-  peak, 0.05-0.1 s after its onset) = 1, vs as many earlier ticks = 0.
+* ``slip`` (bottle, touch): the terminal tick of "slide cap" (the instance ends at the slip's peak,
+  0.05-0.1 s after its onset) = 1, vs one of its ticks of the ``1 s`` before = 0.
+* ``slip_matched`` (bottle, touch): the same positives vs a tick of the same phase (the ``0.1 s`` up to
+  it) of an earlier sliding stroke: the slip never falls on a stroke's reversal, which the camera sees.
 * ``slip_ramp`` (bottle): the export's ``ramp_frames`` last ticks (the ticks whose training target ramps
-  up) vs as many earlier ticks. The first of them precede the slip, so no modality can see all of them.
+  up) vs as many of the ``1 s`` before. The first of them precede the slip, so no modality sees them.
 * ``inspection_outcome`` (blind search, touch): the last 3 ticks of "inspect box 1" and "inspect box 2",
   label = the annotated outcome (1 the cube, 0 a distractor). "inspect box 3" is left out: the task
   graph makes it always succeed.
@@ -74,7 +76,7 @@ __all__ = [
     "skill_end_labels",
     "outcome_labels",
     "which_box_labels",
-    "stroke_end_windows",
+    "same_phase_windows",
     "generator_facts",
     "cue_samples",
     "view_features",
@@ -213,16 +215,17 @@ def which_box_labels(annotation: EpisodeAnnotation, stamps_ns: np.ndarray, boxes
     return CueLabels.concat(parts)
 
 
-def stroke_end_windows(strokes_s: Sequence[Sequence[float]], t0_ns: int, end_s: float) -> list[tuple[int, int]]:
-    """``(lo, hi]`` stamp intervals (ns) of the last ``end_s`` of every stroke but the last one.
+def same_phase_windows(strokes_s: Sequence[Sequence[float]], t0_ns: int, end_ns: int,
+                       width_s: float) -> list[tuple[int, int]]:
+    """``(lo, hi]`` stamp intervals (ns), one per stroke but the last: the ``width_s`` seconds up to the
+    moment of that stroke as far from its start as ``end_ns`` is from the last stroke's start. The
+    strokes of an episode share one duration, so this is the same phase of the same motion.
 
     ``strokes_s``: ``[start_s, end_s]`` per stroke on the script's clock; ``t0_ns`` its origin (as
     :meth:`~skillformer_core.synth.scripts.EpisodeScript.to_annotation` stamps skills)."""
-    windows = []
-    for _, stroke_end in list(strokes_s)[:-1]:
-        hi = int(t0_ns + round(float(stroke_end) * 1e9))
-        windows.append((hi - int(round(end_s * 1e9)), hi))
-    return windows
+    starts = [int(t0_ns + round(float(start) * 1e9)) for start, _ in strokes_s]
+    offset, width = int(end_ns) - starts[-1], int(round(width_s * 1e9))
+    return [(start + offset - width, start + offset) for start in starts[:-1]]
 
 
 def generator_facts(episode: Any) -> tuple[dict[str, Any], int]:
@@ -259,11 +262,21 @@ def _twist_end(episode: Any) -> CueLabels:
     return skill_end_labels(_annotation(episode), episode.tick_stamps_ns, "twist bulb", end_s=0.5, within_s=1.5)
 
 
-def _twist_end_matched(episode: Any) -> CueLabels:
+def _matched(episode: Any, skill: str, strokes: str, width_s: float, **end: Any) -> CueLabels:
+    """End labels of ``skill`` against the same phase of its earlier strokes (facts[``strokes``])."""
     facts, t0_ns = generator_facts(episode)
-    windows = stroke_end_windows(facts["twist_strokes"], t0_ns, 0.5)
-    return skill_end_labels(_annotation(episode), episode.tick_stamps_ns, "twist bulb", end_s=0.5,
-                            negative_windows_ns=windows)
+    annotation = _annotation(episode)
+    instance = skill_instances(annotation, skill)[-1]
+    windows = same_phase_windows(facts[strokes], t0_ns, instance.end_ns, width_s)
+    return skill_end_labels(annotation, episode.tick_stamps_ns, skill, negative_windows_ns=windows, **end)
+
+
+def _twist_end_matched(episode: Any) -> CueLabels:
+    return _matched(episode, "twist bulb", "twist_strokes", 0.5, end_s=0.5)
+
+
+def _slip_matched(episode: Any) -> CueLabels:
+    return _matched(episode, "slide cap", "slide_strokes", 0.1, end_ticks=1)
 
 
 def _slip(episode: Any) -> CueLabels:
@@ -301,6 +314,8 @@ CUES: dict[str, CueSpec] = {c.name: c for c in (
             "twist bulb: last 0.5 s (1) vs the last 0.5 s of earlier strokes (0)", _twist_end_matched),
     CueSpec("slip", "bottle_capping", "tactile",
             "slide cap: its terminal tick, the slip's peak (1) vs one of the 1 s before (0)", _slip),
+    CueSpec("slip_matched", "bottle_capping", "tactile",
+            "slide cap: its terminal tick (1) vs one of the same 0.1 s phase of an earlier stroke (0)", _slip_matched),
     CueSpec("slip_ramp", "bottle_capping", "tactile",
             "slide cap: last ramp_frames ticks (1) vs as many of the 1 s before (0)", _slip_ramp),
     CueSpec("inspection_outcome", "blind_cube_search", "tactile",

@@ -28,8 +28,8 @@ from skillformer_core.training.cue_probes import (
     outcome_labels,
     probe_view,
     run_cue_probes,
+    same_phase_windows,
     skill_end_labels,
-    stroke_end_windows,
     view_features,
     which_box_labels,
 )
@@ -74,10 +74,13 @@ def test_end_labels_by_ticks_with_negatives_close_before() -> None:
 
 
 def test_matched_negatives_come_from_the_ends_of_earlier_strokes() -> None:
-    # strokes on the script clock (s), t0 = 0.4 s: stroke ends at 0.4 + 0.8 = 1.2 s and 2.0 s; the last ends at 2.8 s
-    strokes = [[0.0, 0.8], [0.9, 1.6], [1.8, 2.4]]
-    windows = stroke_end_windows(strokes, t0_ns=400_000_000, end_s=0.2)
+    # strokes of 0.8 s on the script clock, t0 = 0.4 s: they end at 0.4 + 0.8 = 1.2 s, 2.0 s and 2.8 s
+    strokes = [[0.0, 0.8], [0.8, 1.6], [1.6, 2.4]]
+    windows = same_phase_windows(strokes, t0_ns=400_000_000, end_ns=2_800_000_000, width_s=0.2)
     assert windows == [(1_000_000_000, 1_200_000_000), (1_800_000_000, 2_000_000_000)]
+    # an end 0.3 s into the last stroke: 0.3 s into each earlier one
+    assert same_phase_windows(strokes, 400_000_000, 2_300_000_000, 0.1) == [(600_000_000, 700_000_000),
+                                                                            (1_400_000_000, 1_500_000_000)]
     annotation = _annotation(_instance("twist bulb", 10, 70))  # 0.4 s .. 2.8 s
     labels = skill_end_labels(annotation, STAMPS, "twist bulb", end_s=0.2, negative_windows_ns=windows)
     assert labels.ticks[labels.labels == 1].tolist() == [66, 67, 68, 69, 70]
