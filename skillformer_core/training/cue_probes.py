@@ -24,9 +24,10 @@ lies in ``[start_ns, end_ns]``, the rule of :func:`~skillformer_core.annotations
 * ``inspection_outcome`` (blind search, touch): the last 3 ticks of "inspect box 1" and "inspect box 2",
   label = the annotated outcome (1 the cube, 0 a distractor). "inspect box 3" is left out: the task
   graph makes it always succeed.
-* ``which_box`` (blind search, should be no single frame): the ticks of "inspect box k" (every 4th)
-  and the last ``0.5 s`` of "reach box k" (every 3rd), label ``k``. A probe above chance from one
-  close-up means the box can be told without memory.
+* ``which_box`` (blind search, should be no single frame): the ticks of "inspect box k" (every 4th),
+  label ``k``. A probe above chance from one close-up means the box can be told without memory.
+* ``which_box_approach`` (blind search, should be no single frame): the last ``0.5 s`` of "reach box k"
+  (every 3rd tick), label ``k``: the box coming into view at the end of the reach to it.
 
 Views (features of a tick ``t``): ``timing`` (seconds since the instance started and since the episode's
 first tick: what a cue readable from timing alone gives away), ``rgb`` / ``tactile`` / ``rgb+tactile``,
@@ -195,22 +196,18 @@ def outcome_labels(annotation: EpisodeAnnotation, stamps_ns: np.ndarray, skills:
     return CueLabels.concat(parts)
 
 
-def which_box_labels(annotation: EpisodeAnnotation, stamps_ns: np.ndarray, boxes: Sequence[int] = (1, 2, 3),
-                     reach_end_s: float = 0.5, inspect_every: int = 4, reach_every: int = 3) -> CueLabels:
-    """Ticks with the camera over box ``k`` (label ``k``): every ``inspect_every``-th tick of "inspect box
-    k" and every ``reach_every``-th tick of the last ``reach_end_s`` of "reach box k" (counted back from
-    its last tick)."""
+def which_box_labels(annotation: EpisodeAnnotation, stamps_ns: np.ndarray, skill: str = "inspect box {k}",
+                     boxes: Sequence[int] = (1, 2, 3), end_s: float | None = None, every: int = 4) -> CueLabels:
+    """Ticks of ``skill`` (``{k}`` is the box) labelled ``k``: every ``every``-th one, counted back from
+    the instance's terminal tick, of the whole instance or of its last ``end_s`` seconds."""
     stamps = np.asarray(stamps_ns, dtype=np.int64)
     parts = []
     for k in boxes:
-        for instance in skill_instances(annotation, f"reach box {k}"):
+        for instance in skill_instances(annotation, skill.format(k=k)):
             inside = instance_ticks(stamps, instance)
-            late = inside[stamps[inside] > instance.end_ns - int(round(reach_end_s * 1e9))]
-            ticks = late[::-1][::reach_every][::-1]
-            parts.append(CueLabels(ticks, np.full(ticks.size, k, np.int64), np.full(ticks.size, instance.start_ns)))
-        for instance in skill_instances(annotation, f"inspect box {k}"):
-            inside = instance_ticks(stamps, instance)
-            ticks = inside[::-1][::inspect_every][::-1]  # always keeps the terminal tick
+            if end_s is not None:
+                inside = inside[stamps[inside] > instance.end_ns - int(round(end_s * 1e9))]
+            ticks = inside[::-1][::every][::-1]  # always keeps the terminal tick
             parts.append(CueLabels(ticks, np.full(ticks.size, k, np.int64), np.full(ticks.size, instance.start_ns)))
     return CueLabels.concat(parts)
 
@@ -293,7 +290,11 @@ def _inspection_outcome(episode: Any) -> CueLabels:
 
 
 def _which_box(episode: Any) -> CueLabels:
-    return which_box_labels(_annotation(episode), episode.tick_stamps_ns)
+    return which_box_labels(_annotation(episode), episode.tick_stamps_ns, "inspect box {k}", every=4)
+
+
+def _which_box_approach(episode: Any) -> CueLabels:
+    return which_box_labels(_annotation(episode), episode.tick_stamps_ns, "reach box {k}", end_s=0.5, every=3)
 
 
 @dataclass(frozen=True)
@@ -321,7 +322,9 @@ CUES: dict[str, CueSpec] = {c.name: c for c in (
     CueSpec("inspection_outcome", "blind_cube_search", "tactile",
             "inspect box 1/2: last 3 ticks, label = outcome (1 cube, 0 distractor)", _inspection_outcome),
     CueSpec("which_box", "blind_cube_search", "none (memory)",
-            "inspect box k (every 4th tick) + last 0.5 s of reach box k (every 3rd), label k", _which_box),
+            "inspect box k (every 4th tick), label k", _which_box),
+    CueSpec("which_box_approach", "blind_cube_search", "none (memory)",
+            "last 0.5 s of reach box k (every 3rd tick), label k", _which_box_approach),
 )}
 
 

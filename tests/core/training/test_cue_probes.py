@@ -101,9 +101,11 @@ def test_outcome_and_which_box_labels() -> None:
     outcome = outcome_labels(annotation, STAMPS, ("inspect box 1", "inspect box 2"))
     assert outcome.ticks.tolist() == [28, 29, 30, 73, 74, 75]
     assert outcome.labels.tolist() == [0, 0, 0, 1, 1, 1]
-    boxes = which_box_labels(annotation, STAMPS, reach_end_s=0.2, inspect_every=5, reach_every=2)
-    assert boxes.ticks.tolist() == [15, 17, 19, 20, 25, 30, 56, 58, 60, 65, 70, 75]  # (end - 0.2 s, end]: 5 ticks
-    assert boxes.labels.tolist() == [1] * 6 + [2] * 6
+    inspected = which_box_labels(annotation, STAMPS, "inspect box {k}", every=5)
+    assert inspected.ticks.tolist() == [20, 25, 30, 65, 70, 75] and inspected.labels.tolist() == [1] * 3 + [2] * 3
+    approach = which_box_labels(annotation, STAMPS, "reach box {k}", end_s=0.2, every=2)
+    assert approach.ticks.tolist() == [15, 17, 19, 56, 58, 60]  # (end - 0.2 s, end]: 5 ticks, every 2nd
+    assert approach.labels.tolist() == [1] * 3 + [2] * 3
 
 
 def test_a_planted_cue_is_found_and_a_label_free_feature_is_at_chance() -> None:
