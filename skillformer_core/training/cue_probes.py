@@ -695,14 +695,13 @@ def run_cue_probes(cues: Sequence[str], train: Mapping[str, Sequence[Any]], test
                 modalities = {"rgb": rgb, "tactile": tactile}
                 for view in (v for v in views if v in CONV_VIEWS and modalities[v.split()[0]] is not None):
                     rows.append(conv_probe(spec.name, view, modalities[view.split()[0]], samples, fit, conv, seed))
-                    log(f"{spec.name:20s} conv {view:15s} {rows[-1].accuracy:.3f} (chance {rows[-1].chance:.3f})")
+                    log(json.dumps(rows[-1].to_dict()))
                 continue
             features = view_features(samples, rgb, tactile, views)
             for view, x in features.items():
                 rows.append(probe_view(spec.name, view, x[fit], samples.label[fit], samples.episode[fit], x[~fit],
                                        samples.label[~fit], samples.episode[~fit], cv_folds, seed))
-                log(f"{spec.name:20s} {view:20s} {rows[-1].accuracy:.3f} (chance {rows[-1].chance:.3f})"
-                    + (f" cv {rows[-1].cv_accuracy:.3f}" if cv_folds >= 2 else ""))
+                log(json.dumps(rows[-1].to_dict()))
     return {"cues": {n: {"task": CUES[n].task, "meant_for": CUES[n].meant_for, "label": CUES[n].label} for n in cues},
             "inputs": inputs, "cv_folds": cv_folds if conv is None else 0, "seed": seed,
             "conv": None if conv is None else dataclasses.asdict(conv), "rows": [r.to_dict() for r in rows]}
