@@ -90,7 +90,7 @@ ABLATIONS := $(foreach t,$(TASKS),cpu_$(t)_vision_only cpu_$(t)_no_events cpu_$(
 BASELINES := $(foreach t,$(TASKS),rewind_$(t))
 results: checkpoints testset
 	scripts/train_and_ship.sh $(ABLATIONS) $(BASELINES)
-	$(PY) -m skillformer_ros.results --checkpoints checkpoints --data data/export_test --out artifacts/results --workers 2
+	$(PY) -m skillformer_ros.results --checkpoints checkpoints --data data/export_test --out artifacts/results --workers 2 --resume
 
 # The paper's robustness suite (clean + 19 perturbation levels) for every shipped checkpoint (cpu_<task>[_variant]
 # and the ReWiND baseline) on the first ROBUSTNESS_EPISODES held-out episodes of `make testset`:
