@@ -39,6 +39,7 @@ __all__ = [
     "stack_memory",
     "retained_ticks",
     "memory_schedule",
+    "memory_capacity_for",
 ]
 
 #: Per-modality token fields of a window, in the model's order.
@@ -231,3 +232,10 @@ def memory_schedule(event_ticks: Sequence[int] | np.ndarray, num_ticks: int, cap
     valid = slot[None, :] < filled[:, None]  # (T, K)
     out[valid] = ticks[index[valid]]
     return out
+
+
+def memory_capacity_for(model_config: Any, task: Any) -> int:
+    """K a model trains and runs with on ``task``: the task's ``memory_slots``, capped by the model's slots
+    (a K=1 ablation checkpoint runs blind search with one slot); 0 for a model without event memory."""
+    uses_memory = bool(getattr(model_config, "has_memory", getattr(model_config, "use_memory", False)))
+    return min(task.memory_slots, model_config.memory_slots) if uses_memory else 0

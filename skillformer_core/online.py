@@ -44,7 +44,7 @@ from torch import Tensor
 from .engine import TickEngine, TorchEngine
 from .errors import ConfigError, ModelError
 from .images import as_rgb_uint8, resize
-from .memory import EventMemory, is_event
+from .memory import EventMemory, is_event, memory_capacity_for
 from .model import WindowTokens
 from .perturbations import Perturbation
 from .tasks import ProgressType, TaskSpec
@@ -214,9 +214,7 @@ class OnlineEstimator:
             )
         uses_memory = bool(getattr(config, "has_memory", getattr(config, "use_memory", False)))
         if memory_capacity is None:
-            # The task's K, capped by the slots the model has embeddings for (as training does): a
-            # K=1 ablation checkpoint runs blind search with one slot.
-            memory_capacity = min(task.memory_slots, config.memory_slots) if uses_memory else 0
+            memory_capacity = memory_capacity_for(config, task)  # as training does
         if isinstance(memory_capacity, bool) or not isinstance(memory_capacity, int) or memory_capacity < 0:
             raise ConfigError(f"memory_capacity must be an integer >= 0, got {memory_capacity!r}")
         if memory_capacity > 0 and not uses_memory:

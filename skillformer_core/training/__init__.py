@@ -15,7 +15,7 @@ from .config import EvalConfig, RewindTrainConfig, TrainConfig, load_train_confi
 from .events import SelectedEvent, select_episode_events, select_events
 from .sampler import TickSampler, TickSamples, epoch_rng, shard_indices
 from .rewind_trainer import RewindTrainer
-from .trainer import SkillFormerTrainer, TrainResult, lr_factor, memory_capacity_for, train
+from .trainer import SkillFormerTrainer, TrainResult, lr_factor, train
 
 __all__ = [
     "TrainConfig",
@@ -34,6 +34,5 @@ __all__ = [
     "RewindTrainer",
     "TrainResult",
     "lr_factor",
-    "memory_capacity_for",
     "train",
 ]

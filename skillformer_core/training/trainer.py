@@ -45,7 +45,7 @@ from ..annotations import EpisodeAnnotation, progress_targets
 from ..dataset import EpisodeData, open_dataset
 from ..errors import CheckpointError, ConfigError, DatasetError, TrainingError
 from ..formats import check_header
-from ..memory import memory_schedule
+from ..memory import memory_capacity_for, memory_schedule
 from ..tasks import ProgressType, TaskSpec
 from .config import TrainConfig
 from .batches import SkillFormerStep, WindowBatcher
@@ -62,7 +62,6 @@ __all__ = [
     "build_param_groups",
     "TrainerBase",
     "SkillFormerTrainer",
-    "memory_capacity_for",
     "train",
 ]
 
@@ -143,12 +142,6 @@ def build_param_groups(model: nn.Module, lr: float, encoder_lr: float, weight_de
         raise ConfigError("the model has no trainable parameters")
     return out
 
-
-def memory_capacity_for(model_config: Any, task: TaskSpec) -> int:
-    """K the model trains and runs with: the task's ``memory_slots``, capped by the model's slots; 0 without memory."""
-    if not getattr(model_config, "has_memory", False):
-        return 0
-    return min(task.memory_slots, model_config.memory_slots)
 
 
 def _check_episodes(episodes: Sequence[EpisodeData], task: TaskSpec, root: Path, split: str) -> None:

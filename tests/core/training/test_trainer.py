@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from skillformer_core.errors import CheckpointError, ConfigError, TrainingError
+from skillformer_core.memory import memory_capacity_for
 from skillformer_core.model.checkpoint import load_checkpoint
 from skillformer_core.training import trainer as trainer_module
 from skillformer_core.training.config import train_config_from_dict
@@ -17,7 +18,6 @@ from skillformer_core.training.trainer import (
     SkillFormerTrainer,
     build_param_groups,
     lr_factor,
-    memory_capacity_for,
 )
 
 from .conftest import eager_events_task, tiny_model_dict, tiny_train_dict
