@@ -296,7 +296,8 @@ def main(argv: list[str] | None = None) -> int:
         "command": " ".join([Path(sys.argv[0]).name, *(sys.argv[1:] if argv is None else argv)]),
         "machine": {"platform": platform.platform(), "processor": platform.processor(), "cpus": os.cpu_count(),
                     "torch": torch.__version__, "onnxruntime": onnxruntime.__version__,
-                    "threads": torch.get_num_threads()},
+                    "threads": torch.get_num_threads(), "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"),
+                    "nice": os.nice(0)},
         "ticks": args.ticks, "warmup": args.warmup, "load_average_before": os.getloadavg(),
         "checkpoints": {}, "results": {},
     }

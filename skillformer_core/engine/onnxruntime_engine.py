@@ -103,6 +103,9 @@ class OnnxRuntimeEngine:
         options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
         options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         options.log_severity_level = 3  # warnings about unused initializers are noise here
+        # Idle pool threads sleep instead of spinning: on a 2-core machine a spinning thread takes the core
+        # from the synchronizer, the drivers (or, in one process, torch's own threads) between two ticks.
+        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
         return options
 
     def _open(self, path: Path) -> Any:
