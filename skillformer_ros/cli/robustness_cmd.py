@@ -93,8 +93,8 @@ def _models(args: argparse.Namespace, task: str) -> list[Any]:
     entries = [(label, Path(path)) for label, path in
                zip(args.label or [default_label(Path(c), task) for c in args.checkpoint], args.checkpoint)]
     if args.checkpoints_dir is not None:
-        found = [(label, path) for found_task, label, path in discover(Path(args.checkpoints_dir))
-                 if found_task == task]
+        found = [(entry.label, entry.path) for entry in discover(Path(args.checkpoints_dir))
+                 if entry.task == task and entry.seed == 0]
         if not found:
             raise ConfigError(f"--checkpoints-dir {args.checkpoints_dir}: no cpu_{task}[_variant] checkpoint")
         known = {p.resolve() for _, p in entries}
