@@ -425,11 +425,12 @@ class ModalityFeatures:
         one, with their changes: ``(N, streams * (2H - 1) * P)``."""
         images, backgrounds = self.images(samples, window)
         n, streams, horizon = images.shape[:3]
-        if backgrounds is not None:
-            backgrounds = np.broadcast_to(backgrounds[:, :, None], images.shape).reshape(-1, *images.shape[3:])
-        pixels = pixel_features(images.reshape(-1, *images.shape[3:]), backgrounds, size)  # (N * S * H, P)
-        pixels = pixels.reshape(n * streams, horizon, -1)
-        return _with_change(pixels).reshape(n, -1)
+        pixels = np.zeros((n, streams, horizon, size[0] * size[1] * 3), np.float32)  # (N, S, H, P)
+        for s in range(streams):
+            for j in range(horizon):
+                pixels[:, s, j] = pixel_features(images[:, s, j], None if backgrounds is None else backgrounds[:, s],
+                                                 size)
+        return _with_change(pixels.reshape(n * streams, horizon, -1)).reshape(n, -1)
 
 
 def view_features(samples: CueSamples, rgb: ModalityFeatures | None, tactile: ModalityFeatures | None,

@@ -40,13 +40,13 @@ def pixel_features(frames: np.ndarray, backgrounds: np.ndarray | None = None,
                    size: tuple[int, int] = (16, 12)) -> np.ndarray:
     """The no-encoder baseline: uint8 ``frames (N, H, W, 3)`` (minus ``backgrounds``, same shape, when
     given) area-averaged to ``size`` (W, H), flattened: ``(N, size[0] * size[1] * 3)`` float32."""
-    images = frames.astype(np.float32)
-    if backgrounds is not None:
-        images = images - backgrounds.astype(np.float32)
-    out = np.zeros((len(images), size[1], size[0], 3), np.float32)  # (N, h, w, 3)
-    for i, image in enumerate(images):
+    out = np.zeros((len(frames), size[1], size[0], 3), np.float32)  # (N, h, w, 3)
+    for i in range(len(frames)):  # one frame at a time: no float copy of the whole batch
+        image = frames[i].astype(np.float32)
+        if backgrounds is not None:
+            image -= backgrounds[i]
         out[i] = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
-    return out.reshape(len(images), -1)
+    return out.reshape(len(frames), -1)
 
 
 def standardise(fit: np.ndarray, test: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

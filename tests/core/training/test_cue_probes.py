@@ -23,6 +23,7 @@ from skillformer_core.training.cue_probes import (
     bootstrap_interval,
     conv_probe,
     cue_samples,
+    frozen_modalities,
     generator_facts,
     markdown_table,
     outcome_labels,
@@ -35,6 +36,7 @@ from skillformer_core.training.cue_probes import (
 )
 from skillformer_core.synth.generate import RenderedEpisode, SynthOptions
 from skillformer_core.training.feature_cache import FrozenFeatures
+from skillformer_core.training.tactile_pretraining.probe import pixel_features
 from tests.factories import tiny_checkpoint, tiny_export
 
 TICK_NS = 40_000_000  # 25 Hz
@@ -164,6 +166,13 @@ def test_a_run_on_a_tiny_checkpoint_and_export(tmp_path: Path) -> None:
     assert report["inputs"]["lamp_replacement"]["checkpoint"]["tactile_window"] == [6, 2]
     assert all(0.0 <= r["accuracy"] <= 1.0 for r in report["rows"])
     assert any((tmp_path / "cache" / "lamp_replacement" / "tactile").glob("*.npy"))  # the trainer's cache
+    _, tactile, _ = frozen_modalities(checkpoint, episodes, tmp_path / "cache")
+    tactile.background = True  # as the pretrained tactile encoder: pixels minus the sensor's first frame
+    pixels = tactile.pixels(samples, window=False)
+    e, t = samples.episode[0], samples.tick[0]
+    right = episodes[e].tactile_right
+    expected = pixel_features(np.asarray(right[t:t + 1]), np.asarray(right[:1]), (16, 12))[0]
+    assert pixels.shape == (len(samples), 2 * 16 * 12 * 3) and np.allclose(pixels[0, 16 * 12 * 3:], expected)
     assert markdown_table(report).count("\n") == 2 + len(report["rows"]) - 1
 
 
