@@ -493,6 +493,9 @@ class ProbeRow:
     cv_chance: float = float("nan")
     #: "logistic" (a linear probe of fixed features) or "conv" (the encoder trained from scratch).
     learner: str = "logistic"
+    #: Held-out confusion counts: ``confusion[i][j]`` samples of label ``labels[i]`` predicted ``labels[j]``.
+    labels: tuple[int, ...] = ()
+    confusion: tuple[tuple[int, ...], ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         def r(x: float) -> float | None:
@@ -501,7 +504,23 @@ class ProbeRow:
         return {"cue": self.cue, "view": self.view, "learner": self.learner, "accuracy": r(self.accuracy),
                 "interval": [r(x) for x in self.interval], "chance": r(self.chance), "n_fit": self.n_fit,
                 "n_test": self.n_test, "test_episodes": self.test_episodes, "cv_accuracy": r(self.cv_accuracy),
-                "cv_interval": [r(x) for x in self.cv_interval], "cv_chance": r(self.cv_chance)}
+                "cv_interval": [r(x) for x in self.cv_interval], "cv_chance": r(self.cv_chance),
+                "labels": list(self.labels), "confusion": [list(c) for c in self.confusion]}
+
+
+def _held_out(predicted: np.ndarray, y_test: np.ndarray, test_groups: np.ndarray, y_fit: np.ndarray,
+              seed: int) -> dict[str, Any]:
+    """The held-out fields of a :class:`ProbeRow` from predictions of the test samples."""
+    correct = predicted == y_test
+    labels = np.union1d(y_fit, y_test)
+    confusion = np.zeros((labels.size, labels.size), np.int64)
+    np.add.at(confusion, (np.searchsorted(labels, y_test), np.searchsorted(labels, predicted)), 1)
+    nan = float("nan")
+    return dict(accuracy=float(correct.mean()) if correct.size else nan,
+                interval=bootstrap_interval(correct, test_groups, seed=seed),
+                chance=float((y_test == majority_label(y_fit)).mean()) if y_test.size else nan,
+                n_fit=int(y_fit.size), n_test=int(y_test.size), test_episodes=int(np.unique(test_groups).size),
+                labels=tuple(int(v) for v in labels), confusion=tuple(tuple(int(c) for c in row) for row in confusion))
 
 
 def _fold_of(groups: np.ndarray, folds: int, seed: int) -> np.ndarray:
@@ -516,11 +535,7 @@ def probe_view(cue: str, view: str, x_fit: np.ndarray, y_fit: np.ndarray, fit_gr
     """Logistic probe of ``view``: fit on the fit set, scored on the test set; with ``cv_folds >= 2`` also
     out-of-fold over the fit set's groups (episodes)."""
     predicted = logistic_predict(x_fit, y_fit, x_test, seed, groups=fit_groups)
-    correct = predicted == y_test
-    row = dict(cue=cue, view=view, accuracy=float(correct.mean()) if correct.size else float("nan"),
-               interval=bootstrap_interval(correct, test_groups, seed=seed),
-               chance=float((y_test == majority_label(y_fit)).mean()) if y_test.size else float("nan"),
-               n_fit=int(y_fit.size), n_test=int(y_test.size), test_episodes=int(np.unique(test_groups).size))
+    row = dict(cue=cue, view=view, **_held_out(predicted, y_test, test_groups, y_fit, seed))
     if cv_folds >= 2:
         fold = _fold_of(fit_groups, cv_folds, seed)
         out_of_fold = np.zeros(y_fit.size, bool)
@@ -621,13 +636,8 @@ def conv_probe(cue: str, view: str, modality: ModalityFeatures, samples: CueSamp
     with torch.no_grad():
         chunks = [logits(test_rows[i:i + 64]).argmax(1).numpy() for i in range(0, test_rows.size, 64)]
     predicted = labels[np.concatenate(chunks)] if chunks else np.zeros(0, np.int64)
-    y_test, groups = samples.label[test_rows], samples.episode[test_rows]
-    correct = predicted == y_test
-    nan = float("nan")
-    return ProbeRow(cue=cue, view=view, learner="conv", accuracy=float(correct.mean()) if correct.size else nan,
-                    interval=bootstrap_interval(correct, groups, seed=seed),
-                    chance=float((y_test == majority_label(samples.label[fit])).mean()) if y_test.size else nan,
-                    n_fit=int(fit_rows.size), n_test=int(test_rows.size), test_episodes=int(np.unique(groups).size))
+    held_out = _held_out(predicted, samples.label[test_rows], samples.episode[test_rows], samples.label[fit], seed)
+    return ProbeRow(cue=cue, view=view, learner="conv", **held_out)
 
 
 # ------------------------------------------------------------------------------------------ running

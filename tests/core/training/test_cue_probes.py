@@ -123,6 +123,8 @@ def test_a_planted_cue_is_found_and_a_label_free_feature_is_at_chance() -> None:
     assert found.accuracy > 0.95 and found.cv_accuracy > 0.95
     assert found.interval[0] > 0.9 and found.interval[1] <= 1.0
     assert 0.4 < found.chance < 0.6 and found.n_fit == 200 and found.n_test == 100 and found.test_episodes == 10
+    assert found.labels == (0, 1) and sum(map(sum, found.confusion)) == 100
+    assert found.confusion[0][0] + found.confusion[1][1] == round(100 * found.accuracy)
     blind = probe_view("cue", "noise", noise[fit], labels[fit], groups[fit], noise[test], labels[test], groups[test],
                        cv_folds=2)
     assert abs(blind.accuracy - 0.5) < 0.12 and abs(blind.cv_accuracy - 0.5) < 0.1
