@@ -113,6 +113,16 @@ class LiveSynchronizer:
         """Per stream, the stamp of its latest accepted message (None before one)."""
         return tuple(self._last)
 
+    def gap_stamps(self) -> tuple[int | None, ...]:
+        """Per stream, the latest stamp when it is the driver's header stamp, else None.
+
+        Frame loss is estimated from gaps in header stamps (:class:`~skillformer_core.monitor.StampGaps`).
+        A stream on receipt time (``receipt``, or ``auto`` after a stamp fault) is stamped by its arrival:
+        a starved node receives a backlog in a burst, so its gaps measure the node's scheduling, not lost
+        frames, and must not be counted as such.
+        """
+        return tuple(None if self.stamps[i].using != "header" else stamp for i, stamp in enumerate(self._last))
+
     def verdicts(self, statuses: Sequence[StreamStatus], slop_ns: int | None = None) -> list[StreamVerdict]:
         """Per stream, how healthy it is and why (:func:`~skillformer_core.monitor.stream_verdict`), with the
         synchronizer's counts and the stamp sources; a stream that never synchronizes is told apart from

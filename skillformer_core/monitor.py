@@ -227,16 +227,22 @@ class StampGaps:
     ``round(interval / period) - 1`` missing frames; a longer one is a stall (the staleness monitor's
     business), counted in ``stalls``, not as missing frames. A stamp going backwards (a restarted
     driver, a looping bag) starts the sequence over without counting anything; the period is kept.
-    Nothing is counted before ``min_intervals`` intervals have fixed the period.
+    Nothing is counted before ``min_intervals`` intervals have fixed the period. Intervals shorter than
+    ``min_interval_s`` (no camera or GelSight streams at 1 kHz) are bursts -- stamps taken on arrival by a
+    node catching up on a backlog -- and never enter the period, which they would shrink until every
+    ordinary interval counted thousands of missing frames.
     """
 
     def __init__(self, history: int = 64, factor: float = 1.5, max_gap_s: float = 1.0,
-                 min_intervals: int = 8) -> None:
+                 min_intervals: int = 8, min_interval_s: float = 0.001) -> None:
         if history < 1 or min_intervals < 1 or min_intervals > history:
             raise ValueError(f"StampGaps: need 1 <= min_intervals <= history, got {min_intervals}, {history}")
         if factor <= 1.0 or max_gap_s <= 0:
             raise ValueError(f"StampGaps: factor must be > 1 and max_gap_s > 0, got {factor}, {max_gap_s}")
+        if not 0 <= min_interval_s < max_gap_s:
+            raise ValueError(f"StampGaps: need 0 <= min_interval_s < max_gap_s, got {min_interval_s}, {max_gap_s}")
         self.factor = factor
+        self.min_interval_ns = int(min_interval_s * 1e9)
         self.max_gap_ns = int(max_gap_s * 1e9)
         self.min_intervals = min_intervals
         self._intervals: collections.deque[int] = collections.deque(maxlen=history)
@@ -254,6 +260,8 @@ class StampGaps:
         interval = stamp_ns - last
         if interval <= 0:
             return 0  # a duplicate stamp, or a new timeline (measured from this stamp on)
+        if interval < self.min_interval_ns:
+            return 0  # a burst: not a frame period
         period = self.period_ns
         if period is not None and interval > self.factor * period:
             if interval > self.max_gap_ns:

@@ -229,7 +229,7 @@ class _InferShell:
         assert self._sync is not None
         # A backward stamp jump restarts the synchronizer here and the episode in the runtime.
         sets = self._sync.add_message(stream, stamp_to_ns(msg.header.stamp), receipt_ns, msg)
-        self.runtime.record(STREAMS[stream], now, self._sync.last_stamps()[stream])
+        self.runtime.record(STREAMS[stream], now, self._sync.gap_stamps()[stream])
         for synced in sets:
             self.runtime.observe_set(synced.stamps_ns)
             self._queue.put(_Observation(tuple(synced.payloads), tuple(synced.stamps_ns),  # type: ignore[arg-type]

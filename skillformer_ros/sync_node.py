@@ -93,7 +93,7 @@ class SyncNode(Node):
         stamps = self._sync.stamps[stream]
         resets = self._sync.clock_resets
         sets = self._sync.add_message(stream, stamp_to_ns(msg.header.stamp), receipt_ns, msg)
-        self._monitors[stream].record(time.monotonic(), self._sync.last_stamps()[stream])
+        self._monitors[stream].record(time.monotonic(), self._sync.gap_stamps()[stream])
         for synced in sets:
             self._out.put(synced)
         if self._sync.clock_resets != resets:

@@ -107,3 +107,15 @@ def test_every_message_is_accounted_for_across_resets() -> None:
     assert sync.clock_resets == 1
     for stream in range(3):
         assert fed[stream] == sets + sync.dropped[stream] + sync.queued()[stream], stream
+
+
+def test_gap_stamps_only_pass_header_stamps_on() -> None:
+    # Stream 0 runs on its header stamps, stream 1 on receipt time: a starved node receives a backlog in a
+    # burst, so receipt-time gaps are no evidence of lost frames and are not handed to the gap estimate.
+    sync = LiveSynchronizer(3, max_interval_ns=20 * MS, stamp_sources=("header", "receipt", "auto"))
+    assert sync.gap_stamps() == (None, None, None)
+    sync.add_message(0, 1_000 * MS, 1_007 * MS, "rgb")
+    sync.add_message(1, 1_003 * MS, 1_009 * MS, "left")
+    sync.add_message(2, 1_005 * MS, 1_011 * MS, "right")
+    assert sync.last_stamps() == (1_000 * MS, 1_009 * MS, 1_005 * MS)
+    assert sync.gap_stamps() == (1_000 * MS, None, 1_005 * MS)

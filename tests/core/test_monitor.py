@@ -69,6 +69,26 @@ def test_stamp_gaps_stalls_and_restarts_are_not_missing_frames() -> None:
     assert early.missing == 0 and early.period_ns is None
 
 
+def test_stamp_gaps_ignore_bursts() -> None:
+    # A backlog delivered in a burst (stamps 10 us apart) must not become the period: the ordinary 33 ms
+    # intervals after it would each count ~3300 missing frames.
+    gaps = StampGaps()
+    t = 10**12
+    for _ in range(20):
+        t += 33_300_000
+        gaps.observe(t)
+    for _ in range(100):
+        t += 10_000
+        gaps.observe(t)
+    for _ in range(30):
+        t += 33_300_000
+        gaps.observe(t)
+    assert gaps.missing == 0
+    assert gaps.period_ns == pytest.approx(33.3e6, rel=0.01)
+    with pytest.raises(ValueError, match="min_interval_s"):
+        StampGaps(min_interval_s=2.0, max_gap_s=1.0)
+
+
 def test_monitor_reports_missing_frames_from_stamps() -> None:
     mon = StreamMonitor("tactile_left")
     for i, s in enumerate(_stamps(40.0, 100)):
