@@ -59,7 +59,7 @@ SCHEDULES = ("constant", "cosine")
 TRAIN_CONFIGS_DIR = Path(__file__).resolve().parents[2] / "config" / "train"
 #: Training precision: float32, or bfloat16 autocast of the forward pass.
 PRECISIONS = ("auto", "fp32", "bf16")
-STAGE2_EVENTS = ("selected", "annotated")
+STAGE2_EVENTS = ("selected", "tracker", "annotated")
 CONDITIONAL_TARGETS = ("exported", "terminal", "ramp")
 
 #: ``model.kind``: SkillFormer (and its ablations, including FiLM via ``fusion: film``) or ReWiND.
@@ -183,7 +183,10 @@ class TrainConfig:
     #: (the loss is then weighted toward those ticks by the same factor).
     terminal_weight: float = 1.0
     #: Where the stage-2 memory comes from. "selected" (the paper): the windows the current predictor
-    #: itself retains, re-selected every R epochs. "annotated": the windows the event rule would retain
+    #: itself retains with the annotated active skill (the paper's protocol), re-selected every R epochs.
+    #: "tracker": the same, with the active skill followed by the skill tracker from these events, as the
+    #: deployed node does (a late event delays every later skill, and the memory holds what it holds
+    #: live). "annotated": the windows the event rule would retain
     #: on the annotated targets (teacher forcing; the model learns to read memory even while its own
     #: events are still unreliable; at inference the memory is the model's own events either way).
     stage2_events: str = "selected"

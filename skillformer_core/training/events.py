@@ -17,7 +17,14 @@ batched equivalent that gives the same events (``tests/core/training/test_events
    skill; the first crossing tick (if any) is the run's event and updates the memory for the next run.
 
 So an episode costs T frame encodings per stream and at most T single-skill fusions, in a handful of
-batched calls. Numerics: batched kernels may differ from single-frame ones in the last float bits;
+batched calls.
+
+:func:`select_episode_events` with ``active_source="tracker"`` gives the events of the deployed estimator
+instead (``run_episode`` with ``active_source="tracker"``): the active skill is the
+:class:`~skillformer_core.tracker.SkillTracker`'s, moved along the task graph by these very events, so a
+late event delays every later skill exactly as it does live. The batching is the same: between two
+events the active skill and the memory are fixed, so the ticks up to the next event are fused in chunks
+querying the active skill (and, when the task sets ``successor_evidence``, its successors). Numerics: batched kernels may differ from single-frame ones in the last float bits;
 a tick whose progress sits within ~1e-6 of its threshold could flip. That is far below anything
 training depends on.
 """
@@ -34,13 +41,18 @@ from torch import Tensor
 from ..errors import ModelError
 from ..memory import EventMemory, is_event
 from ..tasks import ProgressType, TaskSpec
+from ..tracker import SkillTracker
 from ..windows import window_indices_batch
 from ..dataset import episode_stream
 from ..model.inputs import frames_to_tensor
 from .frames import prepare_frames
 
-__all__ = ["SelectedEvent", "EpisodeTokens", "encode_episode", "select_episode_events", "select_events",
-           "annotated_events"]
+__all__ = ["ACTIVE_SOURCES", "SelectedEvent", "EpisodeTokens", "encode_episode", "select_episode_events",
+           "select_events", "annotated_events"]
+
+#: Where the active skill of event selection comes from: the annotation (the paper's protocol) or the
+#: skill tracker fed by the selected events themselves (as deployed).
+ACTIVE_SOURCES = ("oracle", "tracker")
 
 
 @dataclass(frozen=True)
@@ -152,20 +164,28 @@ def select_episode_events(
     chunk: int = 512,
     tokens: EpisodeTokens | None = None,
     features: dict[str, Tensor] | None = None,
+    active_source: str = "oracle",
 ) -> list[SelectedEvent]:
-    """Events of one episode under the oracle active skill (``episode.active``), in tick order.
+    """Events of one episode, in tick order, under the oracle active skill (``episode.active``) or, with
+    ``active_source="tracker"``, under the skill tracker's.
 
     ``skill_embeddings (S, E)`` in ``task.skill_names`` order; ``capacity`` is K of the memory the
     model runs with (0: no memory, events are still detected). The model must be in eval mode.
     ``features``: cached frozen-encoder features per stream (see :func:`encode_episode`).
+    Raises :class:`ModelError` for embeddings of the wrong shape, an unknown ``active_source`` or
+    non-finite progress.
     """
     config = _model_config(model)
     if skill_embeddings.ndim != 2 or skill_embeddings.shape[0] != task.num_skills:
         raise ModelError(f"skill_embeddings must be ({task.num_skills}, E), got {tuple(skill_embeddings.shape)}")
+    if active_source not in ACTIVE_SOURCES:
+        raise ModelError(f"active_source must be one of {', '.join(ACTIVE_SOURCES)}, got {active_source!r}")
     if tokens is None:
         tokens = encode_episode(model, episode, features=features)
     device = tokens.rgb.device
     embeddings = skill_embeddings.to(device=device, dtype=tokens.rgb.dtype)
+    if active_source == "tracker":
+        return _tracker_events(model, task, episode, embeddings, capacity, chunk, tokens, config)
     active = np.asarray(episode.active, dtype=np.int64)
     num_ticks = int(episode.num_ticks)
     if active.shape != (num_ticks,):
@@ -201,6 +221,64 @@ def select_episode_events(
     return events
 
 
+def _tracker_events(model: torch.nn.Module, task: TaskSpec, episode: Any, embeddings: Tensor, capacity: int,
+                    chunk: int, tokens: EpisodeTokens, config: Any) -> list[SelectedEvent]:
+    """:func:`select_episode_events` under the skill tracker (online's ``_detect`` in tracker mode)."""
+    num_ticks = int(episode.num_ticks)
+    thresholds = np.asarray(task.thresholds(), dtype=np.float64)
+    conditional = np.array([s.progress_type is ProgressType.CONDITIONAL for s in task.skills])
+    tracker = SkillTracker(task)
+    memory = EventMemory(capacity)
+    events: list[SelectedEvent] = []
+    t = 0
+    while t < num_ticks and tracker.active_index is not None:
+        skill = int(tracker.active_index)
+        spec = task.skills[skill]
+        # The skills whose progress this stretch needs: the active one, and its successors when the
+        # tracker may end it on their evidence.
+        queried = [skill]
+        if task.successor_evidence is not None:
+            for outcome in ((1, -1) if conditional[skill] else (1,)):
+                name = spec.successor(outcome)
+                if name is not None and task.index(name) not in queried:
+                    queried.append(task.index(name))
+        ticks = np.arange(t, min(t + chunk, num_ticks), dtype=np.int64)
+        current = _window(tokens, ticks, config)
+        memory_tokens = memory.tokens(like=_window(tokens, ticks[:1], config)) if capacity > 0 else None
+        values = np.empty((len(queried), len(ticks)), dtype=np.float64)
+        for row, index in enumerate(queried):
+            query = embeddings[index].unsqueeze(0).expand(len(ticks), -1)  # (n, E)
+            values[row] = model.fuse(current, memory_tokens, query).float().cpu().numpy()
+        if not np.isfinite(values).all():
+            raise ModelError(f"episode {getattr(episode, 'episode', '?')!r}: non-finite progress in ticks "
+                             f"{int(ticks[0])}..{int(ticks[-1])}")
+        threshold = float(thresholds[skill])
+        fired: tuple[int, int] | None = None  # (position in ticks, outcome)
+        full = np.zeros(task.num_skills, dtype=np.float64)
+        for i in range(len(ticks)):
+            value = float(values[0, i])
+            if is_event(value, threshold):
+                fired = (i, -1 if (conditional[skill] and value < 0) else 1)
+                break
+            full[queried] = values[:, i]
+            found = tracker.successor_evidence(full)
+            if found is not None:
+                fired = (i, found[0])
+                break
+        if fired is None:
+            t = int(ticks[-1]) + 1
+            continue
+        i, outcome = fired
+        tick = int(ticks[i])
+        value = float(values[0, i])
+        memory.add(_window(tokens, ticks[i : i + 1], config), tick=tick, stamp_ns=0, skill_index=skill,
+                   outcome=outcome, progress=value)
+        events.append(SelectedEvent(tick, skill, outcome, value))
+        tracker.on_event(skill, outcome)
+        t = tick + 1
+    return events
+
+
 def select_events(
     model: torch.nn.Module,
     task: TaskSpec,
@@ -209,6 +287,7 @@ def select_events(
     capacity: int,
     progress_callback: Any = None,
     features: Sequence[dict[str, Tensor]] | None = None,
+    active_source: str = "oracle",
 ) -> list[list[SelectedEvent]]:
     """:func:`select_episode_events` for every episode (model switched to eval mode and back).
 
@@ -220,7 +299,8 @@ def select_events(
         out = []
         for e, episode in enumerate(episodes):
             out.append(select_episode_events(model, task, episode, skill_embeddings, capacity,
-                                             features=None if features is None else features[e]))
+                                             features=None if features is None else features[e],
+                                             active_source=active_source))
             if progress_callback is not None:
                 progress_callback()
         return out

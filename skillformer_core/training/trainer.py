@@ -674,13 +674,15 @@ class SkillFormerTrainer(TrainerBase):
         ]
 
     def select_events(self) -> list[list[SelectedEvent]]:
-        """Run the current predictor over every training episode (oracle active skill) and return the events."""
+        """Run the current predictor over every training episode (annotated active skill, or the tracker's
+        under ``stage2_events: tracker``) and return the events."""
         started = time.perf_counter()
         if self.config.stage2_events == "annotated":
             events = [annotated_events(self.task, ep) for ep in self.episodes]
         else:
             events = select_events(self.model, self.task, self.episodes, self.embedding_table, self.capacity,
-                                   features=[self._episode_features(e) for e in range(len(self.episodes))])
+                                   features=[self._episode_features(e) for e in range(len(self.episodes))],
+                                   active_source="tracker" if self.config.stage2_events == "tracker" else "oracle")
         if self.context.distributed:
             # Rank 0's selection on every rank: flatten to (episode, tick, skill, outcome, progress * 1e9).
             flat: list[int] = []

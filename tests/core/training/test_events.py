@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from skillformer_core.dataset import open_dataset
+from skillformer_core.errors import ModelError
 from skillformer_core.memory import memory_schedule
 from skillformer_core.model import ModelConfig, build_model
 from skillformer_core.online import OnlineEstimator, run_episode
@@ -71,6 +72,29 @@ def test_batched_selection_equals_online_oracle(setup) -> None:
     assert 0 < total < runs
 
 
+@pytest.mark.parametrize("evidence", [None, 0.02])
+def test_batched_tracker_selection_equals_online_tracker(setup, evidence) -> None:
+    task, episodes, model, embeddings = setup
+    if evidence is not None:  # the tracker may also end a skill on its successors' evidence
+        task = task_from_dict({**task.to_dict(), "successor_evidence": evidence, "successor_ticks": 3})
+    estimator = OnlineEstimator(model, task, embeddings, active_source="tracker")
+    total, triggers = 0, set()
+    for episode in episodes:
+        online = run_episode(estimator, episode).events
+        batched = select_episode_events(model.eval(), task, episode, embeddings, capacity=task.memory_slots,
+                                        active_source="tracker", chunk=7)
+        assert [(e.retained_tick, e.skill_index, e.outcome) for e in online] == \
+            [(e.tick, e.skill_index, e.outcome) for e in batched]
+        np.testing.assert_allclose([e.progress for e in batched], [e.progress for e in online], atol=1e-5)
+        total += len(batched)
+        triggers |= {e.trigger for e in online}
+    assert total > 0
+    if evidence is not None:
+        assert "successor" in triggers  # the successor path was exercised
+    with pytest.raises(ModelError, match="active_source"):
+        select_episode_events(model.eval(), task, episodes[0], embeddings, capacity=1, active_source="planner")
+
+
 def test_select_events_restores_training_mode_and_schedule(setup) -> None:
     task, episodes, model, embeddings = setup
     model.train()
@@ -113,5 +137,5 @@ def test_stage2_events_config_is_validated(tmp_path) -> None:
 
     from .conftest import tiny_train_dict
 
-    with pytest.raises(ConfigError, match="stage2_events must be one of selected, annotated"):
+    with pytest.raises(ConfigError, match="stage2_events must be one of selected, tracker, annotated"):
         train_config_from_dict(tiny_train_dict(tmp_path, tmp_path / "x", stage2_events="oracle"))
