@@ -7,7 +7,7 @@ Generates (or takes) two sets of recordings, one with a raw rgb8 camera and one 
     .venv/bin/python benchmarks/bench_export.py --source pattern   # moving-pattern bags (no renderer needed)
     .venv/bin/python benchmarks/bench_export.py --raw-bags DIR --compressed-bags DIR
 
-``x_realtime`` is recording seconds / wall seconds of :func:`skillformer_core.export.export_bags`;
+``x_realtime`` is recording seconds / wall seconds of :func:`skillformer_core.recordings.export.export_bags`;
 ``x_realtime_per_cpu`` divides by the CPU seconds of the export (parent + workers) instead, which is less
 sensitive to other load on the machine. The synchronizer's own throughput is reported too. The bags
 are generated first (not timed) and read from the page cache, as in a repeated export.
@@ -29,7 +29,7 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from skillformer_core.bag import bag_info, find_bags  # noqa: E402
-from skillformer_core.export import ExportConfig, export_bags  # noqa: E402
+from skillformer_core.recordings.export import ExportConfig, export_bags  # noqa: E402
 
 
 def _cpu_s() -> float:
@@ -46,7 +46,7 @@ def generate(kind: str, source: str, out: Path, episodes: int, duration_s: float
         options = SynthOptions(compressed_rgb=compressed)
         return generate_dataset(["lamp_replacement"], episodes, seed=0, out_dir=out, options=options,
                                 workers=workers, progress=False)
-    from skillformer_core.pattern_bags import PatternBagSpec, write_pattern_bag
+    from skillformer_core.recordings.pattern_bags import PatternBagSpec, write_pattern_bag
 
     paths = []
     for i in range(episodes):
@@ -77,7 +77,7 @@ def sync_throughput(seconds: float = 120.0) -> dict[str, Any]:
     """Messages per second through ApproximateTimeSynchronizer on 30/25/25 Hz streams with jitter."""
     import random
 
-    from skillformer_core.sync import ApproximateTimeSynchronizer
+    from skillformer_core.sync.policy import ApproximateTimeSynchronizer
 
     rng = random.Random(0)
     events = []

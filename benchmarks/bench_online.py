@@ -56,12 +56,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from skillformer_core.engine import TickEngine, TorchEngine  # noqa: E402
 from skillformer_core.engine.onnxruntime_engine import OnnxRuntimeEngine  # noqa: E402
-from skillformer_core.memory import EventMemory  # noqa: E402
+from skillformer_core.estimator.memory import EventMemory  # noqa: E402
 from skillformer_core.model import ModelConfig, WindowTokens, build_model, load_checkpoint  # noqa: E402
-from skillformer_core.online import OnlineEstimator  # noqa: E402
-from skillformer_core.runtime import task_for  # noqa: E402
+from skillformer_core.estimator.online import OnlineEstimator  # noqa: E402
+from skillformer_core.live.runtime import task_for  # noqa: E402
 from skillformer_core.tasks import builtin_task, builtin_task_names  # noqa: E402
-from skillformer_core.windows import window_indices  # noqa: E402
+from skillformer_core.estimator.windows import window_indices  # noqa: E402
 
 
 class NaiveWindowEstimator:

@@ -296,7 +296,7 @@ def main(argv: list[str] | None = None) -> int:
     for task in args.tasks:
         bag = args.bag if args.bag is not None else ROOT / "bags" / f"{task}_0000"
         if args.driver_form_bag:
-            from skillformer_core.pattern_bags import PatternBagSpec, write_pattern_bag
+            from skillformer_core.recordings.pattern_bags import PatternBagSpec, write_pattern_bag
 
             spec = PatternBagSpec(episode=f"{task}_driver_form", task=task, duration_s=args.driver_form_bag,
                                   tactile_lag_ms=16.5, tactile_jitter_ms=11.5, drop_probability=0.02,

@@ -48,8 +48,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from skillformer_core.messages import progress_type_codes  # noqa: E402
-from skillformer_core.node_config import InferNodeConfig, SyncNodeConfig, load_ros_params  # noqa: E402
+from skillformer_core.estimator.messages import progress_type_codes  # noqa: E402
+from skillformer_core.live.node_config import InferNodeConfig, SyncNodeConfig, load_ros_params  # noqa: E402
 from skillformer_core.tasks import ProgressType, TaskSpec, builtin_task  # noqa: E402
 
 _NS_PER_S = 1_000_000_000

@@ -2,7 +2,7 @@
 
 ApproximateTime emits a set only once it can prove that no later message would give a better one, so
 a set is released when some *later* message arrives, not when its own newest member does. This replays
-recordings through the one synchronizer (``skillformer_core.sync``) in their recorded arrival order
+recordings through the one synchronizer (``skillformer_core.sync.policy``) in their recorded arrival order
 (log time = when the recorder received each message) and measures, per emitted set,
 
     wait = arrival of the message whose arrival released the set - arrival of the set's newest member
@@ -18,7 +18,7 @@ the bounded settings form exactly the sets the exact policy forms.
 ``--driver-form N`` replays N 20 s streams of issue #16's driver form instead of recordings (camera 30 Hz
 stamped at capture and received 3-12 ms later; GelSight 25 Hz stamped at publish time 5-28 ms after
 capture and received 0.5-2 ms later; 2% of tactile frames lost; the sensors' phases drawn per stream):
-``skillformer_core.pattern_bags.pattern_timing`` without the pixels.
+``skillformer_core.recordings.pattern_bags.pattern_timing`` without the pixels.
 
     .venv/bin/python benchmarks/bench_sync_wait.py                         # the sample bags
     .venv/bin/python benchmarks/bench_sync_wait.py data/raw --max-bags 6   # synthetic training recordings
@@ -39,8 +39,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from skillformer_core.bag import BagReader, find_bags  # noqa: E402
-from skillformer_core.node_config import SyncNodeConfig  # noqa: E402
-from skillformer_core.pattern_bags import PatternBagSpec, pattern_timing, receive_order  # noqa: E402
+from skillformer_core.live.node_config import SyncNodeConfig  # noqa: E402
+from skillformer_core.recordings.pattern_bags import PatternBagSpec, pattern_timing, receive_order  # noqa: E402
 
 _NO_LAG = dict(rgb_max_lag_ms=0.0, tactile_max_lag_ms=0.0)
 SETTINGS = {

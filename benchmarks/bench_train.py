@@ -40,7 +40,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from skillformer_core.training.config import deep_merge, load_train_config  # noqa: E402
-from skillformer_core.training.events import SelectedEvent  # noqa: E402
+from skillformer_core.estimator.batched import SelectedEvent  # noqa: E402
 from skillformer_core.training.rewind_trainer import RewindTrainer  # noqa: E402
 from skillformer_core.training.trainer import SkillFormerTrainer, TrainerBase  # noqa: E402
 from skillformer_ros.train_cli import parse_overrides  # noqa: E402  (pure: no ROS import)

@@ -6,7 +6,7 @@ and whether the events are the same, per checkpoint and episode (one JSON docume
 
 Each checkpoint runs on its task's sample bag (``bags/<task>_0000``, exported at the model's input size)
 and on the first ``--episodes`` episodes of ``data/export_test/<task>`` where that export exists, tick by
-tick through :class:`~skillformer_core.online.OnlineEstimator` with the torch engine and with the
+tick through :class:`~skillformer_core.estimator.online.OnlineEstimator` with the torch engine and with the
 onnxruntime engine (graphs in a temporary cache, so nothing is written next to the checkpoints).
 Events are the same when every field but the triggering progress is equal and that progress agrees to
 1e-4, as the tests demand (``tests/core/engine/test_onnxruntime_engine.py``).
@@ -28,12 +28,12 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from skillformer_core.dataset import EpisodeData, open_dataset  # noqa: E402
+from skillformer_core.recordings.dataset import EpisodeData, open_dataset  # noqa: E402
 from skillformer_core.engine.onnxruntime_engine import OnnxRuntimeEngine  # noqa: E402
-from skillformer_core.export import ExportConfig, export_bag  # noqa: E402
+from skillformer_core.recordings.export import ExportConfig, export_bag  # noqa: E402
 from skillformer_core.model import load_checkpoint  # noqa: E402
-from skillformer_core.online import EpisodeRun, OnlineEstimator, run_episode  # noqa: E402
-from skillformer_core.runtime import task_for  # noqa: E402
+from skillformer_core.estimator.online import EpisodeRun, OnlineEstimator, run_episode  # noqa: E402
+from skillformer_core.live.runtime import task_for  # noqa: E402
 
 
 def _same_events(a: EpisodeRun, b: EpisodeRun, atol: float = 1e-4) -> bool:

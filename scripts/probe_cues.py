@@ -27,7 +27,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from skillformer_core.dataset import open_dataset  # noqa: E402
+from skillformer_core.recordings.dataset import open_dataset  # noqa: E402
 from skillformer_core.training.cue_probes import (  # noqa: E402
     CONV_VIEWS,
     CUES,

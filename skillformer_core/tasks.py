@@ -27,7 +27,7 @@ active skill shows that it is under way -- a continuous successor's progress rea
 ``successor_evidence``, a discrete or conditional successor's |progress| its own event threshold, on
 ``successor_ticks`` consecutive ticks -- the active skill is taken to have ended (on the branch that
 successor belongs to) and its event fires with trigger ``successor``. See
-:meth:`skillformer_core.tracker.SkillTracker.successor_evidence`.
+:meth:`skillformer_core.estimator.tracker.SkillTracker.successor_evidence`.
 """
 
 from __future__ import annotations

@@ -108,7 +108,7 @@ def synced_members(msg: Any) -> tuple[Image | CompressedImage, Image | Compresse
 
 
 def fill_message(msg: Any, fields: Mapping[str, Any]) -> Any:
-    """Set ``msg``'s fields from a mapping of :mod:`skillformer_core.messages` (``header_stamp_ns`` /
+    """Set ``msg``'s fields from a mapping of :mod:`skillformer_core.estimator.messages` (``header_stamp_ns`` /
     ``header_frame_id`` -> ``header``, ``<name>_ns`` -> the ``<name>`` Time field); returns ``msg``."""
     for name, value in fields.items():
         if name == "header_stamp_ns":

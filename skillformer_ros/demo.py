@@ -26,7 +26,7 @@ from typing import Sequence
 
 from skillformer_core.bag import BagReader, find_bags
 from skillformer_core.errors import SkillformerError
-from skillformer_core.launch_spec import launch_spec_from_dict
+from skillformer_core.live.launch_spec import launch_spec_from_dict
 from skillformer_core.tasks import builtin_task_names
 from skillformer_core.streams import STREAMS
 

@@ -2,9 +2,9 @@
 
 For the soak benchmark (``benchmarks/bench_soak.py`` runs this module as its own process, like real
 drivers), the fault tests and trying the nodes without hardware. Each stream publishes
-``sensor_msgs/Image`` on the drivers' default topics (``skillformer_core.node_config``) with their
+``sensor_msgs/Image`` on the drivers' default topics (``skillformer_core.live.node_config``) with their
 habits: realsense-ros publishes ``rgb8`` with reliable QoS, the community GelSight drivers ``bgr8`` with
-sensor-data QoS, and both stamp from the host clock. Frames are :func:`~skillformer_core.pattern_bags.pattern_frame`
+sensor-data QoS, and both stamp from the host clock. Frames are :func:`~skillformer_core.recordings.pattern_bags.pattern_frame`
 crops, so building one costs a slice and a copy, not a random fill.
 
 :class:`FakeUmiTacDrivers` is the in-process API: :meth:`~FakeUmiTacDrivers.publish` one message of a
@@ -38,8 +38,8 @@ from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from sensor_msgs.msg import Image
 
 from skillformer_core.images import image_to_raw
-from skillformer_core.node_config import DEFAULT_RGB_TOPIC, DEFAULT_TACTILE_LEFT_TOPIC, DEFAULT_TACTILE_RIGHT_TOPIC
-from skillformer_core.pattern_bags import pattern_frame
+from skillformer_core.streams import DEFAULT_RGB_TOPIC, DEFAULT_TACTILE_LEFT_TOPIC, DEFAULT_TACTILE_RIGHT_TOPIC
+from skillformer_core.recordings.pattern_bags import pattern_frame
 
 from .conversions import ns_to_stamp
 from skillformer_core.streams import STREAMS

@@ -4,7 +4,7 @@ Input: ``skillformer_msgs/SyncedObservation`` from skillformer-sync (``input_mod
 three raw driver topics synchronized in this process with the same core synchronizer
 (``input_mode: in_process``, a single-process deployment). Subscription callbacks only enqueue into a
 bounded drop-oldest queue; one worker thread converts messages to arrays, runs the core
-:class:`~skillformer_core.runtime.InferenceRuntime` (token cache, windows, event memory, skill tracking)
+:class:`~skillformer_core.live.runtime.InferenceRuntime` (token cache, windows, event memory, skill tracking)
 and publishes:
 
 - ``/skill_progress`` (SkillProgress) every tick, for every skill of the task;
@@ -44,12 +44,12 @@ from sensor_msgs.msg import CompressedImage, Image
 from std_msgs.msg import String
 
 from skillformer_core.errors import SkillformerError
-from skillformer_core.messages import event_fields, progress_fields
-from skillformer_core.node_config import InferNodeConfig
-from skillformer_core.online import EventRecord, TickResult
-from skillformer_core.monitor import Health, Level, SequenceGaps, stream_verdict, summarize
-from skillformer_core.queues import DropOldestQueue
-from skillformer_core.runtime import EpisodeOrigin, InferenceRuntime
+from skillformer_core.estimator.messages import event_fields, progress_fields
+from skillformer_core.live.node_config import InferNodeConfig
+from skillformer_core.estimator.online import EventRecord, TickResult
+from skillformer_core.sync.monitor import Health, Level, SequenceGaps, stream_verdict
+from skillformer_core.live.queues import DropOldestQueue
+from skillformer_core.live.runtime import EpisodeOrigin, InferenceRuntime
 from skillformer_core.streams import STREAMS
 from skillformer_msgs.msg import SkillEvent, SkillProgress, SyncedObservation
 from skillformer_msgs.srv import ResetEpisode, SetActiveSkill, SetTask
@@ -355,10 +355,10 @@ class _InferShell:
         now = time.monotonic()
         status = self.runtime.status(now)
         diag = DiagnosticStatus(name=f"{self.get_name()}: inference", hardware_id="umi_tac")
-        level, message = self._summary(status, now)
+        level, message = self._summary(status)
         diag.level = bytes([int(level)])
         diag.message = message
-        stale = tuple(s.name for s in status.streams if s.health is not Health.OK)
+        stale = status.stale_streams
         if stale != self._stale_reported:
             # rclpy ties a severity to each call site, hence two calls rather than a chosen function.
             if stale:
@@ -410,29 +410,14 @@ class _InferShell:
         array.status = [diag]
         self._diag_pub.publish(array)
 
-    def _summary(self, status: Any, now: float) -> tuple[Level, str]:
-        """Level and message naming each culprit stream and why, then the rate and the episode note."""
+    def _summary(self, status: Any) -> tuple[Level, str]:
+        """Level and message (:meth:`RuntimeStatus.diagnostic`), the streams judged as skillformer-sync
+        judges them when this node synchronizes itself."""
         if self._sync is not None:  # in_process: every stream judged as skillformer-sync judges it
             verdicts = self._sync.verdicts(list(status.streams), self.config.slop_ns)
         else:  # synced: the streams' health, where it came from skillformer-sync's own word
             verdicts = [stream_verdict(s) for s in status.streams]
-        level, text = summarize(verdicts)
-        parts: list[str] = []
-        if any(s.health is not Health.OK for s in status.streams):
-            # Stale after progress was published: the planner is not getting what it relied on.
-            level = max(level, Level.WARN if self._published == 0 else Level.ERROR)
-            parts.append(f"stale input, progress paused: {text}")
-        elif level is not Level.OK:
-            parts.append(text)
-        if status.rate_note:
-            parts.append(status.rate_note)
-            if status.rate_state == "refused":
-                level = Level.ERROR
-            elif status.rate_state == "unadapted":
-                level = max(level, Level.WARN)
-        if status.episode_note:
-            parts.append(status.episode_note)
-        return level, "; ".join(parts) if parts else "ok"
+        return status.diagnostic(verdicts, self._published)
 
 
 class InferNode(_InferShell, Node):
@@ -503,7 +488,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         # One executor thread. Its callbacks only enqueue (they never wait for a tick: the runtime's sensor
         # bookkeeping has a lock of its own), so one thread keeps up; rclpy's MultiThreadedExecutor with
         # two threads competed with the worker for the GIL and, with the synchronizer in process, lost
-        # most sensor messages (bench_pipeline, session 6: blind search 97 of 442 sets, compute p99 1.9 s;
+        # most sensor messages (`benchmarks/bench_pipeline.py`: blind search 97 of 442 sets, compute p99 1.9 s;
         # single-threaded: 442 of 442, p99 25 ms). The price: a set_task call (which may embed a new task's
         # skill names) holds up the sensor callbacks while it runs; the switch starts a new episode anyway.
         executor = SingleThreadedExecutor()

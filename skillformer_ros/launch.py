@@ -1,7 +1,7 @@
 """``skillformer-launch LAUNCH.yaml``: start, supervise and stop the processes of a session.
 
 This platform has no ``ros2 launch``; this is the small part of it the project needs. The launch file
-is validated data (:mod:`skillformer_core.launch_spec`); this module turns each process into a
+is validated data (:mod:`skillformer_core.live.launch_spec`); this module turns each process into a
 command line, runs it, and supervises the set:
 
 * Python entry points run with *this* interpreter (``python -c`` calling the console script's
@@ -40,8 +40,8 @@ from pathlib import Path
 from typing import IO, Any, Sequence
 
 from skillformer_core.errors import ConfigError, SkillformerError
-from skillformer_core.launch_spec import LaunchSpec, ProcessSpec, load_launch_spec
-from skillformer_core.node_config import load_driver_preset
+from skillformer_core.live.launch_spec import LaunchSpec, ProcessSpec, load_launch_spec
+from skillformer_core.live.node_config import load_driver_preset
 
 from .cli.play_cmd import play_args
 from .cli.stop_signals import stop_on_signals
@@ -349,7 +349,7 @@ class Launcher:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="skillformer-launch", description=__doc__.splitlines()[0].replace("``", ""))
-    parser.add_argument("launch_file", type=Path, help="launch YAML (see skillformer_core/launch_spec.py)")
+    parser.add_argument("launch_file", type=Path, help="launch YAML (see skillformer_core/live/launch_spec.py)")
     parser.add_argument("--set", nargs="+", action="extend", default=[], metavar="NAME=VALUE",
                         help="override a launch argument (bag=...) or a key (sync.params.slop_ms=30)")
     parser.add_argument("--duration", type=float, default=None, metavar="S", help="stop everything after S seconds")

@@ -2,7 +2,7 @@
 
 The recording's messages are published still serialized (rclpy publishers take the CDR bytes as
 they are), so playback never decodes an image and passes every field through bit for bit. The
-timetable, topic selection and remapping come from :mod:`skillformer_core.playback`; this module
+timetable, topic selection and remapping come from :mod:`skillformer_core.recordings.playback`; this module
 only creates publishers, sleeps until each due time and publishes.
 
 ::
@@ -32,7 +32,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from skillformer_core.errors import BagError
-from skillformer_core.playback import (
+from skillformer_core.recordings.playback import (
     BagTopic,
     LatenessStats,
     PlaybackOptions,

@@ -34,7 +34,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from skillformer_core.bag import BagWriter, load_msg_definitions, project_msg_dir
 from skillformer_core.errors import BagError, ConfigError
-from skillformer_core.playback import check_topic_name
+from skillformer_core.recordings.playback import check_topic_name
 
 from .msg_types import message_class
 

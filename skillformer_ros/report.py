@@ -4,7 +4,7 @@ Reads this repository's output folders (``artifacts/results``, ``artifacts/robus
 ``artifacts/benchmarks``, ``artifacts/demo/eval``, ``checkpoints/``) and writes
 ``artifacts/report/report.md`` (figures in ``img/``) and the self-contained ``report.html``. A folder that
 does not exist yet becomes a "not run: run ``make ...``" section, so this works on a fresh clone. The
-sections and their inputs are documented in :mod:`skillformer_core.report`.
+sections and their inputs are documented in :mod:`skillformer_core.evaluation.project_report`.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Sequence
 
 from skillformer_core.errors import SkillformerError
-from skillformer_core.report import ReportInputs, build_report, write_report
+from skillformer_core.evaluation.project_report import ReportInputs, build_report, write_report
 
 __all__ = ["ROOT", "default_inputs", "write_project_report", "main"]
 

@@ -39,12 +39,14 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from skillformer_core.dataset import open_dataset
+from skillformer_core.recordings.dataset import open_dataset
 from skillformer_core.errors import SkillformerError
-from skillformer_core.evaluation import EpisodeEval, EvalReport, _safe_name, evaluate, write_combined
+from skillformer_core.evaluation.combined import safe_name, write_combined
+from skillformer_core.evaluation.report import EpisodeEval, EvalReport
+from skillformer_core.evaluation.run import evaluate
 from skillformer_core.fsutil import atomic_write_text
-from skillformer_core.metrics import aggregate, episode_metrics
-from skillformer_core.online import EpisodeRun, EventRecord
+from skillformer_core.evaluation.metrics import aggregate, episode_metrics
+from skillformer_core.estimator.online import EpisodeRun, EventRecord
 from skillformer_core.tasks import builtin_task_names, task_from_dict
 
 __all__ = ["VARIANT_LABELS", "KEY_SKILLS", "Entry", "discover", "checkpoint_digest", "read_report", "summarize",
@@ -121,7 +123,7 @@ def discover(checkpoints: Path) -> list[Entry]:
 
 
 def _report_dir(out: Path, entry: Entry, mode: str) -> Path:
-    path = out / entry.task / _safe_name(entry.label)
+    path = out / entry.task / safe_name(entry.label)
     if entry.seed:
         path = path / f"seed{entry.seed}"
     return path / "tracker" if mode == "tracker" else path

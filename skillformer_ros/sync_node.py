@@ -1,10 +1,10 @@
 """skillformer-sync: align the wrist camera with the two GelSight Mini streams.
 
 Subscribes to the D455 colour topic and the two tactile topics, feeds their stamps into the
-core's :class:`~skillformer_core.sync.ApproximateTimeSynchronizer` (the same class offline export uses,
+core's :class:`~skillformer_core.sync.policy.ApproximateTimeSynchronizer` (the same class offline export uses,
 so both see the same triples) and publishes ``skillformer_msgs/SyncedObservation``. Each stream's stamp
 is its header stamp or its receipt time, per its stamp source (``auto``: receipt time for a driver that
-never stamps; :mod:`skillformer_core.stamps`); a ``passthrough`` member is relabelled with its declared
+never stamps; :mod:`skillformer_core.sync.stamps`); a ``passthrough`` member is relabelled with its declared
 channel order, so the set says how to decode it. Subscription
 callbacks only check the message and run the O(1) synchronizer step; publishing a set happens on a
 worker thread behind a bounded drop-oldest queue. Members are passed through as received (raw or
@@ -27,11 +27,11 @@ from rclpy.node import Node
 from sensor_msgs.msg import CompressedImage, Image
 
 from skillformer_core.errors import ImageError
-from skillformer_core.live_sync import LiveSynchronizer
-from skillformer_core.monitor import StreamMonitor, summarize
-from skillformer_core.node_config import SyncNodeConfig
-from skillformer_core.queues import DropOldestQueue
-from skillformer_core.sync import SyncedSet
+from skillformer_core.sync.live import LiveSynchronizer
+from skillformer_core.sync.monitor import StreamMonitor, summarize
+from skillformer_core.live.node_config import SyncNodeConfig
+from skillformer_core.live.queues import DropOldestQueue
+from skillformer_core.sync.policy import SyncedSet
 from skillformer_msgs.msg import SyncedObservation
 
 from .conversions import check_image_msg, declare_passthrough, fill_synced_members, stamp_to_ns

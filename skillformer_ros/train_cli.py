@@ -89,7 +89,7 @@ def init_config(args: argparse.Namespace) -> dict[str, Any]:
     """``--init-config``: write the config and return what was written (path, task, data, out, episodes)."""
     from pathlib import Path
 
-    from skillformer_core.dataset import INDEX_FILENAME, read_index
+    from skillformer_core.recordings.dataset import INDEX_FILENAME, read_index
     from skillformer_core.fsutil import atomic_write_text
     from skillformer_core.training.config import DEFAULT_INIT_TEMPLATE, init_config_dict
 
@@ -126,7 +126,7 @@ def init_config(args: argparse.Namespace) -> dict[str, Any]:
 
 def check_splits(config: Any) -> None:
     """Refuse to start on an empty train split (or evaluation split), saying how to choose one."""
-    from skillformer_core.dataset import INDEX_FILENAME, check_split_nonempty
+    from skillformer_core.recordings.dataset import INDEX_FILENAME, check_split_nonempty
 
     if not (config.data / INDEX_FILENAME).is_file():
         return  # the trainer names the missing index.json

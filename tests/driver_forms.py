@@ -6,7 +6,7 @@
 * realsense-ros: ``/camera/camera/color/image_raw``, rgb8, capture-stamped, at a WxHxFPS profile (15 Hz here).
 
 Log (receipt) times are the publish times plus a small transport delay, as ``skillformer-bag record``
-writes them. Frames are :func:`~skillformer_core.pattern_bags.pattern_frame` crops, so exported frames
+writes them. Frames are :func:`~skillformer_core.recordings.pattern_bags.pattern_frame` crops, so exported frames
 can be checked pixel by pixel.
 """
 
@@ -15,9 +15,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from skillformer_core.annotations import EpisodeAnnotation, SkillInstance
+from skillformer_core.recordings.annotations import EpisodeAnnotation, SkillInstance
 from skillformer_core.bag import BagWriter
-from skillformer_core.pattern_bags import pattern_frame
+from skillformer_core.recordings.pattern_bags import pattern_frame
 from skillformer_core.tasks import builtin_task
 
 RGB_TOPIC = "/camera/camera/color/image_raw"
@@ -80,12 +80,12 @@ def driver_form_arrivals(seed: int, duration_s: float = 20.0, camera_latency_ms:
                          tactile_phases_ms: tuple[float, float] | None = None) -> list[tuple[int, int, int]]:
     """``(arrival_ns, stream, stamp_ns)`` in arrival order for :data:`ISSUE16_FORM` (no pixels).
 
-    The stamps are :func:`~skillformer_core.pattern_bags.pattern_timing`'s. A camera frame arrives
+    The stamps are :func:`~skillformer_core.recordings.pattern_bags.pattern_timing`'s. A camera frame arrives
     ``camera_latency_ms`` (uniform) after its capture stamp and a GelSight frame ``tactile_latency_ms``
     after its publish stamp, each stream in order. ``tactile_phases_ms`` fixes where in the 40 ms period
     the left and right sensors capture (default: random per seed, as two free-running sensors are).
     """
-    from skillformer_core.pattern_bags import PatternBagSpec, pattern_timing, receive_order
+    from skillformer_core.recordings.pattern_bags import PatternBagSpec, pattern_timing, receive_order
 
     spec = PatternBagSpec(episode=f"form_{seed}", duration_s=duration_s, seed=seed, **ISSUE16_FORM)  # type: ignore[arg-type]
     timing = pattern_timing(spec)

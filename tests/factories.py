@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from skillformer_core.annotations import EpisodeAnnotation, SkillInstance, active_skill_indices, progress_targets
-from skillformer_core.dataset import write_episode, write_index
+from skillformer_core.recordings.annotations import EpisodeAnnotation, SkillInstance, active_skill_indices, progress_targets
+from skillformer_core.recordings.dataset import write_episode, write_index
 from skillformer_core.model import (
     EncoderConfig,
     ModelConfig,

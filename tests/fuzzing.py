@@ -1,4 +1,4 @@
-"""Seeded generators of damaged inputs for the fuzz tests (tests/core/test_fuzz_*.py, tests/ros/test_fuzz_*.py).
+"""Seeded generators of damaged inputs for the fuzz tests (tests/core/**/test_fuzz_*.py, tests/ros/test_fuzz_*.py).
 
 Everything takes a ``random.Random`` (and a numpy Generator for bulk bytes), so a failing case reproduces
 from its seed and iteration alone.

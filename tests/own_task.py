@@ -15,9 +15,9 @@ from typing import Sequence
 import numpy as np
 import yaml
 
-from skillformer_core.annotations import EpisodeAnnotation, SkillInstance
+from skillformer_core.recordings.annotations import EpisodeAnnotation, SkillInstance
 from skillformer_core.bag import IMAGE_TYPE, BagWriter
-from skillformer_core.node_config import DEFAULT_RGB_TOPIC, DEFAULT_TACTILE_LEFT_TOPIC, DEFAULT_TACTILE_RIGHT_TOPIC
+from skillformer_core.streams import DEFAULT_RGB_TOPIC, DEFAULT_TACTILE_LEFT_TOPIC, DEFAULT_TACTILE_RIGHT_TOPIC
 from skillformer_core.tasks import TaskSpec, task_from_dict
 
 T0_NS = 1_700_000_000_000_000_000

@@ -2,7 +2,7 @@
 # A ROS params file for every node (/**): give it as a second --params-file after the node's own,
 #   skillformer-sync --ros-args --params-file config/nodes/sync.yaml --params-file config/drivers/realsense_ros.yaml
 # or as `drivers:` in a launch file (config/launch/robot.yaml); `skillformer-bag export|eval --drivers` read it too.
-# Only sensor-input parameters are allowed here (skillformer_core.node_config.SENSOR_INPUT_FIELDS).
+# Only sensor-input parameters are allowed here (skillformer_core.live.node_config.SENSOR_INPUT_FIELDS).
 /**:
   ros__parameters:
     rgb_topic: /camera/camera/color/image_raw   # rgb8 by default; .../image_raw/compressed with rgb_transport: compressed

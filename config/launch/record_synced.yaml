@@ -3,7 +3,7 @@
 #
 #   skillformer-launch config/launch/record_synced.yaml --set bag=bags/lamp_replacement_0000 out=/tmp/synced
 #
-# The schema is documented in skillformer_core/launch_spec.py. Relative paths are taken from the
+# The schema is documented in skillformer_core/live/launch_spec.py. Relative paths are taken from the
 # directory skillformer-launch is started in (run it from the repository root).
 name: record_synced
 

@@ -1,5 +1,5 @@
 # skillformer-infer parameters (ROS params file). Every key is a field of
-# skillformer_core.node_config.InferNodeConfig; unknown keys and bad values are refused at start.
+# skillformer_core.live.node_config.InferNodeConfig; unknown keys and bad values are refused at start.
 skillformer_infer:
   ros__parameters:
     checkpoint: checkpoints/cpu_lamp_replacement   # a shipped checkpoint, or <run>/model of skillformer-train

@@ -1,5 +1,5 @@
 # skillformer-sync parameters (ROS params file). Every key is a field of
-# skillformer_core.node_config.SyncNodeConfig; unknown keys and bad values are refused at start.
+# skillformer_core.live.node_config.SyncNodeConfig; unknown keys and bad values are refused at start.
 skillformer_sync:
   ros__parameters:
     rgb_topic: /camera/camera/color/image_raw

@@ -6,7 +6,8 @@ One module per job:
 - :mod:`.typestore`: the rosbags type store with the project's message definitions;
 - :mod:`.writer`: :class:`BagWriter`, atomic (a crash never leaves a half-written bag);
 - :mod:`.reader`: :class:`BagReader` and its lazily decoded :class:`ImageRecord`;
-- :mod:`.info`: finding bags on disk, and :func:`bag_info`'s summary of one.
+- :mod:`.info`: finding bags on disk (a recording's summary is
+  :func:`skillformer_core.recordings.info.bag_info`).
 
 Every failure is a :class:`~skillformer_core.errors.BagError` naming the bag, and where it applies the
 topic and the message index within that topic.
@@ -26,7 +27,7 @@ from .cdr import (
     parse_compressed_cdr,
     parse_image_cdr,
 )
-from .info import bag_duration_s, bag_info, find_bags, is_bag_dir
+from .info import bag_duration_s, find_bags, is_bag_dir
 from .reader import BagReader, ImageRecord
 from .typestore import load_msg_definitions, make_typestore, project_msg_dir
 from .writer import QOS_PRESETS, STORAGES, BagWriter
@@ -50,7 +51,6 @@ __all__ = [
     "BagWriter",
     "ImageRecord",
     "BagReader",
-    "bag_info",
     "is_bag_dir",
     "bag_duration_s",
     "find_bags",

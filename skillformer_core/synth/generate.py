@@ -36,10 +36,10 @@ from typing import Any, Iterator, Mapping, Sequence
 import cv2
 import numpy as np
 
-from ..annotations import ANNOTATION_FILENAME, EpisodeAnnotation
+from ..recordings.annotations import ANNOTATION_FILENAME, EpisodeAnnotation
 from ..errors import BagError, ConfigError
 from ..images import RAW_ENCODINGS
-from ..node_config import DEFAULT_RGB_TOPIC, DEFAULT_TACTILE_LEFT_TOPIC, DEFAULT_TACTILE_RIGHT_TOPIC
+from ..streams import DEFAULT_RGB_TOPIC, DEFAULT_TACTILE_LEFT_TOPIC, DEFAULT_TACTILE_RIGHT_TOPIC
 from .gelsight import GelSightRenderer
 from .scenes import SceneRenderer
 from .scripts import TASK_NAMES, EpisodeScript, ScriptConfig, build_script

@@ -38,7 +38,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from ..annotations import EpisodeAnnotation, SkillInstance, validate_annotation
+from ..recordings.annotations import EpisodeAnnotation, SkillInstance, validate_annotation
 from ..errors import ConfigError
 from ..tasks import builtin_task
 from .scenes import OPEN_GAP, PUZZLE_HOLE_FRACTIONS, held_gap

@@ -12,7 +12,8 @@ checkpoints), ``distributed.py`` (torchrun ranks).
 from __future__ import annotations
 
 from .config import EvalConfig, RewindTrainConfig, TrainConfig, load_train_config, train_config_from_dict
-from .events import SelectedEvent, select_episode_events, select_events
+from ..estimator.batched import SelectedEvent, select_episode_events
+from .events import select_events
 from .sampler import TickSampler, TickSamples, epoch_rng, shard_indices
 from .rewind_trainer import RewindTrainer
 from .trainer import SkillFormerTrainer, TrainResult, lr_factor, train

@@ -21,10 +21,11 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from ..windows import window_indices_batch
+from ..estimator.windows import window_indices_batch
 from .feature_cache import FrozenFeatures
 from ..model.inputs import frames_to_tensor
-from .frames import prepare_frames, read_frames, unique_refs
+from ..model.inputs import prepare_frames
+from .frames import read_frames, unique_refs
 from .sampler import TickSamples
 from ..streams import TACTILE_STREAMS
 

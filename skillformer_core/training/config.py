@@ -59,7 +59,7 @@ SCHEDULES = ("constant", "cosine")
 TRAIN_CONFIGS_DIR = Path(__file__).resolve().parents[2] / "config" / "train"
 #: Training precision: float32, or bfloat16 autocast of the forward pass.
 PRECISIONS = ("auto", "fp32", "bf16")
-STAGE2_EVENTS = ("selected", "tracker", "annotated")
+STAGE2_EVENTS = ("selected", "tracker", "mixed", "annotated")
 CONDITIONAL_TARGETS = ("exported", "terminal", "ramp")
 
 #: ``model.kind``: SkillFormer (and its ablations, including FiLM via ``fusion: film``) or ReWiND.
@@ -186,7 +186,9 @@ class TrainConfig:
     #: itself retains with the annotated active skill (the paper's protocol), re-selected every R epochs.
     #: "tracker": the same, with the active skill followed by the skill tracker from these events, as the
     #: deployed node does (a late event delays every later skill, and the memory holds what it holds
-    #: live). "annotated": the windows the event rule would retain
+    #: live). "mixed": each episode's memory from one of the two, drawn anew at every refresh, so the
+    #: model reads both the memories of the paper's protocol and those it builds as deployed.
+    #: "annotated": the windows the event rule would retain
     #: on the annotated targets (teacher forcing; the model learns to read memory even while its own
     #: events are still unreliable; at inference the memory is the model's own events either way).
     stage2_events: str = "selected"

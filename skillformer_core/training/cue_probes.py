@@ -7,7 +7,7 @@ reads the frozen features the model itself gets for those ticks, fits a linear (
 training episodes and scores it on held-out episodes.
 
 Cues and their labels (ticks are the export's tick stamps; a tick is *inside* an instance when its stamp
-lies in ``[start_ns, end_ns]``, the rule of :func:`~skillformer_core.annotations.progress_targets`):
+lies in ``[start_ns, end_ns]``, the rule of :func:`~skillformer_core.recordings.annotations.progress_targets`):
 
 * ``twist_end`` (lamp, touch): ticks of "twist bulb" in its last ``0.5 s`` (the last stroke's force and
   torsion rise, over its final 0.3-0.6 s) = 1, vs as many of its ticks of the ``1.5 s`` before, evenly
@@ -32,7 +32,7 @@ lies in ``[start_ns, end_ns]``, the rule of :func:`~skillformer_core.annotations
 Views (features of a tick ``t``): ``timing`` (seconds since the instance started and since the episode's
 first tick: what a cue readable from timing alone gives away), ``rgb`` / ``tactile`` / ``rgb+tactile``,
 each as ``frame`` (the frame at ``t``; tactile: both sensors) and ``window`` (the frames of the model's
-observation window at ``t``, :func:`~skillformer_core.windows.window_indices_batch` with the checkpoint's
+observation window at ``t``, :func:`~skillformer_core.estimator.windows.window_indices_batch` with the checkpoint's
 horizon and stride, so motion and trend cues are visible as to the model). Features are the checkpoint's
 frozen encoders' through :class:`~.feature_cache.FrozenFeatures` (the trainer's cached-feature path;
 tactile with its background subtraction against each sensor's first frame).
@@ -55,12 +55,12 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..annotations import EpisodeAnnotation, SkillInstance
+from ..recordings.annotations import EpisodeAnnotation, SkillInstance
 from ..errors import ConfigError, DatasetError
 from ..model.encoders import build_encoder
-from ..windows import window_indices_batch
+from ..estimator.windows import window_indices_batch
 from .feature_cache import FrozenFeatures
-from ..dataset import episode_stream
+from ..recordings.dataset import episode_stream
 from ..model.inputs import frames_to_tensor
 from .tactile_pretraining.probe import logistic_predict, majority_label, pixel_features
 

@@ -23,9 +23,9 @@ import torch
 from torch import Tensor, nn
 
 from ..errors import ModelError
-from ..dataset import episode_stream
+from ..recordings.dataset import episode_stream
 from ..model.inputs import frames_to_tensor
-from .frames import prepare_frames
+from ..model.inputs import prepare_frames
 from .run_dir import atomic_write_text
 
 __all__ = ["encoder_digest", "fingerprint", "cached_array", "FrozenFeatures"]

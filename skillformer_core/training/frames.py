@@ -1,7 +1,7 @@
 """Frames from memory-mapped episodes to encoder input tensors, the way the online estimator does it.
 
 Training must feed the encoders exactly what inference feeds them, or the model learns one input
-distribution and is deployed on another. The online estimator (:mod:`skillformer_core.online`) resizes a
+distribution and is deployed on another. The online estimator (:mod:`skillformer_core.estimator.online`) resizes a
 frame that is not at the encoder's input size with :func:`skillformer_core.images.resize`, then turns
 uint8 ``(N, H, W, 3)`` into float ``(N, 3, H, W) / 255``; :func:`prepare_frames` and
 :func:`skillformer_core.model.inputs.frames_to_tensor` (the one conversion, which the estimator calls
@@ -19,19 +19,11 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..dataset import episode_stream
+from ..recordings.dataset import episode_stream
 from ..errors import DatasetError
-from ..model.inputs import frames_to_tensor
-from ..images import resize
+from ..model.inputs import prepare_frames
 
-__all__ = ["prepare_frames", "unique_refs", "read_frames", "gather_unique"]
-
-
-def prepare_frames(frames: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """``frames (N, H, W, 3)`` uint8 at ``size = (W, H)``, resized as the online estimator does when needed."""
-    if frames.shape[2] == size[0] and frames.shape[1] == size[1]:
-        return frames
-    return np.stack([resize(np.ascontiguousarray(f), size) for f in frames])  # (N, H', W', 3)
+__all__ = ["unique_refs", "read_frames", "gather_unique"]
 
 
 def unique_refs(

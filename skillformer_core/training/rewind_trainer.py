@@ -12,7 +12,7 @@ range of its sigmoid head).
   tick drawn uniformly over its annotated interval and as long again after it (a finished skill's
   target stays at its outcome, and evaluation queries every skill at every tick); the clip is the
   last ``clip_frames`` frames up to that tick, ``frame_stride`` ticks apart (not before the episode
-  start) -- exactly the context :func:`~skillformer_core.model.rewind_inference.rewind_predict_episode`
+  start) -- exactly the context :func:`~skillformer_core.evaluation.rewind_predict.rewind_predict_episode`
   gives the model at evaluation.
 - **Augmentation.** With ``mismatch_prob`` the clip is a negative: the instruction of another skill
   whose target is zero on the whole clip (not started, not executed or failed), with zero targets --
@@ -39,7 +39,7 @@ from torch import Tensor, nn
 
 from ..errors import ConfigError, DatasetError
 from .config import TrainConfig
-from ..model.rewind_inference import causal_clip, episode_features, rewind_predict_episode
+from ..evaluation.rewind_predict import causal_clip, episode_features, rewind_predict_episode
 from .sampler import epoch_rng, shard_indices
 from .trainer import TrainerBase
 
@@ -180,7 +180,7 @@ class RewindTrainer(TrainerBase):
 
     def overall_metrics(self, episodes: Sequence[Any]) -> dict[str, Any]:
         """Per-skill metrics of :func:`rewind_predict_episode`, pooled over all (episode, skill) pairs."""
-        from ..metrics import aggregate, episode_metrics
+        from ..evaluation.metrics import aggregate, episode_metrics
 
         per_episode = []
         for ep in episodes:

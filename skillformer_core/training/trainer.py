@@ -5,7 +5,7 @@ The loop, top to bottom:
 - **Samples.** Each epoch draws ``samples_per_epoch`` (episode, tick, queried skill) triples with the
   alpha rule (:mod:`.sampler`); a distributed run shards them like ``DistributedSampler``.
 - **Inputs.** For a batch, the current windows of every modality are
-  :func:`~skillformer_core.windows.window_indices` of the tick; each distinct frame is read once from
+  :func:`~skillformer_core.estimator.windows.window_indices` of the tick; each distinct frame is read once from
   the memory-mapped export and encoded once (:mod:`.frames`), the windows are gathers of those tokens.
   Encoders train end to end with the fusion (their learning rate is ``encoder_lr``; frozen encoders
   have no gradients at all).
@@ -16,7 +16,7 @@ The loop, top to bottom:
   causally over every training episode with the annotated active skill and its own event memory, and
   the detected event ticks are kept (:mod:`.events`, equal to ``run_episode(active_source="oracle")``).
 - **Stage 2**: the memory of a sample at tick t is the LastK of the windows ending at the selected
-  event ticks strictly before t (:func:`~skillformer_core.memory.memory_schedule`, the layout of the
+  event ticks strictly before t (:func:`~skillformer_core.estimator.memory.memory_schedule`, the layout of the
   online memory), encoded by the current encoders -- without gradients unless ``memory_grad`` (the
   encoders still learn from the current windows; this halves the CPU cost of a stage-2 step).
 - **Checkpoints**: every ``checkpoint_every`` steps and at every epoch end, atomically, with the
@@ -41,16 +41,17 @@ import torch
 import yaml
 from torch import Tensor, nn
 
-from ..annotations import EpisodeAnnotation, progress_targets
-from ..dataset import EpisodeData, open_dataset
+from ..recordings.annotations import EpisodeAnnotation, progress_targets
+from ..recordings.dataset import EpisodeData, open_dataset
 from ..errors import CheckpointError, ConfigError, DatasetError, TrainingError
 from ..formats import check_header
-from ..memory import memory_capacity_for, memory_schedule
+from ..estimator.memory import memory_capacity_for, memory_schedule
 from ..tasks import ProgressType, TaskSpec
 from .config import TrainConfig
 from .batches import SkillFormerStep, WindowBatcher
 from .distributed import ProcessContext
-from .events import SelectedEvent, annotated_events, select_events
+from ..estimator.batched import SelectedEvent
+from .events import annotated_events, select_events
 from .feature_cache import FrozenFeatures
 from .optim_state import load_optimizer_state, restore_rng_state, rng_state_tensors, save_optimizer_state
 from .run_dir import RunDir, atomic_write_text
@@ -675,14 +676,21 @@ class SkillFormerTrainer(TrainerBase):
 
     def select_events(self) -> list[list[SelectedEvent]]:
         """Run the current predictor over every training episode (annotated active skill, or the tracker's
-        under ``stage2_events: tracker``) and return the events."""
+        under ``stage2_events: tracker``, or either per episode under ``mixed``) and return the events."""
         started = time.perf_counter()
-        if self.config.stage2_events == "annotated":
+        mode = self.config.stage2_events
+        if mode == "annotated":
             events = [annotated_events(self.task, ep) for ep in self.episodes]
         else:
-            events = select_events(self.model, self.task, self.episodes, self.embedding_table, self.capacity,
-                                   features=[self._episode_features(e) for e in range(len(self.episodes))],
-                                   active_source="tracker" if self.config.stage2_events == "tracker" else "oracle")
+            features = [self._episode_features(e) for e in range(len(self.episodes))]
+            sources = {"selected": ["oracle"], "tracker": ["tracker"], "mixed": ["oracle", "tracker"]}[mode]
+            by_source = [select_events(self.model, self.task, self.episodes, self.embedding_table, self.capacity,
+                                       features=features, active_source=source) for source in sources]
+            if len(by_source) == 1:
+                events = by_source[0]
+            else:  # each episode's memory from one of the two, drawn per refresh (a resumed run draws the same)
+                rng = np.random.default_rng([self.config.seed, self.global_step, 0x313D])
+                events = [pair[int(rng.integers(2))] for pair in zip(*by_source)]
         if self.context.distributed:
             # Rank 0's selection on every rank: flatten to (episode, tick, skill, outcome, progress * 1e9).
             flat: list[int] = []
@@ -756,7 +764,7 @@ class SkillFormerTrainer(TrainerBase):
 
     def overall_metrics(self, episodes: Sequence[EpisodeData]) -> dict[str, Any]:
         """Causal online evaluation (tracker mode, as deployed)."""
-        from ..evaluation import evaluate
+        from ..evaluation.run import evaluate
 
         report = evaluate(self.model, episodes, self.task, skill_embeddings=self.embedding_table,
                           device=str(self.device), memory_capacity=self.capacity)

@@ -131,9 +131,9 @@ def load_episodes(
     options ``inputs`` and resampled to ``tick_rate_hz`` when given).
 
     ``split`` "train" / "test" / "all"; ``None``: "test" of an export root, every bag otherwise. ``rule``
-    (a :class:`~skillformer_core.dataset.SplitRule`) replaces the export's split (``split`` then defaults
+    (a :class:`~skillformer_core.recordings.dataset.SplitRule`) replaces the export's split (``split`` then defaults
     to "test"). An empty split of an export root is a DatasetError saying how to choose one."""
-    from skillformer_core.dataset import INDEX_FILENAME, EpisodeData, SplitRule, check_split_nonempty, open_dataset
+    from skillformer_core.recordings.dataset import INDEX_FILENAME, EpisodeData, SplitRule, check_split_nonempty, open_dataset
     from skillformer_core.errors import DatasetError
 
     data = Path(data)
@@ -150,13 +150,13 @@ def load_episodes(
     if not data.exists():
         raise DatasetError(f"{data} does not exist")
     from skillformer_core.bag import find_bags
-    from skillformer_core.export import ExportConfig, export_bag
+    from skillformer_core.recordings.export import ExportConfig, export_bag
 
     config = ExportConfig(rgb_size=rgb_size, tactile_size=tactile_size, tick_rate_hz=tick_rate_hz, **(inputs or {}))
     bags = find_bags([data])
     if split in ("train", "test"):
         # Chosen by the annotations' episode ids before anything is exported.
-        from skillformer_core.annotations import load_annotation
+        from skillformer_core.recordings.annotations import load_annotation
 
         rule = rule if rule is not None else SplitRule(config.test_fraction)
         ids = {bag: load_annotation(bag).episode for bag in bags}
@@ -248,16 +248,17 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from skillformer_core.errors import ConfigError, DatasetError
-    from skillformer_core.evaluation import evaluate, resolve_model
-    from skillformer_core.online import precision_dtypes
-    from skillformer_core.perturbations import parse_perturbation
+    from skillformer_core.evaluation.run import evaluate
+    from skillformer_core.model.resolve import resolve_model
+    from skillformer_core.estimator.online import precision_dtypes
+    from skillformer_core.estimator.perturbations import parse_perturbation
 
     if args.max_episodes is not None and args.max_episodes < 1:
         raise ConfigError(f"--max-episodes must be >= 1, got {args.max_episodes}")
     if args.plots < 0:
         raise ConfigError(f"--plots must be >= 0, got {args.plots}")
     perturbation = parse_perturbation(args.perturb) if args.perturb else None
-    from skillformer_core.dataset import SplitRule, load_split_file
+    from skillformer_core.recordings.dataset import SplitRule, load_split_file
 
     if args.test_episodes is not None and args.split_file is not None:
         raise ConfigError("--test-episodes and --split-file exclude each other")
@@ -273,8 +274,8 @@ def run(args: argparse.Namespace) -> int:
 
     with tempfile.TemporaryDirectory(prefix="skillformer-eval-") as tmp:
         export_root = Path(args.export_dir) if args.export_dir else Path(tmp)
-        from skillformer_core.dataset import INDEX_FILENAME
-        from skillformer_core.rates import trained_tick_rate
+        from skillformer_core.recordings.dataset import INDEX_FILENAME
+        from skillformer_core.sync.rates import trained_tick_rate
 
         trained = trained_tick_rate(resolved.metadata, args.trained_tick_rate_hz)
         adaptation = args.rate_adaptation
@@ -311,7 +312,7 @@ def run(args: argparse.Namespace) -> int:
         )
         bar.close()
         if args.mcap is not None:
-            from skillformer_core.prediction_mcap import write_prediction_mcap
+            from skillformer_core.evaluation.prediction_mcap import write_prediction_mcap
 
             by_name = {e.episode: e for e in episodes}
             report.prediction_mcaps = [

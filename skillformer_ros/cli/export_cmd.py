@@ -23,10 +23,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from skillformer_core.dataset import INDEX_FILENAME, SplitRule, load_split_file, read_index, split_rule_of
+from skillformer_core.recordings.dataset import INDEX_FILENAME, SplitRule, load_split_file, read_index, split_rule_of
 from skillformer_core.errors import ConfigError
-from skillformer_core.export import BAD_FRAME_POLICIES, DEFAULT_EXPORT_SYNC, ExportConfig, export_bags
-from skillformer_core.sync import SYNC_POLICIES, SyncConfig
+from skillformer_core.recordings.export import BAD_FRAME_POLICIES, DEFAULT_EXPORT_SYNC, ExportConfig, export_bags
+from skillformer_core.sync.policy import SYNC_POLICIES, SyncConfig
 
 from .inputs import add_input_options, input_options
 

@@ -38,8 +38,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from skillformer_core.engine.onnxruntime_engine import OnnxRuntimeEngine
     from skillformer_core.model import load_checkpoint
-    from skillformer_core.online import OnlineEstimator
-    from skillformer_core.runtime import task_for
+    from skillformer_core.estimator.online import OnlineEstimator
+    from skillformer_core.live.runtime import task_for
 
     loaded = load_checkpoint(args.checkpoint)
     engine = OnnxRuntimeEngine.for_checkpoint(args.checkpoint, loaded.model, args.cache_dir)

@@ -22,7 +22,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from skillformer_core.bag import bag_info, find_bags, is_bag_dir
+from skillformer_core.bag import find_bags, is_bag_dir
+from skillformer_core.recordings.info import bag_info
 
 __all__ = ["add_parser", "run", "format_info", "check_annotation", "interval_problems", "INTERVAL_TOLERANCE_S"]
 
@@ -42,7 +43,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 def check_annotation(info: dict[str, Any], bag: Path, task: Any) -> None:
     """Add ``problems`` (every inconsistency with the task, as export would refuse them) and ``valid`` to
     ``info["annotation"]``; ``task`` is a TaskSpec or None (the annotation's built-in task)."""
-    from skillformer_core.annotations import annotation_problems, load_annotation
+    from skillformer_core.recordings.annotations import annotation_problems, load_annotation
     from skillformer_core.tasks import builtin_task, builtin_task_names
 
     ann = info.get("annotation")
@@ -100,7 +101,7 @@ def _size(num_bytes: int) -> str:
 
 
 def format_info(info: dict[str, Any]) -> str:
-    """The human-readable form of :func:`skillformer_core.bag.bag_info`."""
+    """The human-readable form of :func:`skillformer_core.recordings.info.bag_info`."""
     lines = [
         f"bag:       {info['path']}",
         f"storage:   {info['storage']}",

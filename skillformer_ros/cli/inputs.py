@@ -11,13 +11,13 @@ import argparse
 from typing import Any
 
 from skillformer_core.images import RAW_ENCODINGS
-from skillformer_core.node_config import (
+from skillformer_core.live.node_config import (
     DEFAULT_RGB_TOPIC,
     DEFAULT_TACTILE_LEFT_TOPIC,
     DEFAULT_TACTILE_RIGHT_TOPIC,
     load_driver_preset,
 )
-from skillformer_core.stamps import STAMP_SOURCES
+from skillformer_core.sync.stamps import STAMP_SOURCES
 
 __all__ = ["add_input_options", "input_options"]
 

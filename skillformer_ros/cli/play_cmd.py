@@ -17,7 +17,7 @@ import json
 import sys
 from typing import Any
 
-from skillformer_core.playback import DEFAULT_CLOCK_HZ, QOS_RELIABILITIES, PlaybackOptions
+from skillformer_core.recordings.playback import DEFAULT_CLOCK_HZ, QOS_RELIABILITIES, PlaybackOptions
 
 from .stop_signals import stop_on_signals
 

@@ -10,7 +10,7 @@
 Every model is evaluated clean and under every perturbation (default: the paper's whole suite, 19
 perturbation levels; ``--perturb`` picks a subset) on the held-out split, through the same causal online
 estimator as ``skillformer-bag eval`` (the ReWiND clip baseline through its own causal clips, with the
-perturbations that exist for it: see ``skillformer_core.evaluation``). Writes ``robustness.json``, ``robustness.md`` (MSE x1e-3, rows =
+perturbations that exist for it: see ``skillformer_core.evaluation.run``). Writes ``robustness.json``, ``robustness.md`` (MSE x1e-3, rows =
 perturbation:level, columns = models, per-skill detail) and ``radar_<task>.png`` under ``--out``, each
 atomically; finished cells are kept in ``--out/cells/`` so ``--resume`` continues an interrupted run.
 ``--data`` is an export root or bags, as for ``eval`` (bags are exported at the first model's input size).
@@ -84,7 +84,7 @@ def default_label(checkpoint: Path, task: str | None) -> str:
 
 def _models(args: argparse.Namespace, task: str) -> list[Any]:
     from skillformer_core.errors import ConfigError
-    from skillformer_core.robustness import SuiteModel
+    from skillformer_core.evaluation.robustness import SuiteModel
     from skillformer_ros.results import discover
 
     if args.label and len(args.label) != len(args.checkpoint):
@@ -106,7 +106,7 @@ def _models(args: argparse.Namespace, task: str) -> list[Any]:
 
 def _data_task(data: Path, task: Any) -> str | None:
     """The task of the data before any model is loaded: --task, or the export root's index."""
-    from skillformer_core.dataset import INDEX_FILENAME, read_index
+    from skillformer_core.recordings.dataset import INDEX_FILENAME, read_index
 
     if task is not None:
         return task.name
@@ -120,8 +120,8 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from skillformer_core.errors import ConfigError, DatasetError
-    from skillformer_core.evaluation import resolve_model
-    from skillformer_core.robustness import resolve_perturbations, run_suite
+    from skillformer_core.model.resolve import resolve_model
+    from skillformer_core.evaluation.robustness import resolve_perturbations, run_suite
 
     from .eval_cmd import _resolve_task, load_episodes
 

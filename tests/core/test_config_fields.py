@@ -20,7 +20,7 @@ from typing import Any, Callable
 import pytest
 
 import skillformer_core
-from skillformer_core.dataset import SplitRule
+from skillformer_core.recordings.dataset import SplitRule
 from skillformer_core.model.config import EncoderConfig, ModelConfig, TextConfig
 from skillformer_core.model.rewind import RewindConfig
 from skillformer_core.synth.generate import SynthOptions
@@ -145,7 +145,7 @@ def _config_classes_of_the_core() -> set[type]:
 
 def test_every_config_class_of_the_core_is_covered() -> None:
     # Node configs serialise with dataclasses.asdict and read back from ROS parameters: covered by
-    # tests/core/test_node_config.py; OnlineConfig-like runtime summaries are not stored configs.
+    # tests/core/live/test_node_config.py; OnlineConfig-like runtime summaries are not stored configs.
     elsewhere = {"SyncNodeConfig", "InferNodeConfig"}
     found = {cls for cls in _config_classes_of_the_core() if cls.__name__ not in elsewhere}
     covered = {type(case[0]) for case in CASES.values()}

@@ -19,7 +19,7 @@ def _all_core_modules() -> list[str]:
 
 def test_core_modules_are_discovered() -> None:
     modules = _all_core_modules()
-    assert "skillformer_core.tasks" in modules and "skillformer_core.annotations" in modules
+    assert "skillformer_core.tasks" in modules and "skillformer_core.recordings.annotations" in modules
 
 
 def test_importing_all_of_core_loads_no_ros_module() -> None:

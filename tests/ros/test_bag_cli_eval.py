@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 import torch
 
-from skillformer_core.annotations import EpisodeAnnotation, SkillInstance, active_skill_indices, progress_targets
-from skillformer_core.dataset import write_episode, write_index
+from skillformer_core.recordings.annotations import EpisodeAnnotation, SkillInstance, active_skill_indices, progress_targets
+from skillformer_core.recordings.dataset import write_episode, write_index
 from skillformer_core.model import EncoderConfig, ModelConfig, build_model
 from skillformer_core.model.checkpoint import save_checkpoint
 from skillformer_core.model.text import SkillEmbeddings
-from skillformer_core.pattern_bags import PatternBagSpec, write_pattern_bag
+from skillformer_core.recordings.pattern_bags import PatternBagSpec, write_pattern_bag
 from skillformer_core.tasks import builtin_task
 from skillformer_ros.bag_cli import main
 

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from skillformer_core.dataset import open_dataset, read_index
-from skillformer_core.pattern_bags import PatternBagSpec, write_pattern_bag
+from skillformer_core.recordings.dataset import open_dataset, read_index
+from skillformer_core.recordings.pattern_bags import PatternBagSpec, write_pattern_bag
 from skillformer_ros.bag_cli import main
 from skillformer_ros.cli.export_cmd import parse_size
 

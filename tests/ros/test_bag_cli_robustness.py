@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 import torch
 
-from skillformer_core.dataset import open_dataset
-from skillformer_core.evaluation import evaluate
+from skillformer_core.recordings.dataset import open_dataset
+from skillformer_core.evaluation.run import evaluate
 from skillformer_core.model import EncoderConfig, SkillEmbeddings, save_checkpoint
 from skillformer_core.model.rewind import ReWiNDModel, RewindConfig
 from skillformer_core.tasks import builtin_task

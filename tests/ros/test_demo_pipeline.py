@@ -13,7 +13,7 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from skillformer_core.annotations import load_annotation  # noqa: E402
+from skillformer_core.recordings.annotations import load_annotation  # noqa: E402
 from skillformer_core.tasks import builtin_task  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]

@@ -1,6 +1,6 @@
 """The fake drivers in driver form (issue #16): the camera stamped at capture on its 30 Hz grid, each
 GelSight stamped when it is published, some milliseconds after its own capture, and some tactile frames
-lost -- what skillformer-sync must synchronize without stalling (tests/core/test_sync.py replays the same
+lost -- what skillformer-sync must synchronize without stalling (tests/core/sync/test_sync.py replays the same
 form deterministically; benchmarks/bench_sync_wait.py measures it)."""
 
 from __future__ import annotations

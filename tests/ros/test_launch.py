@@ -14,8 +14,8 @@ import pytest
 import yaml
 
 from skillformer_core.errors import ConfigError
-from skillformer_core.launch_spec import BagPlaySpec, LaunchSpec, ProcessSpec, launch_spec_from_dict
-from skillformer_core.playback import PlaybackOptions
+from skillformer_core.live.launch_spec import BagPlaySpec, LaunchSpec, ProcessSpec, launch_spec_from_dict
+from skillformer_core.recordings.playback import PlaybackOptions
 from skillformer_ros.launch import Launcher, check_launch_paths, process_argv, process_env, ros_param_value
 
 REPO = Path(__file__).resolve().parents[2]
@@ -276,7 +276,7 @@ def test_launch_plays_a_bag_to_the_planner_example(tmp_path: Path) -> None:
 
 def test_driver_presets_follow_the_params_file_and_are_checked_before_start(tmp_path: Path) -> None:
     root = Path(__file__).resolve().parents[2]
-    from skillformer_core.launch_spec import load_launch_spec
+    from skillformer_core.live.launch_spec import load_launch_spec
 
     spec = load_launch_spec(root / "config/launch/robot.yaml",
                             ["drivers=[config/drivers/realsense_ros.yaml, config/drivers/gsrobotics.yaml]"])

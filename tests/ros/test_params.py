@@ -10,7 +10,7 @@ from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
 from skillformer_core.errors import ConfigError  # noqa: E402
-from skillformer_core.node_config import SyncNodeConfig  # noqa: E402
+from skillformer_core.live.node_config import SyncNodeConfig  # noqa: E402
 from skillformer_ros.params import ConfigParameters  # noqa: E402
 
 

@@ -21,10 +21,10 @@ pytest.importorskip("rclpy")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from factories import tiny_checkpoint  # noqa: E402
 
-from skillformer_core.dataset import EpisodeData  # noqa: E402
-from skillformer_core.export import export_bag  # noqa: E402
+from skillformer_core.recordings.dataset import EpisodeData  # noqa: E402
+from skillformer_core.recordings.export import export_bag  # noqa: E402
 from skillformer_core.model import load_checkpoint  # noqa: E402
-from skillformer_core.online import OnlineEstimator, run_episode  # noqa: E402
+from skillformer_core.estimator.online import OnlineEstimator, run_episode  # noqa: E402
 from skillformer_core.tasks import builtin_task  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]

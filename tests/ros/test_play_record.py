@@ -26,7 +26,7 @@ from sensor_msgs.msg import Image  # noqa: E402
 
 from skillformer_core.bag import BagWriter, parse_image_cdr  # noqa: E402
 from skillformer_core.errors import BagError, ConfigError  # noqa: E402
-from skillformer_core.playback import PlaybackOptions  # noqa: E402
+from skillformer_core.recordings.playback import PlaybackOptions  # noqa: E402
 from skillformer_msgs.msg import SkillProgress  # noqa: E402
 from skillformer_ros import bag_cli  # noqa: E402
 from skillformer_ros.player import BagPlayer  # noqa: E402
@@ -388,7 +388,7 @@ def test_serialized_rclpy_messages_are_what_the_player_publishes(tmp_path: Path)
     with BagWriter(bag) as writer:
         writer.register_msg_dir(Path(__file__).resolve().parents[2] / "msg_schemas" / "msg", "skillformer_msgs")
         writer.write_raw("/p", "skillformer_msgs/msg/SkillProgress", serialize_message(_progress(3)), T0)
-    from skillformer_core.playback import RawBagReader
+    from skillformer_core.recordings.playback import RawBagReader
 
     with RawBagReader(bag) as reader:
         (msg,) = list(reader.messages())

@@ -29,7 +29,7 @@ from rclpy.node import Node  # noqa: E402
 from rclpy.qos import QoSProfile  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
 
-from skillformer_core.pattern_bags import pattern_frame  # noqa: E402
+from skillformer_core.recordings.pattern_bags import pattern_frame  # noqa: E402
 from skillformer_msgs.msg import SkillProgress  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))

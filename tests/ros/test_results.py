@@ -8,8 +8,8 @@ import json
 
 import pytest
 
-from skillformer_core.dataset import open_dataset
-from skillformer_core.evaluation import evaluate
+from skillformer_core.recordings.dataset import open_dataset
+from skillformer_core.evaluation.run import evaluate
 from skillformer_ros import results
 from tests.factories import tiny_checkpoint, tiny_export, tiny_rewind_checkpoint
 

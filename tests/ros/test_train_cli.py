@@ -10,8 +10,8 @@ import pytest
 import torch
 import yaml
 
-from skillformer_core.annotations import EpisodeAnnotation, SkillInstance, active_skill_indices, progress_targets
-from skillformer_core.dataset import split_of, write_episode, write_index
+from skillformer_core.recordings.annotations import EpisodeAnnotation, SkillInstance, active_skill_indices, progress_targets
+from skillformer_core.recordings.dataset import split_of, write_episode, write_index
 from skillformer_core.model.checkpoint import load_checkpoint
 from skillformer_core.tasks import builtin_task
 from skillformer_ros.train_cli import main, parse_overrides

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from core.training.conftest import random_embeddings, tiny_model_dict, tiny_train_dict, write_tiny_export
-from skillformer_core.dataset import open_dataset
-from skillformer_core.evaluation import evaluate
+from skillformer_core.recordings.dataset import open_dataset
+from skillformer_core.evaluation.run import evaluate
 from skillformer_core.model.checkpoint import load_checkpoint
 from skillformer_core.tasks import builtin_task
 from skillformer_core.training.config import train_config_from_dict

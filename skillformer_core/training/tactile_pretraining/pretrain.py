@@ -31,7 +31,7 @@ from ...errors import ConfigError
 from ...model.config import EncoderConfig
 from ...model.encoders import ConvEncoder, build_encoder
 from ...synth.tactile_corpus import CorpusConfig, TactileCorpus
-from ..frames import frames_to_tensor
+from ...model.inputs import frames_to_tensor
 
 __all__ = [
     "REGRESSION_TARGETS",

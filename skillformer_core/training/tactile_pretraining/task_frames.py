@@ -21,7 +21,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ...dataset import open_dataset
+from ...recordings.dataset import open_dataset
 from ...errors import DatasetError
 from ...synth.generate import RenderedEpisode, SynthOptions
 from ...synth.tactile_corpus import export_chain

@@ -10,12 +10,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from skillformer_core.recordings.info import bag_info
 from skillformer_core.bag import (
     COMPRESSED_IMAGE_TYPE,
     IMAGE_TYPE,
     BagReader,
     BagWriter,
-    bag_info,
     encode_compressed_cdr,
     encode_image_cdr,
     find_bags,

@@ -18,9 +18,10 @@ from pathlib import Path
 import pytest
 import yaml
 
-from skillformer_core.bag import BagReader, bag_info
+from skillformer_core.bag import BagReader
+from skillformer_core.recordings.info import bag_info
 from skillformer_core.errors import BagError
-from skillformer_core.pattern_bags import PatternBagSpec, write_pattern_bag
+from skillformer_core.recordings.pattern_bags import PatternBagSpec, write_pattern_bag
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from fuzzing import mutate  # noqa: E402

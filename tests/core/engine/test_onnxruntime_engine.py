@@ -15,14 +15,14 @@ import numpy as np
 import pytest
 import torch
 
-from skillformer_core.dataset import EpisodeData
+from skillformer_core.recordings.dataset import EpisodeData
 from skillformer_core.engine import make_engine
 from skillformer_core.engine.onnxruntime_engine import OnnxRuntimeEngine
 from skillformer_core.errors import ConfigError, EngineError
-from skillformer_core.export import export_bag
+from skillformer_core.recordings.export import export_bag
 from skillformer_core.model import EncoderConfig, load_checkpoint
-from skillformer_core.online import EpisodeRun, OnlineEstimator, run_episode
-from skillformer_core.runtime import InferenceRuntime
+from skillformer_core.estimator.online import EpisodeRun, OnlineEstimator, run_episode
+from skillformer_core.live.runtime import InferenceRuntime
 from skillformer_core.tasks import TaskSpec, builtin_task
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))

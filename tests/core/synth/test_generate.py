@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from skillformer_core.annotations import load_annotation
+from skillformer_core.recordings.annotations import load_annotation
 from skillformer_core.bag import BagReader
 from skillformer_core.errors import BagError, ConfigError
 from skillformer_core.synth import (

@@ -8,7 +8,7 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from skillformer_core.annotations import validate_annotation
+from skillformer_core.recordings.annotations import validate_annotation
 from skillformer_core.errors import ConfigError
 from skillformer_core.synth.scripts import TASK_NAMES, ScriptConfig, Track, build_script
 from skillformer_core.tasks import builtin_task

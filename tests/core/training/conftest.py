@@ -15,8 +15,8 @@ import pytest
 import torch
 import yaml
 
-from skillformer_core.annotations import EpisodeAnnotation, SkillInstance, active_skill_indices, progress_targets
-from skillformer_core.dataset import split_of, write_episode, write_index
+from skillformer_core.recordings.annotations import EpisodeAnnotation, SkillInstance, active_skill_indices, progress_targets
+from skillformer_core.recordings.dataset import split_of, write_episode, write_index
 from skillformer_core.model.text import SkillEmbeddings
 from skillformer_core.tasks import TaskSpec, builtin_task
 

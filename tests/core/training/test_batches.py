@@ -8,16 +8,16 @@ import numpy as np
 import pytest
 import torch
 
-from skillformer_core.dataset import open_dataset
+from skillformer_core.recordings.dataset import open_dataset
 from skillformer_core.images import resize
-from skillformer_core.memory import memory_schedule
+from skillformer_core.estimator.memory import memory_schedule
 from skillformer_core.model import ModelConfig, WindowFrames, build_model
 from skillformer_core.training.batches import FrameSet, SkillFormerStep, WindowBatcher
 from skillformer_core.training.feature_cache import FrozenFeatures
 from skillformer_core.model.inputs import frames_to_tensor
 from skillformer_core.training.frames import gather_unique, unique_refs
 from skillformer_core.training.sampler import TickSampler
-from skillformer_core.windows import window_indices
+from skillformer_core.estimator.windows import window_indices
 
 from .conftest import random_embeddings, tiny_model_dict
 

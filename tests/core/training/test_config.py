@@ -20,7 +20,7 @@ from skillformer_core.training.config import (
     resolve_base,
     train_config_from_dict,
 )
-from skillformer_core.memory import memory_capacity_for
+from skillformer_core.estimator.memory import memory_capacity_for
 
 TRAIN_DIR = Path(__file__).resolve().parents[3] / "config" / "train"
 TASKS = ("lamp_replacement", "bottle_capping", "blind_cube_search")

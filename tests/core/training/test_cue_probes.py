@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import torch
 
-from skillformer_core.annotations import EpisodeAnnotation, SkillInstance
-from skillformer_core.dataset import open_dataset
+from skillformer_core.recordings.annotations import EpisodeAnnotation, SkillInstance
+from skillformer_core.recordings.dataset import open_dataset
 from skillformer_core.errors import DatasetError
 from skillformer_core.model import EncoderConfig
 from skillformer_core.tasks import ProgressType

@@ -11,7 +11,7 @@ import torch
 
 from skillformer_core.model.checkpoint import load_checkpoint
 from skillformer_core.training.config import train_config_from_dict
-from skillformer_core.model.rewind_inference import causal_clip, rewind_predict_episode
+from skillformer_core.evaluation.rewind_predict import causal_clip, rewind_predict_episode
 from skillformer_core.training.rewind_trainer import RewindTrainer
 
 from .conftest import SIZE, tiny_train_dict
@@ -132,7 +132,7 @@ def test_predict_episode_is_causal(lamp_export: Path, lamp_embeddings, lamp, tmp
 
 
 def test_predict_episode_under_perturbations(lamp_export: Path, lamp_embeddings, lamp, tmp_path: Path) -> None:
-    from skillformer_core.perturbations import parse_perturbation
+    from skillformer_core.estimator.perturbations import parse_perturbation
 
     trainer = _trainer(lamp_export, tmp_path / "run", lamp_embeddings)
     episode, model, table = trainer.episodes[0], trainer.model, lamp_embeddings.embeddings
@@ -165,9 +165,9 @@ def test_predict_episode_under_perturbations(lamp_export: Path, lamp_embeddings,
 
 def test_evaluation_during_training_scores_the_causal_predictor(lamp_export: Path, lamp_embeddings, lamp,
                                                                 tmp_path: Path) -> None:
-    from skillformer_core.dataset import open_dataset
-    from skillformer_core.metrics import aggregate, episode_metrics
-    from skillformer_core.model.rewind_inference import rewind_predict_episode
+    from skillformer_core.recordings.dataset import open_dataset
+    from skillformer_core.evaluation.metrics import aggregate, episode_metrics
+    from skillformer_core.evaluation.rewind_predict import rewind_predict_episode
 
     trainer = _trainer(lamp_export, tmp_path / "run", lamp_embeddings,
                        eval={"every_epochs": 1, "split": "test", "max_episodes": 1})

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from skillformer_core.errors import ConfigError
-from skillformer_core.export import export_bags
+from skillformer_core.recordings.export import export_bags
 from skillformer_core.model import EncoderConfig
 from skillformer_core.model.encoders import ConvEncoder
 from skillformer_core.synth.generate import SynthOptions, generate_episode

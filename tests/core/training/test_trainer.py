@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from skillformer_core.errors import CheckpointError, ConfigError, TrainingError
-from skillformer_core.memory import memory_capacity_for
+from skillformer_core.estimator.memory import memory_capacity_for
 from skillformer_core.model.checkpoint import load_checkpoint
 from skillformer_core.training import trainer as trainer_module
 from skillformer_core.training.config import train_config_from_dict
@@ -306,9 +306,9 @@ def test_evaluation_during_training_is_logged_every_n_epochs(lamp_export: Path, 
         assert record["eval_episodes"] == 1 and record["eval_seconds"] > 0
         assert 0.0 < record["eval_mse"] <= 4.0 and 0.0 < record["eval_mae"] <= 2.0
     assert trainer.model.training  # evaluation hands the model back in training mode
-    # The evaluation is the deployed one: the same figure from skillformer_core.evaluation directly.
-    from skillformer_core.dataset import open_dataset
-    from skillformer_core.evaluation import evaluate
+    # The evaluation is the deployed one: the same figure from skillformer_core.evaluation.run directly.
+    from skillformer_core.recordings.dataset import open_dataset
+    from skillformer_core.evaluation.run import evaluate
 
     report = evaluate(trainer.model, open_dataset(lamp_export, "test"), trainer.task,
                       skill_embeddings=trainer.embedding_table, memory_capacity=trainer.capacity)
@@ -350,7 +350,7 @@ def test_encoder_epochs_freeze_the_encoders_then_train_from_cached_features(lamp
     assert any(not torch.equal(fused[0][k], fused[2][k]) for k in fused[0])  # while the fusion keeps learning
     # The cached features are the trained encoders' output on the frames (what inference computes).
     from skillformer_core.model.inputs import frames_to_tensor
-    from skillformer_core.training.frames import prepare_frames
+    from skillformer_core.model.inputs import prepare_frames
 
     episode = trainer.episodes[0]
     size = tuple(trainer.model.config.rgb_encoder.image_size)
@@ -462,7 +462,7 @@ def test_conditional_targets_ramp_trains_on_a_ramp_and_leaves_the_rest(tmp_path:
 
 def test_event_dropout_leaves_some_selected_events_out_of_memory(lamp_export: Path, lamp_embeddings,
                                                                   tmp_path: Path) -> None:
-    from skillformer_core.memory import memory_schedule
+    from skillformer_core.estimator.memory import memory_schedule
 
     task = str(eager_events_task(tmp_path))
     full = _trainer(lamp_export, tmp_path / "a", lamp_embeddings, task=task)
@@ -482,3 +482,21 @@ def test_event_dropout_leaves_some_selected_events_out_of_memory(lamp_export: Pa
     assert any(not np.array_equal(a, b) for a, b in zip(again._schedules, dropped._schedules))
     with pytest.raises(ConfigError, match=r"event_dropout must be a number in \[0.0, 0.9\]"):
         train_config_from_dict(tiny_train_dict(lamp_export, tmp_path / "x", event_dropout=1.0))
+
+
+def test_stage2_events_tracker_and_mixed_select_as_deployed(lamp_export: Path, lamp_embeddings,
+                                                            tmp_path: Path) -> None:
+    from skillformer_core.estimator.batched import select_episode_events
+
+    task = str(eager_events_task(tmp_path))
+    by_mode = {mode: _trainer(lamp_export, tmp_path / mode, lamp_embeddings, task=task, stage2_events=mode)
+               for mode in ("selected", "tracker", "mixed")}
+    selected = by_mode["selected"].select_events()
+    tracker = by_mode["tracker"].select_events()
+    trainer = by_mode["tracker"]
+    expected = [select_episode_events(trainer.model.eval(), trainer.task, ep, trainer.embedding_table,
+                                      trainer.capacity, active_source="tracker") for ep in trainer.episodes]
+    assert tracker == expected and sum(map(len, tracker)) > 0
+    mixed = by_mode["mixed"].select_events()
+    assert all(m in (s, t) for m, s, t in zip(mixed, selected, tracker))  # each episode from one of the two
+    assert by_mode["mixed"].select_events() == mixed  # the same step draws the same

@@ -1,0 +1,530 @@
+"""The online estimator: one synchronized tick in, progress of every skill and skill events out.
+
+This is the loop of the paper's Sec. 3.2-3.4 run causally, one tick at a time, exactly as the robot
+sees it. Offline evaluation (:func:`run_episode`, ``skillformer-bag eval``), training's event
+selection and the live ROS node all call it, so they produce the same numbers for the same frames.
+
+Per tick (:meth:`OnlineEstimator.step`):
+
+1. Frames (RGB uint8 ``(H, W, 3)``) not already at the encoder input size are resized with
+   :func:`skillformer_core.images.resize`, the function the exporter uses, so live frames equal the
+   exported ones. A :class:`~skillformer_core.estimator.perturbations.Perturbation` may then alter them
+   (evaluation only).
+2. Each new frame is encoded exactly once (``encode_rgb`` on 1 frame, ``encode_tactile`` on the two
+   tactile frames batched) under ``torch.inference_mode`` and its token written to a per-modality ring
+   buffer holding ``history_length(H_m, d_m)`` ticks (the *token cache*: a window is a gather, never a
+   re-encoding). The encodings and the fusion below are the calls of an inference engine
+   (:mod:`skillformer_core.engine`: the model's own torch modules, or its ONNX graphs in ONNX Runtime).
+3. The current window of each modality is :func:`~skillformer_core.estimator.windows.window_indices` over the
+   buffered history (the first frame repeats at the episode start).
+4. One batched ``fuse`` queries all ``S`` skills at once: the ``(1, ...)`` window and memory tokens are
+   shared by the ``(S, E)`` skill embeddings (the model broadcasts batch 1).
+5. Event rule, on the active skill ``a`` only: if ``|p_a| >= tau_a`` the window ending at this tick is
+   appended to the event memory *after* this tick's outputs are computed (usable from the next tick:
+   detection at ``t`` uses ``M_t``), and the tracker moves along the skill graph with outcome
+   ``sign(p_a)`` for conditional skills (+1 for the others).
+
+The active skill comes from the :class:`~skillformer_core.estimator.tracker.SkillTracker` (``active_source =
+"tracker"``, the deployed behaviour; a planner may override it with :meth:`OnlineEstimator.set_active`)
+or from the annotations (``"oracle"``: the caller passes the annotated active index each tick, as in
+training's event selection). In oracle mode an event fires at most once per contiguous run of the same
+annotated skill: the first crossing frame is the event, the following frames of that run are not.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Literal, Sequence
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from ..engine import TickEngine, TorchEngine
+from ..errors import ConfigError, ModelError
+from ..images import as_rgb_uint8, resize
+from .memory import EventMemory, is_event, memory_capacity_for
+from ..model import WindowTokens
+from .perturbations import Perturbation
+from ..tasks import ProgressType, TaskSpec
+from .tracker import ActiveSource, EventTrigger, SkillTracker
+from .windows import history_length, window_indices
+
+__all__ = [
+    "EventRecord",
+    "TickResult",
+    "EpisodeRun",
+    "OnlineEstimator",
+    "PRECISIONS",
+    "precision_dtypes",
+    "run_episode",
+]
+
+_IDENTITY = Perturbation()
+
+
+@dataclass(frozen=True)
+class EventRecord:
+    """A detected skill event and the window it retains."""
+
+    skill: str
+    skill_index: int
+    outcome: int  # +1 success, -1 failure (conditional skills only)
+    progress: float  # the active skill's progress that triggered the event
+    threshold: float  # tau of that skill
+    tick: int  # detection tick
+    stamp_ns: int  # stamp of the detection tick
+    source: ActiveSource  # who said the skill was active
+    next_skill: str | None  # where the tracker goes ("None": task finished)
+    retained_tick: int  # tick whose window is retained (= tick, unless event jitter is applied)
+    window_start_ns: int | None  # oldest member stamp of the retained window (None: insertion deferred)
+    window_end_ns: int | None  # newest member stamp (the retained tick's stamp)
+    memory_slot: int | None  # slot after insertion, 0 = oldest (None: K = 0 or insertion deferred)
+    memory_size: int  # memory size after insertion (now, or at detection when deferred)
+    #: "threshold": the paper's rule; "successor": a successor showed the skill had ended (then
+    #: ``progress`` is still the ended skill's own, below ``threshold``; see SkillTracker.successor_evidence)
+    trigger: EventTrigger = "threshold"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "skill": self.skill,
+            "skill_index": self.skill_index,
+            "outcome": self.outcome,
+            "progress": self.progress,
+            "threshold": self.threshold,
+            "tick": self.tick,
+            "stamp_ns": self.stamp_ns,
+            "source": self.source,
+            "next_skill": self.next_skill,
+            "retained_tick": self.retained_tick,
+            "window_start_ns": self.window_start_ns,
+            "window_end_ns": self.window_end_ns,
+            "memory_slot": self.memory_slot,
+            "memory_size": self.memory_size,
+            "trigger": self.trigger,
+        }
+
+
+@dataclass(frozen=True)
+class TickResult:
+    """Output of one :meth:`OnlineEstimator.step`."""
+
+    tick: int  # ticks since the episode started (0-based)
+    stamp_ns: int  # newest of the three member stamps
+    progress: np.ndarray  # (S,) float32, task.skill_names order
+    active_skill_index: int  # the active skill this tick was judged against (-1: none), before the event
+    active_source: ActiveSource
+    event: EventRecord | None
+    memory_size: int  # windows in the memory used for this tick (M_t)
+    latency_ms: float  # preprocessing + encoding the new frames + the batched fusion
+
+
+@dataclass(frozen=True)
+class EpisodeRun:
+    """All ticks of one episode run through the estimator."""
+
+    episode: str
+    progress: np.ndarray  # (T, S) float32
+    active: np.ndarray  # (T,) int64, -1 none (the estimator's belief, before each tick's event)
+    memory_size: np.ndarray  # (T,) int64
+    latency_ms: np.ndarray  # (T,) float64
+    tick_stamps_ns: np.ndarray  # (T,) int64
+    events: tuple[EventRecord, ...] = field(default_factory=tuple)
+
+    @property
+    def num_ticks(self) -> int:
+        return int(self.progress.shape[0])
+
+
+class _TokenRing:
+    """Tokens ``(L, d)`` and member stamps ``(L,)`` of the last ``L`` ticks of one stream."""
+
+    def __init__(self, length: int, dim: int, device: torch.device, dtype: torch.dtype) -> None:
+        self.length = length
+        self.tokens = torch.zeros((length, dim), device=device, dtype=dtype)
+        self.stamps = np.zeros(length, dtype=np.int64)
+
+    def write(self, tick: int, token: Tensor, stamp_ns: int) -> None:
+        self.tokens[tick % self.length] = token
+        self.stamps[tick % self.length] = stamp_ns
+
+    def gather(self, indices: np.ndarray) -> tuple[Tensor, np.ndarray]:
+        positions = indices % self.length  # ring slots of the window members, (H,)
+        index = torch.as_tensor(positions, device=self.tokens.device)
+        return self.tokens.index_select(0, index).unsqueeze(0), self.stamps[positions]  # (1, H, d), (H,)
+
+
+#: Named inference precisions -> (fusion dtype, encoder dtype). "mixed": bf16 fusion transformer with
+#: fp32 conv encoders -- on CPUs with AVX512-BF16 the fusion's matmuls are ~1.8x faster in bf16 while
+#: small convolutions are slower in bf16 than in fp32 (benchmarks/bench_online.py measures all three).
+PRECISIONS: dict[str, tuple[torch.dtype, torch.dtype]] = {
+    "fp32": (torch.float32, torch.float32),
+    "bf16": (torch.bfloat16, torch.bfloat16),
+    "mixed": (torch.bfloat16, torch.float32),
+}
+
+
+def precision_dtypes(name: str) -> tuple[torch.dtype, torch.dtype]:
+    """(fusion dtype, encoder dtype) of a named precision; ConfigError naming the choices otherwise."""
+    if name not in PRECISIONS:
+        raise ConfigError(f"precision must be one of {', '.join(PRECISIONS)}, got {name!r}")
+    return PRECISIONS[name]
+
+
+class OnlineEstimator:
+    """Causal per-tick progress estimation with a token cache, event memory and skill tracking.
+
+    ``skill_embeddings`` is ``(S, E)`` in ``task.skill_names`` order (from the checkpoint).
+    ``memory_capacity`` defaults to ``min(task.memory_slots, model memory_slots)`` (0 for a model
+    without memory). The model is
+    put in eval mode and moved to ``device`` (in place, as ``nn.Module.to`` does); ``dtype`` converts it
+    too, ``None`` keeps its parameter precision; ``encoder_dtype`` then runs the frame encoders in
+    another precision than the fusion (see :data:`PRECISIONS`).
+
+    ``engine`` computes the encodings and the fusion (:mod:`skillformer_core.engine`); ``None`` runs the
+    model's own modules (the "torch" engine). An engine other than torch runs on the CPU in float32, so
+    ``device``, ``dtype`` and ``encoder_dtype`` must then leave the model there.
+    """
+
+    def __init__(
+        self,
+        model: torch.nn.Module,
+        task: TaskSpec,
+        skill_embeddings: Tensor,
+        device: str | torch.device = "cpu",
+        memory_capacity: int | None = None,
+        active_source: Literal["tracker", "oracle"] = "tracker",
+        dtype: torch.dtype | None = None,
+        encoder_dtype: torch.dtype | None = None,
+        engine: TickEngine | None = None,
+    ) -> None:
+        config = getattr(model, "config", None)
+        if config is None:
+            raise ConfigError(f"model {type(model).__name__} has no .config (a ModelConfig is required)")
+        if active_source not in ("tracker", "oracle"):
+            raise ConfigError(f"active_source must be 'tracker' or 'oracle', got {active_source!r}")
+        if not isinstance(skill_embeddings, Tensor) or skill_embeddings.dim() != 2:
+            raise ModelError(f"skill_embeddings must be an (S, E) tensor, got {type(skill_embeddings).__name__}"
+                             f"{tuple(getattr(skill_embeddings, 'shape', ()))}")
+        if skill_embeddings.shape[0] != task.num_skills:
+            raise ModelError(
+                f"skill_embeddings has {skill_embeddings.shape[0]} rows but task {task.name!r} has "
+                f"{task.num_skills} skills"
+            )
+        uses_memory = bool(getattr(config, "has_memory", getattr(config, "use_memory", False)))
+        if memory_capacity is None:
+            memory_capacity = memory_capacity_for(config, task)  # as training does
+        if isinstance(memory_capacity, bool) or not isinstance(memory_capacity, int) or memory_capacity < 0:
+            raise ConfigError(f"memory_capacity must be an integer >= 0, got {memory_capacity!r}")
+        if memory_capacity > 0 and not uses_memory:
+            raise ConfigError(f"memory_capacity={memory_capacity} but the model has no event memory")
+        if memory_capacity > config.memory_slots:
+            raise ConfigError(
+                f"memory_capacity={memory_capacity} exceeds the model's memory_slots={config.memory_slots}"
+            )
+        if engine is not None and engine.name != "torch":
+            wanted = [(name, value) for name, value in (("dtype", dtype), ("encoder_dtype", encoder_dtype))
+                      if value not in (None, torch.float32)]
+            if torch.device(device).type != "cpu" or wanted:
+                raise ConfigError(f"engine {engine.name!r} runs on the CPU in float32; got device {str(device)!r}"
+                                  + "".join(f", {name} {value}" for name, value in wanted) + "; use engine torch")
+            dtype = torch.float32
+        if dtype is None:
+            # Keep the model's precision: converting in place would change a caller's (e.g. a trainer's) model.
+            dtype = next((p.dtype for p in model.parameters() if p.is_floating_point()), torch.float32)
+        self._device = torch.device(device)
+        self._dtype = dtype
+        self.model = model.to(device=self._device, dtype=dtype).eval()
+        if encoder_dtype is not None and encoder_dtype != dtype:
+            if not callable(getattr(model, "set_encoder_dtype", None)):
+                raise ConfigError(f"{type(model).__name__} cannot run its encoders in another precision")
+            model.set_encoder_dtype(encoder_dtype)
+        self._encoder_dtype = encoder_dtype or dtype
+        self.engine: TickEngine = engine if engine is not None else TorchEngine(model, self._device,
+                                                                                self._encoder_dtype)
+        self.config = config
+        self.task = task
+        self.skill_embeddings = skill_embeddings.detach().to(device=self._device, dtype=dtype)
+        self.active_source: Literal["tracker", "oracle"] = active_source
+        self.use_tactile = bool(config.use_tactile)
+        self.rgb_size: tuple[int, int] = tuple(config.rgb_encoder.image_size)  # (W, H)
+        self.tactile_size: tuple[int, int] = tuple(config.tactile_encoder.image_size)  # (W, H)
+        self._needs_background = bool(getattr(model, "tactile_needs_background", False))
+        self.thresholds = np.asarray(task.thresholds(), dtype=np.float64)  # (S,)
+        self._conditional = np.array([s.progress_type is ProgressType.CONDITIONAL for s in task.skills])
+        self.memory = EventMemory(memory_capacity)
+        self.engine.prepare(task.num_skills, memory_capacity or None)  # e.g. load the fusion graph for S, K
+        self.tracker = SkillTracker(task)
+        self._perturbation: Perturbation = _IDENTITY
+        self._rings: dict[str, _TokenRing] = {}
+        self._strides: dict[str, int] = {}
+        self.reset()
+
+    # ----------------------------------------------------------------------------------------- state
+
+    @property
+    def tick(self) -> int:
+        """Ticks processed since the last reset (the index the next tick will get)."""
+        return self._tick
+
+    @property
+    def perturbation(self) -> Perturbation:
+        return self._perturbation
+
+    @property
+    def skill_names(self) -> tuple[str, ...]:
+        return self.task.skill_names
+
+    def reset(self, start_skill: str | None = None, perturbation: Perturbation | None = None) -> None:
+        """Start a new episode: clear tokens and memory, tracker at ``start_skill`` (default task start).
+
+        ``perturbation`` applies to the episode this reset starts (evaluation only); ``None`` = clean.
+        """
+        self._perturbation = _IDENTITY if perturbation is None else perturbation
+        self._tick = 0
+        self._last_stamp_ns: int | None = None
+        self._pending: list[tuple[int, EventRecord]] = []  # (due tick, event) for delayed jitter insertion
+        self._oracle_run: tuple[int, bool] | None = None  # (annotated skill, fired) of the current run
+        self.memory.clear()
+        self.tracker.reset(start_skill)
+        back = max(0, -self._perturbation.event_offset)  # older history that jitter < 0 reads
+        self._strides = {
+            "rgb": self._perturbation.stride(self.config.rgb_stride),
+            "tactile": self._perturbation.stride(self.config.tactile_stride),
+        }
+        self._lengths = {
+            "rgb": history_length(self.config.rgb_horizon, self._strides["rgb"]) + back,
+            "tactile": history_length(self.config.tactile_horizon, self._strides["tactile"]) + back,
+        }
+        self._rings = {}  # allocated at the first tick, when d is known
+        self._background: np.ndarray | None = None  # per-sensor no-contact frames (encoders that subtract one)
+        self._blank_memory: WindowTokens | None = None  # what the fusion sees under memory blackout
+
+    def set_active(self, skill_name: str | None) -> None:
+        """The planner's word on the active skill (tracker mode); tracking resumes after the next event."""
+        self.tracker.set_active(skill_name)
+
+    # ----------------------------------------------------------------------------------------- step
+
+    def _prepare(self, image: np.ndarray, size: tuple[int, int], where: str) -> np.ndarray:
+        image = as_rgb_uint8(image, where)
+        if (image.shape[1], image.shape[0]) != size:
+            image = resize(image, size)
+        return image
+
+    def _encode(self, rgb: np.ndarray, left: np.ndarray, right: np.ndarray) -> tuple[Tensor, Tensor | None]:
+        rgb_token = self.engine.encode_rgb(rgb[None])  # (1, d)
+        if not self.use_tactile:
+            return rgb_token[0], None
+        pair = np.stack([left, right])  # (2, h, w, 3): both sensors in one call
+        if not self._needs_background:
+            return rgb_token[0], self.engine.encode_tactile(pair)  # (2, d)
+        if self._background is None:
+            # FAF subtracts each sensor's no-contact frame; the episode's first frames are it (the
+            # gripper starts open), as the FAF encoder itself and training's encoding default to. A
+            # perturbation applies to the whole stream, this first frame included.
+            self._background = pair  # (2, h, w, 3): left, right (a new array: np.stack copies)
+        return rgb_token[0], self.engine.encode_tactile(pair, self._background)  # (2, d)
+
+    def _allocate(self, dim: int) -> None:
+        self._rings = {"rgb": _TokenRing(self._lengths["rgb"], dim, self._device, self._dtype)}
+        if self.use_tactile:
+            for name in ("tactile_left", "tactile_right"):
+                self._rings[name] = _TokenRing(self._lengths["tactile"], dim, self._device, self._dtype)
+
+    def _window(self, end_tick: int) -> tuple[WindowTokens, int]:
+        """Window tokens ``(1, H_m, d)`` ending at ``end_tick`` and the stamp of its oldest member."""
+        oldest: list[int] = []
+        rgb_idx = self._perturbation.window(
+            window_indices(end_tick, self.config.rgb_horizon, self._strides["rgb"])
+        )
+        rgb, rgb_stamps = self._rings["rgb"].gather(rgb_idx)
+        oldest.append(int(rgb_stamps.min()))
+        tactile: dict[str, Tensor | None] = {"tactile_left": None, "tactile_right": None}
+        if self.use_tactile:
+            tac_idx = self._perturbation.window(
+                window_indices(end_tick, self.config.tactile_horizon, self._strides["tactile"])
+            )
+            for name in tactile:
+                tactile[name], stamps = self._rings[name].gather(tac_idx)
+                oldest.append(int(stamps.min()))
+        return WindowTokens(rgb=rgb, **tactile), min(oldest)
+
+    def _retain(self, event: EventRecord, end_tick: int) -> EventRecord:
+        """Insert the window ending at ``end_tick`` for ``event``; the record completed with slot/span."""
+        window, start_ns = self._window(end_tick)
+        end_ns = int(self._rings["rgb"].stamps[end_tick % self._rings["rgb"].length])
+        for name in ("tactile_left", "tactile_right"):
+            if name in self._rings:
+                end_ns = max(end_ns, int(self._rings[name].stamps[end_tick % self._rings[name].length]))
+        slot = self.memory.add(
+            window, tick=end_tick, stamp_ns=end_ns, skill_index=event.skill_index,
+            outcome=event.outcome, progress=event.progress,
+        )
+        return _replace(event, retained_tick=end_tick, window_start_ns=start_ns, window_end_ns=end_ns,
+                        memory_slot=slot, memory_size=len(self.memory))
+
+    def _active(self, oracle_active: int | None) -> tuple[int, ActiveSource]:
+        if self.active_source == "tracker":
+            index = self.tracker.active_index
+            return (-1 if index is None else index), self.tracker.source
+        if oracle_active is None:
+            raise ModelError(f"tick {self._tick}: active_source='oracle' needs oracle_active (-1 for none)")
+        index = int(oracle_active)
+        if not -1 <= index < self.task.num_skills:
+            raise ModelError(f"tick {self._tick}: oracle_active {index} is outside -1..{self.task.num_skills - 1}")
+        return index, "oracle"
+
+    def step(
+        self,
+        rgb: np.ndarray,
+        tactile_left: np.ndarray,
+        tactile_right: np.ndarray,
+        stamps_ns: Sequence[int],
+        oracle_active: int | None = None,
+    ) -> TickResult:
+        """Process one synchronized tick (member stamps rgb, left, right) and return its outputs."""
+        if len(stamps_ns) != 3:
+            raise ModelError(f"tick {self._tick}: stamps_ns must hold 3 stamps (rgb, left, right), got {stamps_ns!r}")
+        stamps = tuple(int(s) for s in stamps_ns)
+        stamp_ns = max(stamps)
+        if self._last_stamp_ns is not None and stamp_ns < self._last_stamp_ns:
+            raise ModelError(
+                f"tick {self._tick}: stamp {stamp_ns} is older than the previous tick's {self._last_stamp_ns}; "
+                "reset the estimator when the input restarts"
+            )
+        tick = self._tick
+        active, source = self._active(oracle_active)  # validated before any state changes
+        started = time.perf_counter()
+        rgb = self._prepare(rgb, self.rgb_size, f"tick {tick} rgb")
+        left = self._prepare(tactile_left, self.tactile_size, f"tick {tick} tactile_left")
+        right = self._prepare(tactile_right, self.tactile_size, f"tick {tick} tactile_right")
+        rgb, left, right = self._perturbation.frames(rgb, left, right)
+        num_skills = self.task.num_skills
+        with torch.inference_mode():
+            rgb_token, tactile_tokens = self._encode(rgb, left, right)
+            if not self._rings:
+                self._allocate(int(rgb_token.shape[-1]))
+            self._rings["rgb"].write(tick, rgb_token, stamps[0])
+            if tactile_tokens is not None:
+                self._rings["tactile_left"].write(tick, tactile_tokens[0], stamps[1])
+                self._rings["tactile_right"].write(tick, tactile_tokens[1], stamps[2])
+            current, _ = self._window(tick)
+            memory = self.memory.tokens(like=current)
+            if memory is not None and self._perturbation.hides_memory:
+                if self._blank_memory is None:
+                    self._blank_memory = EventMemory(self.memory.capacity).tokens(like=current)  # all slots empty
+                memory = self._blank_memory
+            # One forward for all S skill queries: the (1, ...) window and memory are shared by the S
+            # query rows (the model broadcasts batch 1, without copying the tokens S times).
+            progress_t = self.engine.fuse(current, memory, self.skill_embeddings)  # (S,)
+            progress = progress_t.detach().to(device="cpu", dtype=torch.float32).numpy().reshape(num_skills)
+        latency_ms = (time.perf_counter() - started) * 1e3
+        if not np.isfinite(progress).all():
+            raise ModelError(f"tick {tick}: the model produced non-finite progress {progress.tolist()}")
+
+        memory_size = len(self.memory)
+        event = self._detect(tick, stamp_ns, progress, active, source)
+        # Deferred (jitter > 0) insertions due now, then this tick's own event: all after the outputs.
+        due = [e for d, e in self._pending if d == tick]
+        self._pending = [(d, e) for d, e in self._pending if d != tick]
+        for pending in due:
+            self._retain(pending, tick)
+        if event is not None:
+            offset = self._perturbation.event_offset
+            if offset > 0:
+                event = _replace(event, retained_tick=tick + offset)
+                self._pending.append((tick + offset, event))
+            else:
+                event = self._retain(event, max(0, tick + offset))
+        self._tick += 1
+        self._last_stamp_ns = stamp_ns
+        return TickResult(
+            tick=tick, stamp_ns=stamp_ns, progress=progress.astype(np.float32, copy=False),
+            active_skill_index=active, active_source=source, event=event,
+            memory_size=memory_size, latency_ms=latency_ms,
+        )
+
+    def _detect(
+        self, tick: int, stamp_ns: int, progress: np.ndarray, active: int, source: ActiveSource
+    ) -> EventRecord | None:
+        if self.active_source == "oracle":
+            if self._oracle_run is None or self._oracle_run[0] != active:
+                self._oracle_run = (active, False)
+            if self._oracle_run[1]:
+                return None  # this annotated run already produced its event
+        if active < 0:
+            return None
+        value = float(progress[active])
+        threshold = float(self.thresholds[active])
+        trigger: EventTrigger = "threshold"
+        if is_event(value, threshold):
+            outcome = -1 if (self._conditional[active] and value < 0) else 1
+        elif self.active_source == "tracker" and (found := self.tracker.successor_evidence(progress)) is not None:
+            outcome, trigger = found[0], "successor"  # a missed event, recovered (off unless the task sets it)
+        else:
+            return None
+        spec = self.task.skills[active]
+        if self.active_source == "tracker":
+            next_index = self.tracker.on_event(active, outcome)
+            next_skill = None if next_index is None else self.task.skill_names[next_index]
+        else:
+            self._oracle_run = (active, True)
+            next_skill = spec.successor(outcome)
+        return EventRecord(
+            skill=spec.name, skill_index=active, outcome=outcome, progress=value, threshold=threshold,
+            tick=tick, stamp_ns=stamp_ns, source=source, next_skill=next_skill, retained_tick=tick,
+            window_start_ns=None, window_end_ns=None, memory_slot=None, memory_size=len(self.memory),
+            trigger=trigger,
+        )
+
+
+def _replace(event: EventRecord, **changes: Any) -> EventRecord:
+    values = event.__dict__.copy()
+    values.update(changes)
+    return EventRecord(**values)
+
+
+def run_episode(
+    estimator: OnlineEstimator,
+    episode: Any,
+    perturbation: Perturbation | None = None,
+    start_skill: str | None = None,
+    on_tick: Callable[[TickResult], None] | None = None,
+) -> EpisodeRun:
+    """Run every tick of an exported episode (:class:`skillformer_core.recordings.dataset.EpisodeData`) causally.
+
+    The estimator is reset first. In oracle mode the episode's annotated ``active`` array is the active
+    skill. ``on_tick`` sees each :class:`TickResult` (progress bars, live plots).
+    """
+    estimator.reset(start_skill=start_skill, perturbation=perturbation)
+    num_ticks = int(episode.num_ticks)
+    num_skills = estimator.task.num_skills
+    progress = np.zeros((num_ticks, num_skills), dtype=np.float32)
+    active = np.full(num_ticks, -1, dtype=np.int64)
+    memory_size = np.zeros(num_ticks, dtype=np.int64)
+    latency = np.zeros(num_ticks, dtype=np.float64)
+    stamps = np.asarray(episode.stamps_ns, dtype=np.int64)  # (T, 3)
+    oracle = np.asarray(episode.active, dtype=np.int64) if estimator.active_source == "oracle" else None
+    events: list[EventRecord] = []
+    for t in range(num_ticks):
+        result = estimator.step(
+            episode.rgb[t], episode.tactile_left[t], episode.tactile_right[t],
+            (int(stamps[t, 0]), int(stamps[t, 1]), int(stamps[t, 2])),
+            oracle_active=None if oracle is None else int(oracle[t]),
+        )
+        progress[t] = result.progress
+        active[t] = result.active_skill_index
+        memory_size[t] = result.memory_size
+        latency[t] = result.latency_ms
+        if result.event is not None:
+            events.append(result.event)
+        if on_tick is not None:
+            on_tick(result)
+    name = str(getattr(episode, "episode", getattr(episode, "name", "episode")))
+    return EpisodeRun(
+        episode=name, progress=progress, active=active, memory_size=memory_size, latency_ms=latency,
+        tick_stamps_ns=stamps.max(axis=1) if num_ticks else np.zeros(0, dtype=np.int64),
+        events=tuple(events),
+    )

@@ -1,0 +1,145 @@
+"""The active skill, followed along the task's skill graph from detected events (paper, Sec. 3.4).
+
+The event rule checks only the active skill ``a_t``: when its predicted progress reaches its
+threshold, the skill has ended, and the graph (:class:`~skillformer_core.tasks.TaskSpec`) says which
+skill follows. Continuous and discrete skills have one successor; a conditional skill branches on
+the sign of the progress that triggered the event (+1 success, -1 failure). After the last skill the
+task is finished and no skill is active (``None``).
+
+A missed event would otherwise stall the tracker for the rest of the episode (a completed continuous
+skill whose prediction plateaus just under 0.95 never fires). With the task's ``successor_evidence``
+set, :meth:`SkillTracker.successor_evidence` also ends the active skill when one of its successors is
+plainly under way; the estimator fires that event with trigger ``"successor"``. Off by default (the
+paper's rule only).
+
+A planner may know better (it chose the next skill, or a human intervened): :meth:`SkillTracker.set_active`
+takes its word. The source then reads ``"planner"`` until the next event, after which the tracker
+continues along the graph from the skill that ended.
+"""
+
+from __future__ import annotations
+
+from typing import Literal, Sequence
+
+from ..errors import TaskError
+from ..tasks import ProgressType, TaskSpec
+
+__all__ = ["ActiveSource", "EventTrigger", "SkillTracker"]
+
+#: Who decided the current active skill.
+ActiveSource = Literal["tracker", "planner", "oracle"]
+#: What fired an event: the active skill's own progress reaching its threshold (the paper's rule), or
+#: a successor's progress showing the active skill had ended (:meth:`SkillTracker.successor_evidence`).
+EventTrigger = Literal["threshold", "successor"]
+
+
+class SkillTracker:
+    """Active skill index over ``task``'s graph; starts at ``task.start``."""
+
+    def __init__(self, task: TaskSpec) -> None:
+        self._task = task
+        self._active: int | None = task.index(task.start)
+        self._source: ActiveSource = "tracker"
+        self._streak: tuple[int, int, int] | None = None  # (outcome, successor, consecutive ticks) of the evidence
+
+    @property
+    def task(self) -> TaskSpec:
+        return self._task
+
+    @property
+    def active_index(self) -> int | None:
+        """Index into ``task.skill_names`` of the active skill, ``None`` when no skill is active."""
+        return self._active
+
+    @property
+    def active_name(self) -> str | None:
+        return None if self._active is None else self._task.skill_names[self._active]
+
+    @property
+    def source(self) -> ActiveSource:
+        """``"tracker"`` (followed the graph) or ``"planner"`` (set by :meth:`set_active`)."""
+        return self._source
+
+    @property
+    def finished(self) -> bool:
+        return self._active is None
+
+    def on_event(self, skill_index: int, outcome: int) -> int | None:
+        """Skill ``skill_index`` ended with ``outcome``; move to its successor and return it (or ``None``).
+
+        ``outcome`` is the sign of the triggering progress; only conditional skills branch on it, every
+        other skill has a single successor whatever the sign.
+        """
+        if isinstance(skill_index, bool) or not 0 <= int(skill_index) < self._task.num_skills:
+            raise TaskError(
+                f"task {self._task.name!r}: event skill index {skill_index!r} is outside "
+                f"0..{self._task.num_skills - 1}"
+            )
+        if outcome not in (1, -1):
+            raise TaskError(f"task {self._task.name!r}: event outcome must be +1 or -1, got {outcome!r}")
+        spec = self._task.skills[int(skill_index)]
+        successor = spec.successor(outcome)
+        self._active = None if successor is None else self._task.index(successor)
+        self._source = "tracker"
+        self._streak = None
+        return self._active
+
+    def successor_evidence(self, progress: Sequence[float]) -> tuple[int, int] | None:
+        """Call once per tick: ``(outcome, successor index)`` once a successor shows that the active skill
+        has ended, else ``None``.
+
+        ``progress`` holds this tick's prediction of every skill (task order). Only when the task sets
+        ``successor_evidence`` and a skill is active. A successor is *under way* when its progress
+        reaches the task's ``successor_evidence`` (continuous: its progress rises while it runs) or its
+        own event threshold (discrete and conditional skills stay near 0 until they end, so only their
+        end is evidence; a conditional one in either sign). A conditional active skill has one candidate
+        per branch, and the branch gives the outcome (+1 success, -1 failure); otherwise the outcome is
+        +1. When several candidates are under way, the one furthest past its level (value / level) wins.
+        The same candidate must win on ``task.successor_ticks`` consecutive calls (a one-tick spike of a
+        future skill's prediction is not evidence). The caller fires the event (:meth:`on_event`); this
+        method only counts the streak.
+        """
+        level = self._task.successor_evidence
+        if level is None or self._active is None:
+            self._streak = None
+            return None
+        if len(progress) != self._task.num_skills:
+            raise TaskError(f"task {self._task.name!r}: progress has {len(progress)} values, expected "
+                            f"{self._task.num_skills}")
+        spec = self._task.skills[self._active]
+        outcomes = (1, -1) if spec.progress_type is ProgressType.CONDITIONAL else (1,)
+        best: tuple[float, int, int] | None = None
+        for outcome in outcomes:
+            name = spec.successor(outcome)
+            if name is None:
+                continue
+            index = self._task.index(name)
+            successor = self._task.skills[index]
+            value = float(progress[index])
+            if successor.progress_type is ProgressType.CONTINUOUS:
+                strength = value / float(level)
+            elif successor.progress_type is ProgressType.CONDITIONAL:
+                strength = abs(value) / successor.event_threshold
+            else:
+                strength = value / successor.event_threshold
+            if strength >= 1.0 and (best is None or strength > best[0]):
+                best = (strength, outcome, index)
+        if best is None:
+            self._streak = None
+            return None
+        streak = self._streak
+        count = streak[2] + 1 if streak is not None and streak[:2] == best[1:] else 1
+        self._streak = (best[1], best[2], count)
+        return (best[1], best[2]) if count >= self._task.successor_ticks else None
+
+    def set_active(self, skill_name: str | None) -> None:
+        """Take the planner's word for the active skill (``None``: no skill is being executed)."""
+        self._active = None if skill_name is None else self._task.index(skill_name)
+        self._source = "planner"
+        self._streak = None
+
+    def reset(self, start: str | None = None) -> None:
+        """Start a new episode at ``start`` (default ``task.start``), following the graph."""
+        self._active = self._task.index(self._task.start if start is None else start)
+        self._source = "tracker"
+        self._streak = None

@@ -1,0 +1,580 @@
+"""Recordings to training episodes: synchronize, decode, resize, attach progress targets, write atomically.
+
+One bag becomes one episode (:mod:`.dataset` has the format). The pipeline of :func:`export_bag`:
+
+1. the bag's three image topics are read in log-time (= receive) order, each message as a light
+   :class:`~.bag.ImageRecord` whose header stamp is parsed from the raw CDR bytes, pixels untouched;
+2. records are fed as (stream, stamp, record) into :class:`~.sync.ApproximateTimeSynchronizer`,
+   the class the live sync node uses, so offline ticks are the ticks the robot would have seen; the
+   stamp is the header stamp or the log (receipt) time, per stream, chosen by the live nodes' rule
+   (:class:`~.stamps.StreamStamps`: ``auto`` takes log time for a stream whose stamps are zero or frozen);
+   with ``tick_rate_hz`` the sets are then resampled to that rate as the live node does
+   (:class:`~.rates.TickResampler`);
+3. only the members of emitted sets are decoded, straight to the export size (a JPEG is decoded at
+   1/2, 1/4 or 1/8 scale in the DCT domain when that still covers the target size);
+4. progress targets and active-skill indices are computed by :mod:`.annotations` at the tick stamps
+   (the newest member of each set);
+5. the episode is written to ``<root>/.<episode>.tmp`` and renamed, so a failure or Ctrl-C leaves none.
+
+Bad frames (a truncated message, a refused encoding, a data length that does not match the image, a
+JPEG that does not decode) are handled as the live nodes handle them: a message that fails the
+structural check skillformer-sync makes on arrival is dropped before synchronization, and a set whose
+member does not decode is dropped as skillformer-infer drops it. ``on_bad_frame`` decides what that
+means for the episode: ``fail`` (default) exports nothing and names every bad frame of the recording
+(topic, message index, reason); ``skip`` keeps the episode and lists every dropped frame and set in
+its metadata (``bad_frames``).
+
+:func:`export_bags` runs that over many recordings in a process pool, skips episodes already exported
+with the same settings (resume), and rewrites ``index.json`` atomically with a deterministic split.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import time
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+from .annotations import active_skill_indices, load_annotation, progress_targets, validate_annotation
+from ..bag import BagReader, CompressedImageMsg, bag_duration_s, find_bags
+from .dataset import (
+    EPISODE_FILENAME,
+    EpisodeData,
+    SplitRule,
+    check_episode_id,
+    scan_episodes,
+    write_episode,
+    write_index,
+)
+from ..errors import BagError, ConfigError, DatasetError, ImageError, SkillformerError, TaskError
+from ..images import DEFAULT_PASSTHROUGH, RAW_ENCODINGS, channels_of, compressed_kind
+from ..streams import DEFAULT_RGB_TOPIC, DEFAULT_TACTILE_LEFT_TOPIC, DEFAULT_TACTILE_RIGHT_TOPIC
+from ..sync.rates import TickResampler, held_stamps
+from ..sync.stamps import StreamStamps, check_stamp_source, stamp_quality
+from ..sync.policy import SyncConfig
+from ..tasks import TaskSpec, builtin_task, builtin_task_names, resolve_task
+from ..streams import STREAMS
+
+__all__ = ["ExportConfig", "ExportReport", "export_bag", "export_bags", "DEFAULT_EXPORT_SYNC", "BAD_FRAME_POLICIES",
+           "check_record"]
+
+#: ExportConfig.on_bad_frame values.
+BAD_FRAME_POLICIES = ("fail", "skip")
+
+#: Offline defaults equal the live sync node's (config/nodes/sync.yaml): slop 40 ms, queue 30.
+DEFAULT_EXPORT_SYNC = SyncConfig(queue_size=30, max_interval_ns=40_000_000, age_penalty=0.0)
+_NS_PER_S = 1_000_000_000
+
+
+def _check_size(name: str, value: Any) -> tuple[int, int]:
+    try:
+        w, h = value
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} must be (W, H), got {value!r}") from None
+    for v in (w, h):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 1 <= v <= 4096:
+            raise ConfigError(f"{name} must be (W, H) with integers in [1, 4096], got {value!r}")
+    return int(w), int(h)
+
+
+@dataclass(frozen=True)
+class ExportConfig:
+    """How recordings become episodes."""
+
+    #: wrist camera topic (sensor_msgs/Image or CompressedImage; the type is read from the bag)
+    rgb_topic: str = DEFAULT_RGB_TOPIC
+    #: left / right GelSight topics
+    tactile_left_topic: str = DEFAULT_TACTILE_LEFT_TOPIC
+    tactile_right_topic: str = DEFAULT_TACTILE_RIGHT_TOPIC
+    #: exported frame sizes (W, H)
+    rgb_size: tuple[int, int] = (64, 48)
+    tactile_size: tuple[int, int] = (64, 48)
+    #: ticks of the linear ramp of discrete skills (annotations.progress_targets)
+    ramp_frames: int = 5
+    #: conditional skills' targets: "terminal" (the outcome at the terminal tick) or "ramp" (the
+    #: discrete ramp to the outcome), see annotations.progress_targets
+    conditional_targets: str = "terminal"
+    #: synchronizer options (slop, queue, age penalty, lower bounds)
+    sync: SyncConfig = field(default_factory=lambda: DEFAULT_EXPORT_SYNC)
+    #: fraction of episodes assigned to the test split (deterministic from the episode id)
+    test_fraction: float = 0.1
+    #: stamp source per stream, as the nodes' rgb_stamp_source / tactile_stamp_source: "header", "receipt"
+    #: (the bag's log time, the recorder's clock on arrival) or "auto" (header; log time for a stream whose
+    #: header stamps are zero or frozen)
+    rgb_stamp_source: str = "auto"
+    tactile_stamp_source: str = "auto"
+    #: channel order of "passthrough" / "8UCn" images, as the nodes' *_passthrough_encoding
+    rgb_passthrough_encoding: str = DEFAULT_PASSTHROUGH
+    tactile_passthrough_encoding: str = DEFAULT_PASSTHROUGH
+    #: resample the synchronized sets to this tick rate (a model's training rate), as the inference node
+    #: does with rate_adaptation resample; None: every set is one tick
+    tick_rate_hz: float | None = None
+    #: what a bad frame does to its episode: "fail" (export nothing, name every bad frame) or "skip"
+    #: (drop it as the live nodes do and record it in the episode's ``bad_frames``)
+    on_bad_frame: str = "fail"
+
+    def __post_init__(self) -> None:
+        for name in ("rgb_topic", "tactile_left_topic", "tactile_right_topic"):
+            value = getattr(self, name)
+            if not isinstance(value, str) or not value.startswith("/") or len(value) < 2:
+                raise ConfigError(f"{name} must be an absolute topic name, got {value!r}")
+        if len(set(self.topics)) != 3:
+            raise ConfigError(f"rgb/tactile topics must be three different topics, got {list(self.topics)}")
+        object.__setattr__(self, "rgb_size", _check_size("rgb_size", self.rgb_size))
+        object.__setattr__(self, "tactile_size", _check_size("tactile_size", self.tactile_size))
+        if isinstance(self.ramp_frames, bool) or not isinstance(self.ramp_frames, int) or self.ramp_frames < 1:
+            raise ConfigError(f"ramp_frames must be an integer >= 1, got {self.ramp_frames!r}")
+        if self.conditional_targets not in ("terminal", "ramp"):
+            raise ConfigError(f"conditional_targets must be terminal or ramp, got {self.conditional_targets!r}")
+        if not isinstance(self.sync, SyncConfig):
+            raise ConfigError(f"sync must be a SyncConfig, got {type(self.sync).__name__}")
+        if self.sync.min_interval_ns is not None and len(self.sync.min_interval_ns) != 3:
+            raise ConfigError(f"sync.min_interval_ns needs 3 entries (rgb, left, right), got {self.sync.min_interval_ns}")
+        if not isinstance(self.test_fraction, (int, float)) or not 0.0 <= self.test_fraction <= 1.0:
+            raise ConfigError(f"test_fraction must be in [0, 1], got {self.test_fraction!r}")
+        check_stamp_source("rgb_stamp_source", self.rgb_stamp_source)
+        check_stamp_source("tactile_stamp_source", self.tactile_stamp_source)
+        for name in ("rgb_passthrough_encoding", "tactile_passthrough_encoding"):
+            if getattr(self, name) not in RAW_ENCODINGS:
+                raise ConfigError(f"{name} must be one of {sorted(RAW_ENCODINGS)}, got {getattr(self, name)!r}")
+        if self.tick_rate_hz is not None:
+            TickResampler(self.tick_rate_hz)  # ConfigError for a rate out of range
+        if self.on_bad_frame not in BAD_FRAME_POLICIES:
+            raise ConfigError(f"on_bad_frame must be one of {', '.join(BAD_FRAME_POLICIES)}, got {self.on_bad_frame!r}")
+
+    @property
+    def stamp_sources(self) -> tuple[str, str, str]:
+        return (self.rgb_stamp_source, self.tactile_stamp_source, self.tactile_stamp_source)
+
+    @property
+    def passthrough_encodings(self) -> tuple[str, str, str]:
+        return (self.rgb_passthrough_encoding, self.tactile_passthrough_encoding, self.tactile_passthrough_encoding)
+
+    @property
+    def topics(self) -> tuple[str, str, str]:
+        return (self.rgb_topic, self.tactile_left_topic, self.tactile_right_topic)
+
+    def fingerprint(self) -> dict[str, Any]:
+        """Everything that changes an episode's content; an episode is reused only if this matches."""
+        sync = asdict(self.sync)
+        if sync["min_interval_ns"] is not None:
+            sync["min_interval_ns"] = list(sync["min_interval_ns"])
+        if sync["max_lag_ns"] is None:
+            del sync["max_lag_ns"]  # added later: episodes exported before it stay current
+        else:
+            sync["max_lag_ns"] = list(sync["max_lag_ns"])
+        return {
+            "topics": list(self.topics),
+            "rgb_size": list(self.rgb_size),
+            "tactile_size": list(self.tactile_size),
+            "ramp_frames": self.ramp_frames,
+            "conditional_targets": self.conditional_targets,
+            "sync": sync,
+            # Options added later enter only when not at their defaults, so that episodes exported before
+            # they existed (with what the defaults do to well-stamped bags) stay current.
+            **{name: getattr(self, name) for name, default in _LATER_DEFAULTS.items() if getattr(self, name) != default},
+        }
+
+
+#: ExportConfig fields added after episodes were first exported, and their defaults (see fingerprint).
+_LATER_DEFAULTS = {"rgb_stamp_source": "auto", "tactile_stamp_source": "auto",
+                   "rgb_passthrough_encoding": DEFAULT_PASSTHROUGH,
+                   "tactile_passthrough_encoding": DEFAULT_PASSTHROUGH, "tick_rate_hz": None}
+
+
+@dataclass
+class ExportReport:
+    """What :func:`export_bags` did."""
+
+    root: Path
+    exported: list[dict[str, Any]]    # one row per exported bag: episode, bag, num_ticks, recording_s, export_s
+    skipped: list[str]                # episodes already complete with the same settings
+    failed: list[tuple[str, str]]     # (bag, error message)
+    seconds: float                    # wall time of the whole call
+
+    @property
+    def recording_s(self) -> float:
+        return float(sum(row["recording_s"] for row in self.exported))
+
+    @property
+    def realtime_factor(self) -> float:
+        """Seconds of recording exported per second of wall time (exported bags only)."""
+        return self.recording_s / self.seconds if self.seconds > 0 else 0.0
+
+
+def _resolve_task(task: TaskSpec | str | None, annotation_task: str, source: str = "") -> TaskSpec:
+    """The given task (a TaskSpec, a built-in name or a task YAML path), else the annotation's task, which
+    must then be a built-in one (a task of your own is given as its YAML file)."""
+    if task is not None:
+        return resolve_task(task)
+    if annotation_task in builtin_task_names():
+        return builtin_task(annotation_task)
+    raise TaskError(f"{source}: the annotation names task {annotation_task!r}, which is not a built-in task "
+                    f"({', '.join(builtin_task_names())}); give its task YAML file (--task path/to/"
+                    f"{annotation_task}.yaml)")
+
+
+def _spread_summary(stamps: np.ndarray) -> dict[str, float]:
+    spread_ms = (stamps.max(axis=1) - stamps.min(axis=1)) / 1e6  # (T,)
+    return {
+        "mean_ms": float(spread_ms.mean()),
+        "p95_ms": float(np.percentile(spread_ms, 95)),
+        "max_ms": float(spread_ms.max()),
+    }
+
+
+def _resolve_topics(bag: BagReader, topics: Sequence[str]) -> list[str]:
+    """The configured topics, or their image_transport ``<topic>/compressed`` twin when only that was
+    recorded (realsense-ros publishes both; a bag often keeps just the compressed one)."""
+    recorded = bag.topics
+    resolved = []
+    for topic in topics:
+        if topic not in recorded and f"{topic}/compressed" in recorded:
+            topic = f"{topic}/compressed"
+        resolved.append(topic)
+    return resolved
+
+
+def check_record(record: Any, passthrough: str = DEFAULT_PASSTHROUGH) -> None:
+    """The structural check the live synchronizer makes on arrival, without decoding pixels: the CDR
+    parses, the encoding / format is one that is decoded, the size is not zero and the data length fits.
+    :class:`BagError` naming the bag, topic and message index otherwise."""
+    msg = record.message()
+    try:
+        if isinstance(msg, CompressedImageMsg):
+            compressed_kind(msg.format, record.where)
+            if len(msg.data) == 0:
+                raise ImageError(f"{record.where}: empty CompressedImage data")
+            return
+        channels = channels_of(msg.encoding, record.where, passthrough=passthrough)
+        if msg.width == 0 or msg.height == 0:
+            raise ImageError(f"{record.where}: image has zero size {msg.width}x{msg.height}")
+        step = msg.step or msg.width * channels
+        if step < msg.width * channels:
+            raise ImageError(f"{record.where}: step {step} < width*channels {msg.width * channels}")
+        if len(msg.data) != step * msg.height:
+            raise ImageError(f"{record.where}: data length {len(msg.data)} != step*height {step * msg.height}")
+    except ImageError as exc:
+        raise BagError(str(exc)) from None
+
+
+def _bad_frame_reason(exc: Exception, record: Any) -> str:
+    """The error without the ``<bag>: topic T message i:`` prefix (the entry names them already)."""
+    text = str(exc)
+    marker = f"message {record.index}: "
+    return text.split(marker, 1)[1] if marker in text else text
+
+
+def _synchronize(bag: BagReader, config: ExportConfig) -> tuple[list[np.ndarray], np.ndarray, dict[str, Any]]:
+    """Frames (rgb, left, right) as (T, H, W, 3) arrays, member stamps (T, 3), sync record.
+
+    Bad frames are dropped as the live nodes drop them and listed in ``record["bad_frames"]`` (each with
+    topic, index, stream, reason and ``dropped``: ``message`` before synchronization, or ``set`` when a
+    synchronized set is dropped because this member does not decode); the caller applies the policy.
+    """
+    topics = _resolve_topics(bag, config.topics)
+    types = bag.check_image_topics(topics)
+    stream_of = {topic: i for i, topic in enumerate(topics)}
+    sizes = (config.rgb_size, config.tactile_size, config.tactile_size)
+    passthrough = config.passthrough_encodings
+    frames: list[list[np.ndarray]] = [[], [], []]
+    stamps: list[tuple[int, ...]] = []
+    sync = config.sync.make(3)
+    choosers = [StreamStamps(name, source) for name, source in zip(STREAMS, config.stamp_sources)]
+    headers: list[list[int]] = [[], [], []]
+    resampler = None if config.tick_rate_hz is None else TickResampler(config.tick_rate_hz)
+    bad: list[dict[str, Any]] = []
+    sets_dropped = 0
+
+    def bad_message(topic: str, index: int, reason: str) -> None:
+        bad.append({"topic": topic, "index": index, "stream": STREAMS[stream_of[topic]], "reason": reason,
+                    "dropped": "message"})
+
+    def take(sets: list) -> None:
+        nonlocal sets_dropped
+        # Decode only now: the members of emitted sets, straight to the export size.
+        for s in sets:
+            repeat = 1 if resampler is None else resampler.ticks_for(max(s.stamps_ns))
+            if repeat == 0:
+                continue
+            members = []
+            for i, record in enumerate(s.payloads):
+                try:
+                    members.append(record.decode(size=sizes[i], passthrough=passthrough[i]))
+                except (BagError, ImageError) as exc:  # the set is dropped, as skillformer-infer drops it
+                    bad.append({"topic": record.topic, "index": record.index, "stream": STREAMS[i],
+                                "reason": _bad_frame_reason(exc, record), "dropped": "set"})
+            if len(members) != len(s.payloads):
+                sets_dropped += 1
+                continue
+            for k in range(repeat):  # a held set (input slower than tick_rate_hz): the same frames again
+                for i, frame in enumerate(members):
+                    frames[i].append(frame)
+                stamps.append(held_stamps(s.stamps_ns, k))
+
+    first_log_ns = last_log_ns = None
+    for record in bag.images(topics, on_bad=bad_message):
+        if first_log_ns is None:
+            first_log_ns = record.log_time_ns
+        last_log_ns = record.log_time_ns
+        stream = stream_of[record.topic]
+        try:
+            check_record(record, passthrough[stream])
+        except BagError as exc:  # refused on arrival, as skillformer-sync refuses it
+            bad_message(record.topic, record.index, _bad_frame_reason(exc, record))
+            continue
+        headers[stream].append(record.stamp_ns)
+        take(sync.add(stream, choosers[stream].choose(record.stamp_ns, record.log_time_ns), record))
+    take(sync.flush())
+    stats = sync.stats()
+    if not stamps:
+        if bad and config.on_bad_frame == "fail":
+            raise BagError(_bad_frames_error(bag.path, bad))
+        why = _why_no_sets(topics, choosers, headers, stats, config, resampler, bad)
+        raise DatasetError(f"{bag.path}: no synchronized sets from {topics}: {why}")
+    stamp_array = np.asarray(stamps, dtype=np.int64)  # (T, 3)
+    arrays = [np.stack(f) for f in frames]  # 3 x (T, H, W, 3)
+    record = {
+        "config": config.fingerprint()["sync"],
+        "topics": dict(zip(STREAMS, topics)),
+        "types": {STREAMS[i]: types[t] for t, i in stream_of.items()},
+        "stats": stats,
+        "stamps": {STREAMS[i]: choosers[i].using for i in range(3)},
+        "stamp_faults": {STREAMS[i]: choosers[i].fault.value for i in range(3) if choosers[i].fault is not None},
+        **({"resampled": resampler.stats()} if resampler is not None else {}),
+        "bad_frames": {"count": len(bad), "messages_dropped": sum(b["dropped"] == "message" for b in bad),
+                       "sets_dropped": sets_dropped, "frames": bad},
+        "spread": _spread_summary(stamp_array),
+        "recording_s": ((last_log_ns - first_log_ns) / _NS_PER_S) if first_log_ns is not None else 0.0,
+    }
+    return arrays, stamp_array, record
+
+
+def _bad_frames_error(bag: Path | str, bad: Sequence[dict[str, Any]]) -> str:
+    """Every bad frame of a recording, for the ``fail`` policy's error."""
+    listed = "; ".join(f"{b['topic']} message {b['index']}: {b['reason']}" for b in bad)
+    return (f"{bag}: {len(bad)} bad frame(s), so the episode is not exported (--on-bad-frame skip drops them as "
+            f"the live nodes do and records them in the episode): {listed}")
+
+
+def _why_no_sets(topics: Sequence[str], choosers: Sequence[StreamStamps], headers: Sequence[Sequence[int]],
+                 stats: dict[str, Any], config: ExportConfig, resampler: TickResampler | None,
+                 bad: Sequence[dict[str, Any]] = ()) -> str:
+    """Why a recording formed no set, naming the stream: zero / frozen stamps before any slop question."""
+    reasons = []
+    for i, topic in enumerate(topics):
+        quality = stamp_quality(headers[i])
+        rejected = [b for b in bad if b["topic"] == topic]
+        if not headers[i] and rejected:
+            reasons.append(f"every message of {topic} is bad ({len(rejected)}; the first: {rejected[0]['reason']})")
+        elif not headers[i]:
+            reasons.append(f"{topic} has no messages")
+        elif choosers[i].broken:
+            reasons.append(f"{topic} has {quality.label} and its stamp source is 'header'; use auto or receipt "
+                           "(the log time stands in for the stamp)")
+    if resampler is not None and resampler.refused:
+        reasons.append(resampler.note)
+    if not reasons and bad:
+        reasons.append(f"{len(bad)} bad frame(s) were dropped ({sum(b['dropped'] == 'set' for b in bad)} of them "
+                       "with their synchronized set)")
+    if not reasons:
+        reasons.append(f"received {stats['received']}, slop {config.sync.max_interval_ns} ns, stamps "
+                       f"{[c.using for c in choosers]}: no three messages lie within the slop (check the topics, "
+                       "the slop and whether the streams share a clock)")
+    return "; ".join(reasons)
+
+
+def _export_one(bag_dir: Path, out_root: Path, task: TaskSpec | str | None, config: ExportConfig,
+                overwrite: bool) -> dict[str, Any]:
+    started = time.perf_counter()
+    annotation = load_annotation(bag_dir)
+    task_spec = _resolve_task(task, annotation.task, str(bag_dir / "annotations.json"))
+    validate_annotation(annotation, task_spec, source=str(bag_dir / "annotations.json"))
+    episode = check_episode_id(annotation.episode, str(bag_dir / "annotations.json"))
+    with BagReader(bag_dir) as bag:
+        (rgb, left, right), stamps, sync_record = _synchronize(bag, config)
+    bad_frames = {"policy": config.on_bad_frame, **sync_record.pop("bad_frames")}
+    if bad_frames["count"] and config.on_bad_frame == "fail":
+        raise BagError(_bad_frames_error(bag_dir, bad_frames["frames"]))
+    ticks = stamps.max(axis=1)  # (T,) the set stamp: newest member
+    targets = progress_targets(annotation, task_spec, ticks, config.ramp_frames,
+                               conditional_ramp=config.conditional_targets == "ramp")
+    active = active_skill_indices(annotation, task_spec, ticks)
+    num_ticks = int(ticks.shape[0])
+    span_s = (ticks[-1] - ticks[0]) / _NS_PER_S if num_ticks > 1 else 0.0
+    meta = {
+        "task": task_spec.name,
+        "episode": episode,
+        "source_bag": str(bag_dir.resolve()),
+        "skill_names": list(task_spec.skill_names),
+        "num_ticks": num_ticks,
+        "tick_rate_hz": (num_ticks - 1) / span_s if span_s > 0 else 0.0,
+        "rgb_size": list(config.rgb_size),
+        "tactile_size": list(config.tactile_size),
+        "ramp_frames": config.ramp_frames,
+        "annotation": annotation.to_dict(),
+        "sync": sync_record,
+        "bad_frames": bad_frames,
+        "export_config": config.fingerprint(),
+    }
+    arrays = {
+        "rgb": rgb,
+        "tactile_left": left,
+        "tactile_right": right,
+        "stamps_ns": stamps,
+        "tick_stamps_ns": ticks.astype(np.int64),
+        "targets": targets,
+        "active": active,
+    }
+    path = write_episode(out_root, meta, arrays, overwrite=overwrite)
+    return {
+        "episode": episode,
+        "bag": str(bag_dir),
+        "dir": str(path),
+        "num_ticks": num_ticks,
+        "recording_s": sync_record["recording_s"],
+        "export_s": time.perf_counter() - started,
+        "bad_frames": bad_frames["frames"],
+    }
+
+
+def export_bag(
+    bag_dir: str | Path,
+    out_root: str | Path,
+    task: TaskSpec | str | None = None,
+    config: ExportConfig | None = None,
+    overwrite: bool = False,
+) -> Path:
+    """Export one recording to ``<out_root>/<episode>``; returns the episode directory.
+
+    ``task`` (a TaskSpec, a built-in name or a task YAML path) defaults to the annotation's task, which must
+    then be a built-in one. Does not touch ``index.json``; use
+    :func:`export_bags` (or :func:`.dataset.write_index`) for a dataset root.
+    """
+    result = _export_one(Path(bag_dir), Path(out_root), task, config or ExportConfig(), overwrite)
+    return Path(result["dir"])
+
+
+def _is_current(out_root: Path, episode: str, bag_dir: Path, config: ExportConfig) -> bool:
+    """True if ``episode`` is complete in ``out_root``, from ``bag_dir`` and with ``config``'s settings."""
+    path = out_root / episode
+    if not (path / EPISODE_FILENAME).is_file():
+        return False
+    try:
+        data = EpisodeData.open(path)
+    except DatasetError:
+        return False  # incomplete or damaged: export again
+    if config.on_bad_frame == "fail" and (data.meta.get("bad_frames") or {}).get("count"):
+        return False  # exported with bad frames skipped: under "fail" it is exported (and refused) again
+    if data.meta.get("source_bag") != str(bag_dir.resolve()):
+        raise DatasetError(
+            f"{path}: episode {episode!r} was exported from {data.meta.get('source_bag')}, "
+            f"not from {bag_dir} (two recordings with the same episode id?)"
+        )
+    return data.meta.get("export_config") == config.fingerprint()
+
+
+def _worker_init() -> None:
+    import cv2
+
+    cv2.setNumThreads(1)  # one process per core already; cv2's own pool would oversubscribe
+
+
+def export_bags(
+    bags: Iterable[str | Path],
+    out_root: str | Path,
+    workers: int = 2,
+    task: TaskSpec | str | None = None,
+    config: ExportConfig | None = None,
+    progress: bool = True,
+    parallel_min_recording_s: float = 60.0,
+    split: SplitRule | None = None,
+) -> ExportReport:
+    """Export many recordings (bag directories, or folders of them) into one dataset root.
+
+    Episodes already complete with the same settings are skipped; ones exported with other settings are
+    replaced. Worker processes are only started when the pending recordings total at least
+    ``parallel_min_recording_s`` seconds: a worker costs ~0.7 s to start (interpreter + imports), about
+    what exporting 30 s of recording takes, so below that one process is faster. Bags that fail with a :class:`SkillformerError` are reported and the rest still exported;
+    ``index.json`` is rewritten atomically from every complete episode in the root, split by ``split``
+    (default: the hash split at ``config.test_fraction``; named test episodes must each match an episode
+    of the root or of the bags), and then, if any bag failed, a :class:`DatasetError` lists them.
+    ``task`` (a TaskSpec, a built-in name or a task YAML path) is resolved once, before anything starts.
+    """
+    from tqdm import tqdm
+
+    config = config or ExportConfig()
+    split = split if split is not None else SplitRule(config.test_fraction)
+    if task is not None:
+        task = resolve_task(task)
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ConfigError(f"workers must be an integer >= 1, got {workers!r}")
+    started = time.perf_counter()
+    out_root = Path(out_root)
+    bag_dirs = find_bags(bags)
+    if not bag_dirs:
+        raise BagError("no bags given")
+    out_root.mkdir(parents=True, exist_ok=True)
+
+    pending: list[Path] = []
+    skipped: list[str] = []
+    owner: dict[str, Path] = {}
+    for bag_dir in bag_dirs:
+        episode = check_episode_id(load_annotation(bag_dir).episode, str(bag_dir / "annotations.json"))
+        if episode in owner:
+            raise DatasetError(f"episode id {episode!r} appears in both {owner[episode]} and {bag_dir}")
+        owner[episode] = bag_dir
+        if _is_current(out_root, episode, bag_dir, config):
+            skipped.append(episode)
+        else:
+            pending.append(bag_dir)
+    split.check_matches(sorted(set(owner) | {m["episode"] for m in scan_episodes(out_root)}))
+
+    exported: list[dict[str, Any]] = []
+    failed: list[tuple[str, str]] = []
+    bar = tqdm(total=len(pending), unit="bag", desc="export", disable=not progress)
+    try:
+        pending_s = sum(bag_duration_s(b) for b in pending)
+        if workers == 1 or len(pending) <= 1 or pending_s < parallel_min_recording_s:
+            for bag_dir in pending:
+                try:
+                    exported.append(_export_one(bag_dir, out_root, task, config, True))
+                except SkillformerError as exc:
+                    failed.append((str(bag_dir), str(exc)))
+                bar.update(1)
+        else:
+            # spawn: workers start clean (no inherited cv2/BLAS thread state), the only safe default.
+            context = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(min(workers, len(pending)), mp_context=context,
+                                     initializer=_worker_init) as pool:
+                futures: dict[Future, Path] = {
+                    pool.submit(_export_one, bag_dir, out_root, task, config, True): bag_dir for bag_dir in pending
+                }
+                try:
+                    remaining = set(futures)
+                    while remaining:
+                        done, remaining = wait(remaining, return_when=FIRST_COMPLETED)
+                        for future in done:
+                            try:
+                                exported.append(future.result())
+                            except SkillformerError as exc:
+                                failed.append((str(futures[future]), str(exc)))
+                            bar.update(1)
+                except BaseException:
+                    pool.shutdown(wait=True, cancel_futures=True)
+                    raise
+    finally:
+        bar.close()
+        # Whatever happened, the index describes exactly the complete episodes now in the root.
+        write_index(out_root, scan_episodes(out_root), rule=split)
+
+    report = ExportReport(out_root, sorted(exported, key=lambda r: r["episode"]), skipped, failed,
+                          time.perf_counter() - started)
+    if failed:
+        details = "; ".join(msg if msg.startswith(f"{bag}:") else f"{bag}: {msg}" for bag, msg in failed)
+        raise DatasetError(f"{len(failed)} of {len(bag_dirs)} bags failed to export: {details}")
+    return report

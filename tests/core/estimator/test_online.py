@@ -1,0 +1,472 @@
+"""Tests of the online estimator: token cache, batched fusion, event rule, tracking, perturbation hooks.
+
+Two models are used: the real tiny SkillFormer (encode-once and "the cache equals re-encoding"), and a
+scripted stand-in with the same API whose progress is written into the frames' pixels, so a test can
+say exactly when an event must fire and inspect what the fusion received.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from skillformer_core.errors import ConfigError, ModelError
+from skillformer_core.estimator.memory import EventMemory
+from skillformer_core.model import EncoderConfig, ModelConfig, WindowFrames, WindowTokens, build_model
+from skillformer_core.estimator.online import OnlineEstimator
+from skillformer_core.estimator.perturbations import EventJitter, FrameReversal, MemoryBlackout, SamplingSpeed, TactileBlackout
+from skillformer_core.tasks import builtin_task
+from skillformer_core.estimator.windows import window_indices
+
+LAMP = builtin_task("lamp_replacement")  # 5 skills, K = 1
+BLIND = builtin_task("blind_cube_search")  # 10 skills, K = 3, conditional inspections
+W, H = 64, 48
+
+
+def tiny_config(**changes) -> ModelConfig:
+    enc = EncoderConfig(channels=(8, 8, 8, 8))
+    base = ModelConfig(d_model=16, n_heads=2, n_layers=1, ff_mult=2, dropout=0.0, rgb_horizon=2, rgb_stride=3,
+                       tactile_horizon=3, tactile_stride=2, rgb_encoder=enc, tactile_encoder=enc)
+    return dataclasses.replace(base, **changes)
+
+
+# ------------------------------------------------------------------------------ scripted stand-in
+
+class ScriptedModel(nn.Module):
+    """Same API as the model package. RGB pixel (row 0, col s, red) carries the progress of skill s;
+    pixel (row 1, col 0, green) of every frame carries its tick, so windows can be read back."""
+
+    def __init__(self, config: ModelConfig, num_skills: int) -> None:
+        super().__init__()
+        self.config = config
+        self.num_skills = num_skills
+        self.anchor = nn.Parameter(torch.zeros(1))  # something for .to() to move
+        self.rgb_frames = 0
+        self.tactile_frames = 0
+        self.fuse_calls: list[tuple[WindowTokens, WindowTokens | None, int]] = []
+
+    def _tick_of(self, frames: torch.Tensor) -> torch.Tensor:
+        return torch.round(frames[:, 1, 1, 0] * 255.0)  # (N,)
+
+    def encode_rgb(self, frames: torch.Tensor) -> torch.Tensor:
+        self.rgb_frames += frames.shape[0]
+        tokens = torch.zeros(frames.shape[0], self.config.d_model)
+        s = self.num_skills
+        tokens[:, :s] = torch.round(frames[:, 0, 0, :s] * 255.0) / 127.5 - 1.0  # (N, S) progress in [-1, 1]
+        tokens[:, s] = self._tick_of(frames)
+        return tokens
+
+    def encode_tactile(self, frames: torch.Tensor) -> torch.Tensor:
+        self.tactile_frames += frames.shape[0]
+        tokens = torch.zeros(frames.shape[0], self.config.d_model)
+        tokens[:, 0] = self._tick_of(frames)
+        tokens[:, 1] = frames[:, :, 2:, :].mean(dim=(1, 2, 3))  # brightness away from the marker pixels
+        return tokens
+
+    def fuse(self, current: WindowTokens, memory: WindowTokens | None, skill_embedding: torch.Tensor) -> torch.Tensor:
+        copy = lambda w: None if w is None else WindowTokens(*(None if t is None else t.clone() for t in  # noqa: E731
+                                                               (w.rgb, w.tactile_left, w.tactile_right)))
+        self.fuse_calls.append((copy(current), copy(memory), skill_embedding.shape[0]))
+        newest = current.rgb[:, -1, : self.num_skills]  # (1, S)
+        return (newest * skill_embedding).sum(dim=-1)  # (S,), one-hot skill embeddings pick skill s
+
+
+def encode_pixel(value: float) -> int:
+    return int(round((value + 1.0) * 127.5))
+
+
+def frames_for(tick: int, progress: dict[int, float] | None = None, num_skills: int = 5):
+    rgb = np.full((H, W, 3), 127, dtype=np.uint8)
+    for s in range(num_skills):
+        rgb[0, s, 0] = encode_pixel((progress or {}).get(s, 0.0))
+    rgb[1, 0, 1] = tick
+    left = np.full((H, W, 3), 90, dtype=np.uint8)
+    right = np.full((H, W, 3), 160, dtype=np.uint8)
+    left[1, 0, 1] = right[1, 0, 1] = tick
+    return rgb, left, right
+
+
+def scripted(task=LAMP, **config_changes) -> tuple[OnlineEstimator, ScriptedModel]:
+    model = ScriptedModel(tiny_config(**config_changes), task.num_skills)
+    estimator = OnlineEstimator(model, task, torch.eye(task.num_skills))
+    return estimator, model
+
+
+def run(estimator, schedule: dict[int, dict[int, float]], num_ticks: int, num_skills: int = 5, oracle=None):
+    results = []
+    for t in range(num_ticks):
+        rgb, left, right = frames_for(t, schedule.get(t), num_skills)
+        stamp = 1_000_000_000 + t * 40_000_000
+        results.append(estimator.step(rgb, left, right, (stamp - 3_000_000, stamp - 1_000_000, stamp),
+                                      oracle_active=None if oracle is None else oracle[t]))
+    return results
+
+
+# ------------------------------------------------------------------------------ real tiny model
+
+def random_episode(num_ticks: int, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    return (rng.integers(0, 256, (num_ticks, H, W, 3), dtype=np.uint8),
+            rng.integers(0, 256, (num_ticks, H, W, 3), dtype=np.uint8),
+            rng.integers(0, 256, (num_ticks, H, W, 3), dtype=np.uint8))
+
+
+def test_each_frame_is_encoded_exactly_once_and_one_fuse_per_tick() -> None:
+    torch.manual_seed(0)
+    model = build_model(tiny_config())
+    counts = {"rgb": 0, "tactile": 0, "fuse": 0, "fuse_batch": []}
+    encode_rgb, encode_tactile, fuse = model.encode_rgb, model.encode_tactile, model.fuse
+
+    def counting_rgb(frames):
+        counts["rgb"] += frames.shape[0]
+        return encode_rgb(frames)
+
+    def counting_tactile(frames, **kw):
+        counts["tactile"] += frames.shape[0]
+        return encode_tactile(frames, **kw)
+
+    def counting_fuse(current, memory, emb):
+        counts["fuse"] += 1
+        counts["fuse_batch"].append(emb.shape[0])
+        return fuse(current, memory, emb)
+
+    model.encode_rgb, model.encode_tactile, model.fuse = counting_rgb, counting_tactile, counting_fuse
+    estimator = OnlineEstimator(model, LAMP, torch.randn(LAMP.num_skills, 384))
+    rgb, left, right = random_episode(9)
+    for t in range(9):
+        estimator.step(rgb[t], left[t], right[t], (t, t, t))
+    assert counts["rgb"] == 9 and counts["tactile"] == 18 and counts["fuse"] == 9
+    assert counts["fuse_batch"] == [LAMP.num_skills] * 9
+
+
+def test_token_cache_equals_reencoding_and_batched_equals_per_skill_fuse() -> None:
+    torch.manual_seed(1)
+    config = tiny_config()
+    model = build_model(config).eval()
+    embeddings = torch.randn(BLIND.num_skills, 384)
+    estimator = OnlineEstimator(model, BLIND, embeddings)
+    rgb, left, right = random_episode(12, seed=3)
+    to_t = lambda a: torch.from_numpy(a).permute(0, 3, 1, 2).float() / 255.0  # noqa: E731  (N, 3, H, W)
+    for t in range(12):
+        result = estimator.step(rgb[t], left[t], right[t], (t, t, t))
+        assert result.event is None  # an untrained model stays far below every threshold
+        rgb_idx = window_indices(t, config.rgb_horizon, config.rgb_stride)
+        tac_idx = window_indices(t, config.tactile_horizon, config.tactile_stride)
+        frames = WindowFrames(rgb=to_t(rgb[rgb_idx])[None], tactile_left=to_t(left[tac_idx])[None],
+                              tactile_right=to_t(right[tac_idx])[None])
+        with torch.no_grad():
+            tokens = model.encode_window(frames)
+            memory = EventMemory(BLIND.memory_slots).tokens(like=tokens)
+            expected = [float(model.fuse(tokens, memory, embeddings[s : s + 1])) for s in range(BLIND.num_skills)]
+        np.testing.assert_allclose(result.progress, expected, atol=2e-5)
+        assert result.progress.dtype == np.float32 and result.progress.shape == (BLIND.num_skills,)
+
+
+def test_frames_at_another_size_are_resized_like_the_exporter() -> None:
+    from skillformer_core.images import resize
+
+    torch.manual_seed(2)
+    model = build_model(tiny_config())
+    embeddings = torch.randn(LAMP.num_skills, 384)
+    big = random_episode(3, seed=5)
+    small = [np.stack([resize(f, (W, H)) for f in stream]) for stream in big]
+    big_rgb = np.stack([np.kron(f, np.ones((2, 2, 1), dtype=np.uint8)) for f in big[0]])  # (T, 96, 128, 3)
+    a = OnlineEstimator(model, LAMP, embeddings)
+    b = OnlineEstimator(model, LAMP, embeddings)
+    for t in range(3):
+        ra = a.step(big_rgb[t], big[1][t], big[2][t], (t, t, t))
+        rb = b.step(resize(big_rgb[t], (W, H)), small[1][t], small[2][t], (t, t, t))
+        np.testing.assert_array_equal(ra.progress, rb.progress)
+
+
+def test_vision_only_model_never_encodes_tactile() -> None:
+    torch.manual_seed(0)
+    model = build_model(tiny_config(use_tactile=False))
+    estimator = OnlineEstimator(model, LAMP, torch.randn(LAMP.num_skills, 384))
+    rgb, left, right = random_episode(4)
+    for t in range(4):
+        assert estimator.step(rgb[t], left[t], right[t], (t, t, t)).progress.shape == (5,)
+
+
+def test_film_model_runs_without_memory() -> None:
+    torch.manual_seed(0)
+    model = build_model(tiny_config(fusion="film", use_memory=False))
+    estimator = OnlineEstimator(model, LAMP, torch.randn(LAMP.num_skills, 384))
+    assert estimator.memory.capacity == 0
+    rgb, left, right = random_episode(3)
+    for t in range(3):
+        assert estimator.step(rgb[t], left[t], right[t], (t, t, t)).memory_size == 0
+
+
+# ------------------------------------------------------------------------------ event rule (scripted)
+
+def test_windows_follow_window_indices_with_clamping() -> None:
+    estimator, model = scripted()
+    run(estimator, {}, 8)
+    for t, (current, _, _) in enumerate(model.fuse_calls):
+        rgb_ticks = current.rgb[0, :, LAMP.num_skills].tolist()
+        tac_ticks = current.tactile_left[0, :, 0].tolist()
+        assert rgb_ticks == window_indices(t, 2, 3).tolist()
+        assert tac_ticks == window_indices(t, 3, 2).tolist()
+        assert current.tactile_right[0, :, 0].tolist() == tac_ticks
+
+
+def test_event_fires_on_threshold_and_memory_grows_at_the_next_tick() -> None:
+    estimator, model = scripted()
+    # reach bulb (continuous, tau 0.95): 0.94 at tick 3 is not an event, 1.0 at tick 5 is.
+    results = run(estimator, {3: {0: 0.94}, 5: {0: 1.0}, 6: {0: 1.0}}, 8)
+    events = [r.event for r in results if r.event is not None]
+    assert len(events) == 1
+    event = events[0]
+    assert (event.tick, event.skill, event.outcome, event.next_skill) == (5, "reach bulb", 1, "grasp bulb")
+    assert event.progress == pytest.approx(1.0) and event.threshold == 0.95
+    assert event.memory_slot == 0 and event.memory_size == 1 and event.retained_tick == 5
+    assert event.stamp_ns == 1_000_000_000 + 5 * 40_000_000
+    # Window span: the oldest member of any modality is the left tactile frame of tick 1 (tactile
+    # window [1, 3, 5]; the RGB window [2, 5] starts later).
+    assert event.window_start_ns == 1_000_000_000 + 1 * 40_000_000 - 1_000_000
+    assert event.window_end_ns == event.stamp_ns
+    assert [r.memory_size for r in results] == [0, 0, 0, 0, 0, 0, 1, 1]
+    assert [r.active_skill_index for r in results] == [0] * 6 + [1, 1]
+    # Detection at t=5 used M_5 (empty); t=6 sees the window ending at 5.
+    mem5, mem6 = model.fuse_calls[5][1], model.fuse_calls[6][1]
+    assert not mem5.rgb.any()
+    assert mem6.rgb[0, 0, :, LAMP.num_skills].tolist() == window_indices(5, 2, 3).tolist()
+    assert mem6.tactile_left[0, 0, :, 0].tolist() == window_indices(5, 3, 2).tolist()
+
+
+def test_only_the_active_skill_triggers_events() -> None:
+    estimator, _ = scripted()
+    results = run(estimator, {2: {3: 1.0, 4: 1.0}}, 4)  # align / twist high while reach bulb is active
+    assert all(r.event is None for r in results)
+    np.testing.assert_allclose(results[2].progress[3:], [1.0, 1.0])
+
+
+def test_discrete_threshold_and_task_end() -> None:
+    estimator, _ = scripted()
+    estimator.set_active("twist bulb")
+    results = run(estimator, {1: {4: 0.3}}, 3)
+    assert results[0].active_source == "planner"
+    event = results[1].event
+    assert event is not None and event.skill == "twist bulb" and event.next_skill is None
+    assert event.source == "planner"
+    assert results[2].active_skill_index == -1 and results[2].active_source == "tracker"
+
+
+def test_conditional_outcome_sign_picks_the_branch_and_lastk() -> None:
+    estimator, model = scripted(BLIND)
+    schedule = {1: {0: 1.0}, 3: {1: -0.5}, 5: {2: 1.0}, 7: {3: 1.0}, 9: {4: 0.6}}
+    results = run(estimator, schedule, 11, num_skills=10)
+    events = [r.event for r in results if r.event is not None]
+    assert [(e.skill, e.outcome, e.next_skill) for e in events] == [
+        ("reach box 1", 1, "inspect box 1"),
+        ("inspect box 1", -1, "withdraw box 1"),
+        ("withdraw box 1", 1, "reach box 2"),
+        ("reach box 2", 1, "inspect box 2"),
+        ("inspect box 2", 1, "reach puzzle box"),
+    ]
+    assert [e.memory_slot for e in events] == [0, 1, 2, 2, 2]
+    assert [e.tick for e in estimator.memory.events] == [5, 7, 9]
+    assert results[10].active_skill_index == BLIND.index("reach puzzle box")
+    memory = model.fuse_calls[10][1]
+    assert memory.rgb.shape == (1, 3, 2, 16)
+    assert [memory.rgb[0, k, -1, 10].item() for k in range(3)] == [5.0, 7.0, 9.0]
+
+
+def test_reset_clears_memory_tracker_and_tick() -> None:
+    estimator, model = scripted()
+    run(estimator, {1: {0: 1.0}}, 3)
+    assert len(estimator.memory) == 1 and estimator.tracker.active_index == 1 and estimator.tick == 3
+    estimator.reset()
+    assert len(estimator.memory) == 0 and estimator.tracker.active_index == 0 and estimator.tick == 0
+    results = run(estimator, {}, 1)
+    assert results[0].tick == 0 and results[0].memory_size == 0
+    # The ring buffers restart too: the first window is the new frame repeated.
+    assert model.fuse_calls[-1][0].rgb[0, :, 5].tolist() == [0.0, 0.0]
+    estimator.reset("align bulb")
+    assert estimator.tracker.active_name == "align bulb"
+
+
+def test_oracle_mode_fires_once_per_annotated_run() -> None:
+    model = ScriptedModel(tiny_config(), LAMP.num_skills)
+    estimator = OnlineEstimator(model, LAMP, torch.eye(5), active_source="oracle")
+    oracle = [0, 0, 0, 0, -1, 1, 1]
+    results = run(estimator, {1: {0: 1.0}, 2: {0: 1.0}, 4: {0: 1.0}, 6: {1: 1.0}}, 7, oracle=oracle)
+    ticks = [r.tick for r in results if r.event is not None]
+    assert ticks == [1, 6]  # tick 2: same run already fired; tick 4: no annotated skill
+    assert results[1].event.source == "oracle" and results[1].event.next_skill == "grasp bulb"
+    assert [r.active_skill_index for r in results] == oracle
+    with pytest.raises(ModelError, match="oracle_active"):
+        estimator.step(*frames_for(7), (10**10,) * 3)
+
+
+# ------------------------------------------------------------------------------ perturbation hooks
+
+def test_memory_blackout_hides_memory_but_keeps_events() -> None:
+    estimator, model = scripted()
+    estimator.reset(perturbation=MemoryBlackout())
+    results = run(estimator, {1: {0: 1.0}}, 3)
+    assert results[1].event is not None and len(estimator.memory) == 1 and results[2].memory_size == 1
+    assert not model.fuse_calls[2][1].rgb.any()
+
+
+def test_event_jitter_earlier_retains_an_older_window() -> None:
+    estimator, model = scripted()
+    estimator.reset(perturbation=EventJitter(-5))
+    results = run(estimator, {8: {0: 1.0}}, 10)
+    event = results[8].event
+    assert event.retained_tick == 3 and event.memory_slot == 0
+    assert model.fuse_calls[9][1].rgb[0, 0, :, 5].tolist() == window_indices(3, 2, 3).tolist()
+    estimator.reset(perturbation=EventJitter(-5))
+    early = run(estimator, {2: {0: 1.0}}, 3)
+    assert early[2].event.retained_tick == 0  # clamped at the episode start
+
+
+def test_event_jitter_later_delays_the_insertion() -> None:
+    estimator, model = scripted()
+    estimator.reset(perturbation=EventJitter(5))
+    results = run(estimator, {2: {0: 1.0}}, 10)
+    event = results[2].event
+    assert event.retained_tick == 7 and event.memory_slot is None and event.memory_size == 0
+    assert results[3].active_skill_index == 1  # the tracker advances at detection
+    assert [r.memory_size for r in results] == [0] * 8 + [1, 1]
+    assert model.fuse_calls[8][1].rgb[0, 0, -1, 5].item() == 7.0
+
+
+def test_speed_and_reversal_change_the_windows() -> None:
+    estimator, model = scripted()
+    estimator.reset(perturbation=SamplingSpeed(2.0))
+    run(estimator, {}, 14)
+    assert model.fuse_calls[-1][0].rgb[0, :, 5].tolist() == window_indices(13, 2, 6).tolist()
+    assert model.fuse_calls[-1][0].tactile_left[0, :, 0].tolist() == window_indices(13, 3, 4).tolist()
+    estimator.reset(perturbation=FrameReversal())
+    run(estimator, {}, 10)
+    assert model.fuse_calls[-1][0].tactile_left[0, :, 0].tolist() == window_indices(9, 3, 2)[::-1].tolist()
+    estimator.reset()  # back to clean
+    run(estimator, {}, 10)
+    assert model.fuse_calls[-1][0].tactile_left[0, :, 0].tolist() == window_indices(9, 3, 2).tolist()
+
+
+def test_tactile_blackout_reaches_the_encoder() -> None:
+    estimator, model = scripted()
+    estimator.reset(perturbation=TactileBlackout())
+    run(estimator, {}, 2)
+    assert model.fuse_calls[-1][0].tactile_left[0, :, 1].abs().max().item() == 0.0
+    estimator.reset()
+    run(estimator, {}, 2)
+    assert model.fuse_calls[-1][0].tactile_left[0, -1, 1].item() == pytest.approx(90 / 255, abs=1e-3)
+
+
+# ------------------------------------------------------------------------------ validation
+
+def test_invalid_configuration_and_inputs() -> None:
+    model = ScriptedModel(tiny_config(), 5)
+    with pytest.raises(ModelError, match="rows"):
+        OnlineEstimator(model, LAMP, torch.eye(4))
+    with pytest.raises(ConfigError, match="memory_slots"):
+        OnlineEstimator(model, LAMP, torch.eye(5), memory_capacity=4)
+    with pytest.raises(ConfigError, match="active_source"):
+        OnlineEstimator(model, LAMP, torch.eye(5), active_source="magic")
+    no_memory = ScriptedModel(tiny_config(use_memory=False), 5)
+    assert OnlineEstimator(no_memory, LAMP, torch.eye(5)).memory.capacity == 0
+    with pytest.raises(ConfigError, match="no event memory"):
+        OnlineEstimator(no_memory, LAMP, torch.eye(5), memory_capacity=1)
+    estimator = OnlineEstimator(model, LAMP, torch.eye(5))
+    rgb, left, right = frames_for(0)
+    estimator.step(rgb, left, right, (100, 100, 100))
+    with pytest.raises(ModelError, match="older"):
+        estimator.step(rgb, left, right, (50, 50, 50))
+    with pytest.raises(ModelError, match="3 stamps"):
+        estimator.step(rgb, left, right, (200, 200))
+    from skillformer_core.errors import ImageError
+    with pytest.raises(ImageError, match="tactile_left"):
+        estimator.step(rgb, left[..., :2], right, (300, 300, 300))
+
+
+@pytest.mark.parametrize("fusion", ["attention", "film"])
+def test_mixed_precision_runs_encoders_in_fp32_and_fusion_in_bf16(fusion: str) -> None:
+    from skillformer_core.estimator.online import precision_dtypes
+
+    torch.manual_seed(4)
+    config = tiny_config(fusion=fusion, use_memory=fusion == "attention")
+    reference = build_model(config).eval()
+    mixed_model = build_model(config).eval()
+    mixed_model.load_state_dict(reference.state_dict())
+    embeddings = torch.randn(BLIND.num_skills, 384)
+    fp32 = OnlineEstimator(reference, BLIND, embeddings)
+    fusion_dtype, encoder_dtype = precision_dtypes("mixed")
+    mixed = OnlineEstimator(mixed_model, BLIND, embeddings, dtype=fusion_dtype, encoder_dtype=encoder_dtype)
+    assert all(p.dtype == torch.float32 for p in mixed_model.rgb_encoder.parameters())
+    assert all(p.dtype == torch.float32 for p in mixed_model.tactile_proj.parameters())
+    assert mixed_model.skill_proj.weight.dtype == torch.bfloat16
+    rgb, left, right = random_episode(10, seed=5)
+    for t in range(10):
+        a = fp32.step(rgb[t], left[t], right[t], (t, t, t))
+        b = mixed.step(rgb[t], left[t], right[t], (t, t, t))
+        assert b.progress.dtype == np.float32
+        np.testing.assert_allclose(b.progress, a.progress, atol=3e-2)  # bf16 fusion: ~3 significant digits
+    assert mixed._rings["rgb"].tokens.dtype == torch.bfloat16  # the cache holds fusion-precision tokens
+    with pytest.raises(ConfigError, match="precision must be one of fp32, bf16, mixed"):
+        precision_dtypes("fp16")
+
+
+def test_background_subtracting_tactile_encoder_uses_the_episode_first_frames() -> None:
+    torch.manual_seed(2)
+    enc = EncoderConfig(channels=(8, 8, 8, 8), background_subtraction=True)
+    config = tiny_config(tactile_encoder=enc)
+    model = build_model(config).eval()
+    assert model.tactile_needs_background
+    embeddings = torch.randn(LAMP.num_skills, 384)
+    estimator = OnlineEstimator(model, LAMP, embeddings)
+    rgb, left, right = random_episode(8, seed=4)
+    to_t = lambda a: torch.from_numpy(a).permute(0, 3, 1, 2).float() / 255.0  # noqa: E731  (N, 3, H, W)
+    for episode in range(2):  # a reset takes the new episode's first frames as backgrounds
+        if episode:
+            estimator.reset()
+            left, right = left[::-1].copy(), right[::-1].copy()
+        for t in range(8):
+            result = estimator.step(rgb[t], left[t], right[t], (t, t, t))
+        tac_idx = window_indices(7, config.tactile_horizon, config.tactile_stride)
+        rgb_idx = window_indices(7, config.rgb_horizon, config.rgb_stride)
+        frames = WindowFrames(rgb=to_t(rgb[rgb_idx])[None], tactile_left=to_t(left[tac_idx])[None],
+                              tactile_right=to_t(right[tac_idx])[None])
+        with torch.no_grad():
+            tokens = model.encode_window(frames, background_left=to_t(left[:1]), background_right=to_t(right[:1]))
+            memory = EventMemory(LAMP.memory_slots).tokens(like=tokens)
+            expected = model.fuse(tokens, memory, embeddings).numpy()
+            other = model.encode_window(frames, background_left=to_t(left[3:4]), background_right=to_t(right[3:4]))
+        np.testing.assert_allclose(result.progress, expected, atol=2e-5)
+        assert not torch.allclose(other.tactile_left, tokens.tactile_left)  # the background matters
+
+
+# ------------------------------------------------------------------------------ missed-event recovery
+
+def test_successor_evidence_recovers_a_stalled_tracker_and_marks_the_event() -> None:
+    task = dataclasses.replace(BLIND, successor_evidence=0.6, successor_ticks=2)
+    # reach box 1 plateaus at 0.9 (< 0.95: the paper's rule never fires); inspect box 1 ends (-0.3,
+    # past its 0.25 threshold) on ticks 4-6.
+    schedule = {t: {0: 0.9} for t in range(1, 8)}
+    for t in (4, 5, 6):
+        schedule[t][1] = -0.3
+    estimator, model = scripted(task)
+    results = run(estimator, schedule, 8, num_skills=10)
+    events = [r.event for r in results if r.event is not None]
+    assert [(e.tick, e.skill, e.outcome, e.trigger, e.next_skill) for e in events] == [
+        (5, "reach box 1", 1, "successor", "inspect box 1"),  # two ticks of evidence: 4 and 5
+        (6, "inspect box 1", -1, "threshold", "withdraw box 1"),  # then the paper's rule, next tick
+    ]
+    recovered = events[0]
+    assert recovered.progress == pytest.approx(0.9, abs=1e-2) and recovered.threshold == 0.95
+    assert recovered.to_dict()["trigger"] == "successor" and recovered.retained_tick == 5
+    assert [r.memory_size for r in results] == [0] * 6 + [1, 2]  # the recovered window is retained too
+    # The same schedule under the paper's rule stalls at reach box 1; oracle mode never recovers.
+    paper, _ = scripted(BLIND)
+    stalled = run(paper, schedule, 8, num_skills=10)
+    assert all(r.event is None for r in stalled) and [r.active_skill_index for r in stalled] == [0] * 8
+    oracle = OnlineEstimator(ScriptedModel(tiny_config(), 10), task, torch.eye(10), active_source="oracle")
+    oracle_events = [r.event for r in run(oracle, schedule, 8, num_skills=10, oracle=[0] * 8) if r.event]
+    assert oracle_events == []

@@ -1,0 +1,164 @@
+"""Tests of the active-skill tracker over the task graphs."""
+
+from __future__ import annotations
+
+import pytest
+
+from skillformer_core.errors import TaskError
+from skillformer_core.tasks import builtin_task
+from skillformer_core.estimator.tracker import SkillTracker
+
+
+def test_linear_graph_to_the_end() -> None:
+    task = builtin_task("lamp_replacement")
+    tracker = SkillTracker(task)
+    assert tracker.active_name == "reach bulb" and tracker.source == "tracker"
+    visited = [tracker.active_name]
+    while not tracker.finished:
+        tracker.on_event(tracker.active_index, +1)
+        visited.append(tracker.active_name)
+    assert visited == ["reach bulb", "grasp bulb", "reach lamp socket", "align bulb", "twist bulb", None]
+    assert tracker.active_index is None
+
+
+def test_outcome_sign_does_not_branch_non_conditional_skills() -> None:
+    task = builtin_task("bottle_capping")
+    tracker = SkillTracker(task)
+    assert tracker.on_event(task.index("reach bottle cap"), -1) == task.index("grasp cap")
+
+
+def test_conditional_branches_on_outcome() -> None:
+    task = builtin_task("blind_cube_search")
+    tracker = SkillTracker(task)
+    tracker.on_event(task.index("reach box 1"), 1)
+    assert tracker.active_name == "inspect box 1"
+    tracker.on_event(tracker.active_index, -1)
+    assert tracker.active_name == "withdraw box 1"
+    tracker.on_event(tracker.active_index, 1)
+    tracker.on_event(tracker.active_index, 1)
+    assert tracker.active_name == "inspect box 2"
+    tracker.on_event(tracker.active_index, 1)
+    assert tracker.active_name == "reach puzzle box"
+    # inspect box 3 has no failure branch: a failure ends the task.
+    tracker.set_active("inspect box 3")
+    assert tracker.on_event(task.index("inspect box 3"), -1) is None
+    assert tracker.finished
+
+
+def test_planner_override_then_tracking_resumes() -> None:
+    task = builtin_task("lamp_replacement")
+    tracker = SkillTracker(task)
+    tracker.set_active("align bulb")
+    assert tracker.active_name == "align bulb" and tracker.source == "planner"
+    tracker.on_event(tracker.active_index, 1)
+    assert tracker.active_name == "twist bulb" and tracker.source == "tracker"
+    tracker.set_active(None)
+    assert tracker.active_index is None and tracker.source == "planner"
+
+
+def test_reset_returns_to_start_or_given_skill() -> None:
+    task = builtin_task("lamp_replacement")
+    tracker = SkillTracker(task)
+    tracker.on_event(0, 1)
+    tracker.set_active("twist bulb")
+    tracker.reset()
+    assert tracker.active_name == "reach bulb" and tracker.source == "tracker"
+    tracker.reset("grasp bulb")
+    assert tracker.active_index == task.index("grasp bulb")
+
+
+def test_invalid_inputs_raise_task_error() -> None:
+    tracker = SkillTracker(builtin_task("lamp_replacement"))
+    with pytest.raises(TaskError, match="no skill 'fly'"):
+        tracker.set_active("fly")
+    with pytest.raises(TaskError, match="outside"):
+        tracker.on_event(5, 1)
+    with pytest.raises(TaskError, match="outcome"):
+        tracker.on_event(0, 0)
+    with pytest.raises(TaskError):
+        tracker.reset("fly")
+
+
+# ----------------------------------------------------------------------- successor evidence (recovery)
+
+
+def _with_evidence(name: str, level: float = 0.6, ticks: int = 3):
+    from dataclasses import replace
+
+    return replace(builtin_task(name), successor_evidence=level, successor_ticks=ticks)
+
+
+def _progress(task, **values: float) -> list[float]:
+    out = [0.0] * task.num_skills
+    for name, value in values.items():
+        out[task.index(name.replace("_", " "))] = value
+    return out
+
+
+def test_successor_evidence_is_off_by_default() -> None:
+    task = builtin_task("lamp_replacement")
+    assert task.successor_evidence is None
+    tracker = SkillTracker(task)
+    for _ in range(10):
+        assert tracker.successor_evidence(_progress(task, reach_bulb=0.9, grasp_bulb=1.0)) is None
+    assert tracker.active_name == "reach bulb"
+
+
+def test_continuous_successor_must_hold_the_level_for_the_streak() -> None:
+    task = _with_evidence("lamp_replacement", level=0.6, ticks=3)
+    tracker = SkillTracker(task)
+    under_way = _progress(task, reach_bulb=0.88, grasp_bulb=0.65)
+    assert tracker.successor_evidence(under_way) is None
+    assert tracker.successor_evidence(under_way) is None
+    # a tick below the level breaks the streak: three more are needed
+    assert tracker.successor_evidence(_progress(task, reach_bulb=0.88, grasp_bulb=0.59)) is None
+    assert [tracker.successor_evidence(under_way) for _ in range(3)] == [None, None, (1, task.index("grasp bulb"))]
+    # only a successor counts: a later skill's progress is not evidence for the active one
+    tracker.on_event(tracker.active_index, 1)
+    assert tracker.active_name == "grasp bulb"
+    for _ in range(5):
+        assert tracker.successor_evidence(_progress(task, twist_bulb=1.0, align_bulb=1.0)) is None
+
+
+def test_discrete_successor_needs_its_own_threshold() -> None:
+    task = _with_evidence("lamp_replacement", level=0.5, ticks=1)
+    tracker = SkillTracker(task)
+    tracker.set_active("reach lamp socket")  # its successor, align bulb, is discrete (tau 0.25)
+    assert tracker.successor_evidence(_progress(task, align_bulb=0.2)) is None
+    assert tracker.successor_evidence(_progress(task, align_bulb=0.3)) == (1, task.index("align bulb"))
+
+
+def test_conditional_active_skill_takes_the_branch_that_shows_evidence() -> None:
+    task = _with_evidence("blind_cube_search", level=0.6, ticks=2)
+    tracker = SkillTracker(task)
+    tracker.set_active("inspect box 1")
+    failed = _progress(task, withdraw_box_1=0.7, reach_puzzle_box=0.1)
+    assert tracker.successor_evidence(failed) is None
+    assert tracker.successor_evidence(failed) == (-1, task.index("withdraw box 1"))
+    tracker.set_active("inspect box 2")  # the planner's word restarts the count
+    found = _progress(task, withdraw_box_2=0.65, reach_puzzle_box=0.9)  # both under way: the stronger wins
+    assert tracker.successor_evidence(found) is None
+    assert tracker.successor_evidence(found) == (1, task.index("reach puzzle box"))
+    # the winning branch switching mid-streak restarts it
+    tracker.set_active("inspect box 1")
+    assert tracker.successor_evidence(found) is None
+    assert tracker.successor_evidence(failed) is None
+    assert tracker.successor_evidence(failed) == (-1, task.index("withdraw box 1"))
+
+
+def test_conditional_successor_counts_in_either_sign() -> None:
+    task = _with_evidence("blind_cube_search", level=0.6, ticks=1)
+    tracker = SkillTracker(task)  # reach box 1 -> inspect box 1 (conditional, tau 0.25)
+    assert tracker.successor_evidence(_progress(task, inspect_box_1=-0.2)) is None
+    assert tracker.successor_evidence(_progress(task, inspect_box_1=-0.3)) == (1, task.index("inspect box 1"))
+
+
+def test_no_evidence_without_an_active_skill_or_a_successor() -> None:
+    task = _with_evidence("lamp_replacement", level=0.5, ticks=1)
+    tracker = SkillTracker(task)
+    tracker.set_active("twist bulb")  # the last skill: nothing follows it
+    assert tracker.successor_evidence(_progress(task, reach_bulb=1.0)) is None
+    tracker.set_active(None)
+    assert tracker.successor_evidence(_progress(task, reach_bulb=1.0)) is None
+    with pytest.raises(TaskError, match="4 values, expected 5"):
+        SkillTracker(task).successor_evidence([0.0] * 4)

@@ -1,0 +1,121 @@
+"""LiveSynchronizer: sets as the core policy forms them, and recovery when stamps jump backwards."""
+
+from __future__ import annotations
+
+from skillformer_core.sync.live import LiveSynchronizer
+
+MS = 1_000_000
+
+
+def _feed(sync: LiveSynchronizer, t0_ns: int, n: int) -> list:
+    sets = []
+    for i in range(n):
+        t = t0_ns + i * 40 * MS
+        for stream, offset in ((0, 0), (1, 3 * MS), (2, 5 * MS)):
+            sets += sync.add(stream, t + offset, (stream, i))
+    return sets
+
+
+def test_sets_then_recovery_after_a_loop() -> None:
+    sync = LiveSynchronizer(3, max_interval_ns=20 * MS)
+    first = _feed(sync, 10_000 * MS, 20)
+    assert len(first) >= 18 and all(s.spread_ns == 5 * MS for s in first)
+    # The bag loops: stamps restart 0.8 s earlier. Without the reset nothing would ever pair again.
+    second = _feed(sync, 10_000 * MS, 20)
+    assert sync.clock_resets == 1
+    assert len(second) >= 18
+    assert [p[1] for p in second[0].payloads] == [0, 0, 0]
+
+
+def test_small_reordering_is_not_a_jump() -> None:
+    sync = LiveSynchronizer(3, max_interval_ns=20 * MS)
+    _feed(sync, 0, 5)
+    sync.add(0, 100 * MS, "late")  # 60 ms behind the newest rgb stamp: jitter, not a new timeline
+    assert sync.clock_resets == 0
+    assert sum(sync.dropped) >= 1  # the out-of-order message is dropped by the policy and counted
+
+
+def _jittered_streams(seed: int, n: int = 120) -> list[tuple[int, int, int]]:
+    """(arrival_ns, stream, stamp_ns): RGB at 30 Hz, two tactile streams at 25 Hz with publish jitter."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n):
+        out.append((int(i * 33.333 * MS), 0, int(i * 33.333 * MS)))
+    for stream, phase in ((1, 7), (2, 19)):
+        for i in range(int(n * 0.8)):
+            stamp = int((phase + i * 40.0 + rng.uniform(0.0, 12.0)) * MS)
+            out.append((stamp, stream, stamp))
+    return sorted(out)
+
+
+def test_min_interval_bounds_emit_the_same_sets_sooner() -> None:
+    from skillformer_core.live.node_config import SyncNodeConfig
+
+    for seed in range(5):
+        messages = _jittered_streams(seed)
+        results = []
+        for rgb_ms, tac_ms in ((0.0, 0.0), (25.0, 20.0)):
+            sync = SyncNodeConfig(rgb_min_interval_ms=rgb_ms, tactile_min_interval_ms=tac_ms).make_synchronizer()
+            arrival = {}
+            sets, waits = [], []
+            for now, stream, stamp in messages:
+                arrival[(stream, stamp)] = now
+                for s in sync.add(stream, stamp, None):
+                    sets.append(s.stamps_ns)
+                    waits.append(now - max(arrival[(i, t)] for i, t in enumerate(s.stamps_ns)))
+            results.append((sets, waits, sync.bound_violations))
+        (exact, exact_wait, _), (bounded, bounded_wait, violations) = results
+        assert violations == (0, 0, 0)  # gaps are >= 28 ms here, above both bounds
+        assert bounded == exact[: len(bounded)] and len(bounded) >= len(exact)
+        assert sum(bounded_wait[: len(exact)]) < 0.8 * sum(exact_wait)  # the proof needs fewer later messages
+
+
+def test_bound_violations_are_counted_across_resets() -> None:
+    sync = LiveSynchronizer(3, max_interval_ns=20 * MS, min_interval_ns=(30 * MS, 0, 0))
+    sync.add(0, 1000 * MS, None)
+    sync.add(0, 1010 * MS, None)  # 10 ms after its predecessor: below the 30 ms bound
+    assert sync.bound_violations == (1, 0, 0)
+    sync.add(0, 10 * MS, None)  # a backward jump: the policy restarts, the count stays
+    assert sync.clock_resets == 1 and sync.bound_violations == (1, 0, 0)
+
+
+def test_lag_violations_are_counted_across_resets() -> None:
+    sync = LiveSynchronizer(3, max_interval_ns=20 * MS, max_lag_ns=(None, 10 * MS, 10 * MS))
+    sync.add(0, 1000 * MS, None)
+    sync.add(1, 980 * MS, None)  # 20 ms behind the newest stamp received: later than the 10 ms bound
+    assert sync.lag_violations == (0, 1, 0)
+    sync.add(0, 10 * MS, None)  # a backward jump: the policy restarts, the count stays
+    assert sync.clock_resets == 1 and sync.lag_violations == (0, 1, 0)
+
+
+def test_every_message_is_accounted_for_across_resets() -> None:
+    # Messages queued when the timeline restarts are dropped, and counted: before, they vanished, so
+    # a node's diagnostics under-reported what a clock jump cost.
+    sync = LiveSynchronizer(3, max_interval_ns=20 * MS)
+    fed = [0, 0, 0]
+    sets = 0
+    for t0, n in ((10_000 * MS, 20), (10_000 * MS, 20), (20_000 * MS, 5)):
+        for i in range(n):
+            t = t0 + i * 40 * MS
+            for stream, offset in ((0, 0), (1, 3 * MS), (2, 5 * MS)):
+                sets += len(sync.add(stream, t + offset, None))
+                fed[stream] += 1
+        sync.add(1, t0 + n * 40 * MS + 3 * MS, None)  # an extra left frame left queued at the jump
+        fed[1] += 1
+    assert sync.clock_resets == 1
+    for stream in range(3):
+        assert fed[stream] == sets + sync.dropped[stream] + sync.queued()[stream], stream
+
+
+def test_gap_stamps_only_pass_header_stamps_on() -> None:
+    # Stream 0 runs on its header stamps, stream 1 on receipt time: a starved node receives a backlog in a
+    # burst, so receipt-time gaps are no evidence of lost frames and are not handed to the gap estimate.
+    sync = LiveSynchronizer(3, max_interval_ns=20 * MS, stamp_sources=("header", "receipt", "auto"))
+    assert sync.gap_stamps() == (None, None, None)
+    sync.add_message(0, 1_000 * MS, 1_007 * MS, "rgb")
+    sync.add_message(1, 1_003 * MS, 1_009 * MS, "left")
+    sync.add_message(2, 1_005 * MS, 1_011 * MS, "right")
+    assert sync.last_stamps() == (1_000 * MS, 1_009 * MS, 1_005 * MS)
+    assert sync.gap_stamps() == (1_000 * MS, None, 1_005 * MS)
