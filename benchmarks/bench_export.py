@@ -28,7 +28,8 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from skillformer_core.bag import bag_info, find_bags  # noqa: E402
+from skillformer_core.bag import find_bags  # noqa: E402
+from skillformer_core.recordings.info import bag_info  # noqa: E402
 from skillformer_core.recordings.export import ExportConfig, export_bags  # noqa: E402
 
 

@@ -5,3 +5,9 @@
 base: _base_cpu.yaml
 task: blind_cube_search
 init_from: artifacts/runs/cpu_blind_cube_search_rgb/model
+# Stage-2 memories: each episode's from the events under the annotated active skill (the paper's
+# protocol) or from those the deployed tracker retains, drawn at every refresh. With the paper's rule
+# only, the model reads the memories of the paper's protocol (annotated 63.2) but not the ones the node
+# builds live, where late "withdraw box k" events leave other windows in memory (tracker 136.2); mixed:
+# 71.7 / 84.1 (docs/journal.md, 2026-12-18).
+stage2_events: mixed

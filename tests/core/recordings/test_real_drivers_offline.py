@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from skillformer_core.bag import bag_info
+from skillformer_core.recordings.info import bag_info
 from skillformer_core.recordings.dataset import EpisodeData
 from skillformer_core.errors import DatasetError
 from skillformer_core.recordings.export import ExportConfig, export_bag
