@@ -232,6 +232,10 @@ def _tracker_events(model: torch.nn.Module, task: TaskSpec, episode: Any, embedd
     tracker = SkillTracker(task)
     memory = EventMemory(capacity)
     events: list[SelectedEvent] = []
+    # Every event restarts the fusion at the next tick with the new memory and skill, so what a stretch
+    # fused past its event is wasted: short stretches that double while nothing fires (an episode of T
+    # ticks and E events costs about T + E * 32 single-skill fusions, not E * T).
+    stretch = min(32, chunk)
     t = 0
     while t < num_ticks and tracker.active_index is not None:
         skill = int(tracker.active_index)
@@ -244,7 +248,7 @@ def _tracker_events(model: torch.nn.Module, task: TaskSpec, episode: Any, embedd
                 name = spec.successor(outcome)
                 if name is not None and task.index(name) not in queried:
                     queried.append(task.index(name))
-        ticks = np.arange(t, min(t + chunk, num_ticks), dtype=np.int64)
+        ticks = np.arange(t, min(t + stretch, num_ticks), dtype=np.int64)
         current = window_tokens(tokens, ticks, config)
         memory_tokens = memory.tokens(like=window_tokens(tokens, ticks[:1], config)) if capacity > 0 else None
         values = np.empty((len(queried), len(ticks)), dtype=np.float64)
@@ -269,6 +273,7 @@ def _tracker_events(model: torch.nn.Module, task: TaskSpec, episode: Any, embedd
                 break
         if fired is None:
             t = int(ticks[-1]) + 1
+            stretch = min(2 * stretch, chunk)
             continue
         i, outcome, trigger = fired
         tick = int(ticks[i])
@@ -278,4 +283,5 @@ def _tracker_events(model: torch.nn.Module, task: TaskSpec, episode: Any, embedd
         events.append(SelectedEvent(tick, skill, outcome, value, trigger))
         tracker.on_event(skill, outcome)
         t = tick + 1
+        stretch = min(32, chunk)
     return events
