@@ -19,7 +19,7 @@ def test_shipped_params_files_load() -> None:
     # The task the checkpoint was trained on, and a checkpoint that ships (issue 15: it pointed at
     # artifacts/checkpoints/, which does not exist).
     assert infer.task == "" and infer.input_mode == "synced"
-    checkpoint = CONFIG.parents[2] / infer.checkpoint
+    checkpoint = CONFIG.parents[1] / infer.checkpoint
     assert infer.checkpoint == "checkpoints/cpu_lamp_replacement" and (checkpoint / "config.json").is_file()
     assert infer.sync_config().rgb_topic == infer.rgb_topic
     assert sync.min_interval_ns == (25_000_000, 10_000_000, 10_000_000)
