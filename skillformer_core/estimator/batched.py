@@ -8,7 +8,7 @@ causally with the memory its own events build, exactly as :func:`skillformer_cor
 with ``active_source="oracle"`` would.
 
 Running the online estimator tick by tick costs one Python step and S skill queries per tick. This is a
-batched equivalent that gives the same events (``tests/core/training/test_events.py`` compares them):
+batched equivalent that gives the same events (``tests/core/estimator/test_batched.py`` compares them):
 
 1. every frame of the episode is encoded once, in large batches (the encoders are per-frame);
 2. windows are gathers of those tokens (:func:`~skillformer_core.estimator.windows.window_indices_batch`);
@@ -24,8 +24,9 @@ instead (``run_episode`` with ``active_source="tracker"``): the active skill is 
 :class:`~skillformer_core.estimator.tracker.SkillTracker`'s, moved along the task graph by these very events, so a
 late event delays every later skill exactly as it does live. The batching is the same: between two
 events the active skill and the memory are fixed, so the ticks up to the next event are fused in chunks
-querying the active skill (and, when the task sets ``successor_evidence``, its successors). Numerics: batched kernels may differ from single-frame ones in the last float bits;
-a tick whose progress sits within ~1e-6 of its threshold could flip. That is far below anything
+querying the active skill (and, when the task sets ``successor_evidence``, its successors).
+
+Numerics: batched kernels may differ from single-frame ones in the last float bits; a tick whose progress sits within ~1e-6 of its threshold could flip. That is far below anything
 training depends on.
 """
 
