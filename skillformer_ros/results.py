@@ -439,7 +439,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             "held-out episodes, every skill queried on every tick, memory filled by the model's own events; "
             "\"annot.\": the annotated active skill (the paper's protocol), \"tracker\": the node's own tracker "
             "(as deployed). Key skill change against Vision Only / w/o Events in the annotated protocol "
-            "(negative = lower error). Written by `python -m skillformer_ros.results`.\n\n"
+            "(negative = lower error). Active skill ✓: share of ticks on which the tracker's active skill agrees "
+            "with the annotation (while no skill is executed, the next one to be executed also agrees: the "
+            "tracker holds it). Written by `python -m skillformer_ros.results`.\n\n"
             + summary_table(summary) + "\n## Claims\n\n" + _claims_table(claims))
     except SkillformerError as exc:
         print(f"skillformer-results: error: {exc}", file=sys.stderr)

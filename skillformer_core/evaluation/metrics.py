@@ -44,6 +44,7 @@ from ..errors import ConfigError
 __all__ = [
     "PHASES",
     "error_by_phase",
+    "tracker_agrees",
     "DELAY_THRESHOLD",
     "METRIC_NAMES",
     "NEAR_CONSTANT_STD",
@@ -352,3 +353,28 @@ def error_by_phase(progress: np.ndarray, targets: np.ndarray, annotated_active: 
         out[s, 1] = squared[(ticks >= first) & (ticks <= last), s].sum()
         out[s, 2] = squared[ticks > last, s].sum()
     return out
+
+
+def tracker_agrees(active: np.ndarray, annotated_active: np.ndarray) -> np.ndarray:
+    """Per tick, whether an estimator's active skill agrees with the annotation: what agreement scores.
+
+    ``active`` and ``annotated_active`` are ``(T,)`` skill indices (-1 none). While a skill is executed,
+    only that skill agrees. On a tick where none is executed (before the first instance, in a gap
+    between two, after the last) both "none" and the *next* skill to be executed agree: a tracker has
+    no "not yet started" state -- it holds the task's first skill from the first tick and, after an
+    event, the successor before it starts -- while the annotated protocol shows none. So a tracker that
+    switches exactly at every annotated end, and the annotation itself, both score 1.0.
+    """
+    estimated = np.asarray(active)
+    annotated = np.asarray(annotated_active)
+    if estimated.ndim != 1 or estimated.shape != annotated.shape:
+        raise ConfigError(f"active shape {estimated.shape} and annotated_active shape {annotated.shape} must "
+                          "be equal (T,)")
+    upcoming = np.full(annotated.shape, -1, dtype=np.int64)
+    following = -1
+    for t in range(annotated.shape[0] - 1, -1, -1):
+        if annotated[t] >= 0:
+            following = int(annotated[t])
+        upcoming[t] = following
+    idle = annotated < 0
+    return (estimated == annotated) | (idle & (estimated == upcoming))

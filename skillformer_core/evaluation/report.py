@@ -28,7 +28,7 @@ import torch
 
 from .. import __version__
 from ..fsutil import atomic_write_text as _atomic_write_text
-from .metrics import Aggregate, SkillMetrics, aggregate, tick_rate_hz
+from .metrics import Aggregate, SkillMetrics, aggregate, tick_rate_hz, tracker_agrees
 from ..estimator.online import EpisodeRun, EventRecord
 from ..tasks import TaskSpec
 
@@ -100,11 +100,12 @@ class EpisodeEval:
 
     @property
     def active_agreement(self) -> float:
-        """Fraction of ticks whose active skill (tracker, planner or oracle) is the annotated one (NaN for a
-        report without an estimator, whose ``run.active`` is all -1)."""
+        """Fraction of ticks whose active skill (tracker, planner or oracle) agrees with the annotation
+        (:func:`~skillformer_core.evaluation.metrics.tracker_agrees`; NaN for a report without an
+        estimator, whose ``run.active`` is all -1)."""
         if not self.num_ticks or not (self.run.active >= 0).any():
             return float("nan")
-        return float(np.mean(self.run.active == self.annotated_active))
+        return float(np.mean(tracker_agrees(self.run.active, self.annotated_active)))
 
 
 @dataclass
@@ -192,16 +193,18 @@ class EvalReport:
     def tracking(self) -> dict[str, Any]:
         """How well the active skill was followed: what a planner reading ``active_skill`` gets.
 
-        ``agreement``: fraction of all ticks whose active skill equals the annotated one (-1 = none on
-        both sides counts as agreement); ``per_skill[s]``: of the ticks where ``s`` is annotated active,
-        the fraction where the estimator also had ``s`` active; ``events_by_trigger``: events fired by the
-        paper's threshold rule vs recovered from a successor (:meth:`SkillTracker.successor_evidence`).
+        ``agreement``: fraction of all ticks whose active skill agrees with the annotation
+        (:func:`~skillformer_core.evaluation.metrics.tracker_agrees`: the executing skill; on a tick
+        where none is executed, none or the next one to be executed); ``per_skill[s]``: of the ticks
+        where ``s`` is annotated active, the fraction where the estimator also had ``s`` active;
+        ``events_by_trigger``: events fired by the paper's threshold rule vs recovered from a successor (:meth:`SkillTracker.successor_evidence`).
         A report without an estimator (``active_source == "none"``: ReWiND, precomputed curves) has none.
         """
         if not self.episodes or self.active_source == "none":
             return {"agreement": float("nan"), "per_skill": {}, "events_by_trigger": {}}
         active = np.concatenate([e.run.active for e in self.episodes])
         annotated = np.concatenate([np.asarray(e.annotated_active) for e in self.episodes])
+        agrees = np.concatenate([tracker_agrees(e.run.active, e.annotated_active) for e in self.episodes])
         per_skill = {}
         for i, name in enumerate(self.skill_names):
             mask = annotated == i
@@ -210,7 +213,7 @@ class EvalReport:
         for e in self.episodes:
             for ev in e.events:
                 triggers[ev.trigger] = triggers.get(ev.trigger, 0) + 1
-        return {"agreement": float(np.mean(active == annotated)), "per_skill": per_skill,
+        return {"agreement": float(np.mean(agrees)), "per_skill": per_skill,
                 "events_by_trigger": triggers}
 
     @property

@@ -14,6 +14,7 @@ from skillformer_core.recordings.annotations import EpisodeAnnotation, SkillInst
 from skillformer_core.recordings.dataset import EpisodeData, open_dataset, write_episode, write_index
 from skillformer_core.errors import CheckpointError, DatasetError
 from skillformer_core.evaluation.combined import combined_markdown
+from skillformer_core.evaluation.metrics import tracker_agrees
 from skillformer_core.evaluation.run import EvalSpec, evaluate, evaluate_many
 from skillformer_core.model.resolve import skill_embeddings_for
 from skillformer_core.model import EncoderConfig, ModelConfig, WindowTokens, build_model
@@ -69,7 +70,7 @@ def lamp_annotation(episode: str, ticks: int) -> EpisodeAnnotation:
     bounds = np.linspace(0, ticks - 1, LAMP.num_skills + 1).astype(int)
     skills = []
     for i, spec in enumerate(LAMP.skills):
-        start = bounds[i] + (1 if i else 0)
+        start = bounds[i] + (1 if i else 3)  # idle for the first 3 ticks, as recordings are
         skills.append(SkillInstance(spec.name, spec.progress_type, T0 + int(start) * TICK_NS,
                                     T0 + int(bounds[i + 1]) * TICK_NS, 1))
     return EpisodeAnnotation(task=LAMP.name, episode=episode, skills=tuple(skills))
@@ -132,12 +133,14 @@ def test_perfect_model_scores_perfectly_and_tracks_the_annotated_skills(dataset)
     tracking = report.tracking()
     active = np.concatenate([ep.run.active for ep in report.episodes])
     annotated = np.concatenate([ep.annotated_active for ep in report.episodes])
-    assert tracking["agreement"] == pytest.approx(float(np.mean(active == annotated)))
-    assert 0.8 < tracking["agreement"] < 1.0
+    # Before the first instance nothing is executed and the tracker already holds "reach bulb": that agrees.
+    assert (annotated[:3] == -1).all() and (active[:3] == 0).all()
+    assert tracking["agreement"] == pytest.approx(float(np.mean(tracker_agrees(active, annotated))))
+    assert float(np.mean(active == annotated)) < tracking["agreement"] < 1.0
     assert tracking["per_skill"]["reach bulb"] == pytest.approx(1.0)  # the tracker starts there
     assert tracking["events_by_trigger"] == {"threshold": 10}
     assert [ep.to_dict()["active_agreement"] for ep in report.episodes] == pytest.approx(
-        [float(np.mean(ep.run.active == ep.annotated_active)) for ep in report.episodes])
+        [float(np.mean(tracker_agrees(ep.run.active, ep.annotated_active))) for ep in report.episodes])
     assert "| active skill agrees with the annotation (tracker) |" in report.to_markdown()
     agg = report.aggregate
     assert agg.overall["mse"].count == 10 and agg.overall["delay_ticks"].count == 10

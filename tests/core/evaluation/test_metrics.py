@@ -169,3 +169,21 @@ def test_a_nearly_constant_prediction_gets_no_pearson_r() -> None:
     idle = skill_metrics(np.zeros(50), np.zeros(50), "s", rate_hz=25.0)
     assert not idle.near_constant and math.isnan(idle.pearson_r)
     assert m.to_dict()["near_constant"] is True and m.to_dict()["pearson_r"] is None
+
+
+def test_tracker_agrees_counts_the_pending_skill_on_idle_ticks() -> None:
+    from skillformer_core.evaluation.metrics import tracker_agrees
+
+    # Idle for 2 ticks, skill 0 for 3, a gap of 1, skill 1 for 2, idle for 2 after the last instance.
+    annotated = np.array([-1, -1, 0, 0, 0, -1, 1, 1, -1, -1])
+    ideal = np.array([0, 0, 0, 0, 0, 1, 1, 1, -1, -1])  # a tracker switching exactly at every end
+    assert tracker_agrees(ideal, annotated).all()
+    assert tracker_agrees(annotated, annotated).all()  # the annotation itself (oracle mode)
+    late = np.array([0, 0, 0, 0, 0, 0, 1, 1, 1, -1])  # skill 0 held through the gap, skill 1 one tick late
+    np.testing.assert_array_equal(tracker_agrees(late, annotated),
+                                  [True, True, True, True, True, False, True, True, False, True])
+    early = np.array([1, 0, 1, 0, 0, -1, 1, -1, -1, -1])  # a wrong skill before the start, none too early
+    np.testing.assert_array_equal(tracker_agrees(early, annotated),
+                                  [False, True, False, True, True, True, True, False, True, True])
+    with pytest.raises(ConfigError, match="must be equal"):
+        tracker_agrees(ideal[:-1], annotated)
