@@ -42,7 +42,8 @@ sys.path.insert(0, str(ROOT))
 from skillformer_core.training.config import deep_merge, load_train_config  # noqa: E402
 from skillformer_core.estimator.batched import SelectedEvent  # noqa: E402
 from skillformer_core.training.rewind_trainer import RewindTrainer  # noqa: E402
-from skillformer_core.training.trainer import SkillFormerTrainer, TrainerBase  # noqa: E402
+from skillformer_core.training.base_trainer import TrainerBase  # noqa: E402
+from skillformer_core.training.trainer import SkillFormerTrainer  # noqa: E402
 from skillformer_ros.train_cli import parse_overrides  # noqa: E402  (pure: no ROS import)
 
 

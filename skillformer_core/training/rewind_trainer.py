@@ -41,7 +41,7 @@ from ..errors import ConfigError, DatasetError
 from .config import TrainConfig
 from ..evaluation.rewind_predict import causal_clip, episode_features, rewind_predict_episode
 from .sampler import epoch_rng, shard_indices
-from .trainer import TrainerBase
+from .base_trainer import TrainerBase
 
 __all__ = ["ClipSamples", "RewindTrainer"]
 

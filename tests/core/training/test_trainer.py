@@ -9,16 +9,14 @@ import numpy as np
 import pytest
 import torch
 
-from skillformer_core.errors import CheckpointError, ConfigError, TrainingError
+from skillformer_core.errors import CheckpointError, ConfigError, DatasetError, TrainingError
 from skillformer_core.estimator.memory import memory_capacity_for
 from skillformer_core.model.checkpoint import load_checkpoint
-from skillformer_core.training import trainer as trainer_module
+from skillformer_core.recordings.dataset import open_dataset
+from skillformer_core.training import base_trainer
 from skillformer_core.training.config import train_config_from_dict
-from skillformer_core.training.trainer import (
-    SkillFormerTrainer,
-    build_param_groups,
-    lr_factor,
-)
+from skillformer_core.training.optimization import build_param_groups, lr_factor
+from skillformer_core.training.trainer import SkillFormerTrainer
 
 from .conftest import eager_events_task, tiny_model_dict, tiny_train_dict
 
@@ -146,7 +144,7 @@ def test_checkpoint_is_atomic(lamp_export: Path, lamp_embeddings, tmp_path: Path
     def broken(*_args, **_kwargs):
         raise OSError("disk full")
 
-    monkeypatch.setattr(trainer_module, "save_optimizer_state", broken)
+    monkeypatch.setattr(base_trainer, "save_optimizer_state", broken)
     trainer.global_step = 3
     with pytest.raises(OSError, match="disk full"):
         trainer.save_checkpoint()
@@ -249,7 +247,7 @@ def test_several_queries_learn_and_keep_the_tick_draws(lamp_export: Path, lamp_e
 
 
 def test_precision_auto_picks_bf16_only_where_it_is_native(monkeypatch) -> None:
-    from skillformer_core.training.trainer import resolve_precision
+    from skillformer_core.training.optimization import resolve_precision
 
     cpu = torch.device("cpu")
     assert resolve_precision("fp32", cpu) == "fp32" and resolve_precision("bf16", cpu) == "bf16"
@@ -423,13 +421,13 @@ def test_a_non_finite_loss_stops_training_with_a_training_error(lamp_export: Pat
 
 def test_conditional_targets_ramp_trains_on_a_ramp_and_leaves_the_rest(tmp_path: Path) -> None:
     from skillformer_core.tasks import ProgressType, resolve_task
-    from skillformer_core.training.trainer import training_targets
+    from skillformer_core.training.train_data import training_targets
 
     from .conftest import random_embeddings, write_tiny_export
 
     task = resolve_task("blind_cube_search")
     root = write_tiny_export(tmp_path / "export", task, num_train=2, num_ticks=60)
-    exported = {ep.episode: ep.targets.copy() for ep in trainer_module.open_dataset(root, "train")}
+    exported = {ep.episode: ep.targets.copy() for ep in open_dataset(root, "train")}
     trainer = SkillFormerTrainer(train_config_from_dict(tiny_train_dict(
         root, tmp_path / "run", task="blind_cube_search", conditional_targets="ramp")),
         skill_embeddings=random_embeddings(task), log=lambda _m: None)
@@ -450,11 +448,11 @@ def test_conditional_targets_ramp_trains_on_a_ramp_and_leaves_the_rest(tmp_path:
             checked += 1
     assert checked >= 1
     # Evaluation keeps scoring the exported targets.
-    assert all(np.array_equal(ep.targets, exported[ep.episode]) for ep in trainer_module.open_dataset(root, "train"))
+    assert all(np.array_equal(ep.targets, exported[ep.episode]) for ep in open_dataset(root, "train"))
     # An export whose stored targets its annotation no longer gives is refused, naming the episode.
     ep = trainer.episodes[0]
     ep.targets = exported[ep.episode] + 0.5
-    with pytest.raises(trainer_module.DatasetError, match=rf"{ep.episode}: the stored targets differ"):
+    with pytest.raises(DatasetError, match=rf"{ep.episode}: the stored targets differ"):
         training_targets(ep, task, "ramp")
     with pytest.raises(ConfigError, match="conditional_targets must be one of exported, terminal, ramp"):
         train_config_from_dict(tiny_train_dict(root, tmp_path / "x", conditional_targets="soft"))
