@@ -15,7 +15,7 @@ import tempfile
 import uuid
 from pathlib import Path
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "replace_directory"]
+__all__ = ["atomic_write_bytes", "atomic_write_text", "fsync_file", "replace_directory"]
 
 
 def atomic_write_bytes(path: str | Path, data: bytes, durable: bool = False) -> Path:
@@ -40,6 +40,15 @@ def atomic_write_bytes(path: str | Path, data: bytes, durable: bool = False) -> 
 def atomic_write_text(path: str | Path, text: str, durable: bool = False) -> Path:
     """UTF-8 ``text`` to ``path`` atomically; see :func:`atomic_write_bytes`."""
     return atomic_write_bytes(path, text.encode("utf-8"), durable=durable)
+
+
+def fsync_file(path: Path) -> None:
+    """Flush the data of the file ``path`` to disk (before a rename that publishes it)."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def replace_directory(staged: str | Path, final: str | Path) -> Path:

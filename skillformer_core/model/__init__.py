@@ -3,7 +3,8 @@
 Files: ``config.py`` (dataclasses), ``encoders.py`` (per-frame image encoders), ``faf.py`` (FeelAnyForce
 tactile encoder and its checkpoint conversion), ``text.py`` (frozen skill-text encoder),
 ``skillformer.py`` (the fusion model), ``film.py`` / ``rewind.py`` (baselines), ``checkpoint.py``
-(JSON + safetensors), ``torch_import.py`` (the only reader of third-party torch files).
+(JSON + safetensors; its parts ``checkpoint_document.py``, ``checkpoint_weights.py``, ``checkpoint_save.py``
+and ``checkpoint_load.py``), ``torch_import.py`` (the only reader of third-party torch files).
 """
 
 from __future__ import annotations

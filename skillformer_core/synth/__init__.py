@@ -2,8 +2,10 @@
 two GelSight Mini sensors, and written as rosbag2 directories with their skill annotations.
 
 Layout: :mod:`.world` (the shared value types), :mod:`.scripts` (skill timelines and the motion / contact
-behind them), :mod:`.scenes` (camera renderer), :mod:`.gelsight` (tactile renderer), :mod:`.generate`
-(driver timing, episodes, bags, the process pool). ``skillformer-bag synth`` is the command line.
+behind them; its parts are :mod:`.tracks`, :mod:`.episode_script`, :mod:`.script_builder` and
+:mod:`.task_scripts`), :mod:`.scenes` (camera renderer), :mod:`.gelsight` (tactile renderer),
+:mod:`.generate` (driver timing, episodes, bags, the process pool). ``skillformer-bag synth`` is the
+command line.
 """
 
 from __future__ import annotations

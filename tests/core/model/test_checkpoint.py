@@ -15,12 +15,12 @@ from skillformer_core.model.checkpoint import (
     CONFIG_FILE,
     EMBEDDINGS_FILE,
     WEIGHTS_FILE,
-    _sha256,
     load_checkpoint,
     read_checkpoint_config,
     save_checkpoint,
 )
 from skillformer_core.model.rewind import ReWiNDModel
+from skillformer_core.model.shipped_weights import file_sha256
 from skillformer_core.tasks import builtin_task
 
 from .builders import random_tokens, small_config
@@ -122,7 +122,7 @@ def test_layout_and_atomic_overwrite(saved, tmp_path: Path) -> None:
     document = read_checkpoint_config(path)
     assert document["model_type"] == "skillformer" and document["version"] == 2
     assert document["skill_vocabularies"][CUBE.name] == list(CUBE.skill_names)
-    assert document["files"][WEIGHTS_FILE]["sha256"] == _sha256(path / WEIGHTS_FILE)
+    assert document["files"][WEIGHTS_FILE]["sha256"] == file_sha256(path / WEIGHTS_FILE)
     with pytest.raises(CheckpointError, match="already exists"):
         save_checkpoint(path, model, vocabularies(), overwrite=False)
     save_checkpoint(path, model, vocabularies(), {"epoch": 4})
@@ -163,7 +163,7 @@ def rewrite_weights(path: Path, edit) -> None:
     save_file(state, str(path / WEIGHTS_FILE))
 
     def fix(document):
-        document["files"][WEIGHTS_FILE] = {"sha256": _sha256(path / WEIGHTS_FILE),
+        document["files"][WEIGHTS_FILE] = {"sha256": file_sha256(path / WEIGHTS_FILE),
                                            "bytes": (path / WEIGHTS_FILE).stat().st_size}
 
     edit_config(path, fix)
@@ -189,7 +189,7 @@ def test_refuses_truncated_embeddings(saved) -> None:
 def test_refuses_unreadable_weights_even_with_matching_hash(saved) -> None:
     path, _ = saved
     (path / WEIGHTS_FILE).write_bytes(b"not a safetensors file")
-    edit_config(path, lambda d: d["files"].update({WEIGHTS_FILE: {"sha256": _sha256(path / WEIGHTS_FILE),
+    edit_config(path, lambda d: d["files"].update({WEIGHTS_FILE: {"sha256": file_sha256(path / WEIGHTS_FILE),
                                                                    "bytes": 22}}))
     with pytest.raises(CheckpointError, match="could not read the weights"):
         load_checkpoint(path)
