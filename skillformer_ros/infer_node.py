@@ -34,10 +34,8 @@ import time
 from dataclasses import dataclass
 from typing import Any, Sequence
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from sensor_msgs.msg import CompressedImage, Image
@@ -61,6 +59,7 @@ from .conversions import (
     stamp_to_ns,
     synced_members,
 )
+from .node_process import run_node
 from .params import ConfigParameters
 from .qos import event_qos, output_qos, progress_qos, sensor_input_qos, synced_qos
 
@@ -480,30 +479,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     lifecycle = "--lifecycle" in args[:ros_start]
     if lifecycle:
         args.remove("--lifecycle")
-    rclpy.init(args=args)
-    node = None
-    code = 0
     try:
-        node = LifecycleInferNode() if lifecycle else InferNode()
-        # One executor thread. Its callbacks only enqueue (they never wait for a tick: the runtime's sensor
-        # bookkeeping has a lock of its own), so one thread keeps up; rclpy's MultiThreadedExecutor with
-        # two threads competed with the worker for the GIL and, with the synchronizer in process, lost
-        # most sensor messages (`benchmarks/bench_pipeline.py`: blind search 97 of 442 sets, compute p99 1.9 s;
-        # single-threaded: 442 of 442, p99 25 ms). The price: a set_task call (which may embed a new task's
-        # skill names) holds up the sensor callbacks while it runs; the switch starts a new episode anyway.
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        # One executor thread (run_node's default spin). Its callbacks only enqueue (they never wait for a
+        # tick: the runtime's sensor bookkeeping has a lock of its own), so one thread keeps up; rclpy's
+        # MultiThreadedExecutor with two threads competed with the worker for the GIL and, with the
+        # synchronizer in process, lost most sensor messages (`benchmarks/bench_pipeline.py`: blind search
+        # 97 of 442 sets, compute p99 1.9 s; single-threaded: 442 of 442, p99 25 ms). The price: a set_task
+        # call (which may embed a new task's skill names) holds up the sensor callbacks while it runs; the
+        # switch starts a new episode anyway.
+        run_node(args, LifecycleInferNode if lifecycle else InferNode)
     except SkillformerError as exc:
         print(f"skillformer-infer: error: {exc}", file=sys.stderr)
-        code = 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+        return 2
+    return 0
 
 
 if __name__ == "__main__":

@@ -131,13 +131,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from rclpy.qos import DurabilityPolicy
     from rclpy.utilities import remove_ros_args
 
     from skillformer_msgs.msg import SkillEvent, SkillProgress
 
+    from .node_process import run_node
     from .qos import event_qos, progress_qos
 
     raw_args = list(sys.argv if argv is None else ["skillformer-planner-example", *argv])
@@ -167,10 +168,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         events.append(d)
         emit(d, format_event(d))
 
-    rclpy.init(args=raw_args)
-    node = None
-    try:
-        node = Node("skillformer_planner_example")
+    def listen(node: Node) -> None:
         # Reliable, like the inference node's publishers. Events are volatile by default: a volatile
         # subscription matches volatile and transient-local publishers alike, while a transient-local
         # one (--late-join, to get the events of the episode so far) matches only the latter.
@@ -188,12 +186,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             if deadline is not None and time.monotonic() >= deadline:
                 break
             executor.spin_once(timeout_sec=0.05)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+
+    run_node(raw_args, lambda: Node("skillformer_planner_example"), listen)
     if not args.json:
         print(f"received {received['progress']} progress and {received['event']} event messages", file=sys.stderr)
     if args.summary:

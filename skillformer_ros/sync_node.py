@@ -20,9 +20,7 @@ import threading
 import time
 from typing import Any, Sequence
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import CompressedImage, Image
 
@@ -35,6 +33,7 @@ from skillformer_core.sync.policy import SyncedSet
 from skillformer_msgs.msg import SyncedObservation
 
 from .conversions import check_image_msg, declare_passthrough, fill_synced_members, stamp_to_ns
+from .node_process import run_node
 from .params import ConfigParameters
 from .qos import output_qos, sensor_input_qos, synced_qos
 from skillformer_core.streams import STREAMS
@@ -171,20 +170,7 @@ class SyncNode(Node):
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = list(sys.argv if argv is None else argv)
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SyncNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(list(sys.argv if argv is None else argv), SyncNode)
     return 0
 
 

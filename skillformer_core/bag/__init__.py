@@ -15,43 +15,12 @@ topic and the message index within that topic.
 
 from __future__ import annotations
 
-from .cdr import (
-    COMPRESSED_IMAGE_TYPE,
-    IMAGE_TYPE,
-    IMAGE_TYPES,
-    CompressedImageMsg,
-    RawImageMsg,
-    encode_compressed_cdr,
-    encode_image_cdr,
-    header_stamp,
-    parse_compressed_cdr,
-    parse_image_cdr,
-)
-from .info import bag_duration_s, find_bags, is_bag_dir
-from .reader import BagReader, ImageRecord
-from .typestore import load_msg_definitions, make_typestore, project_msg_dir
-from .writer import QOS_PRESETS, STORAGES, BagWriter
+# The package exports exactly what each module exports (its ``__all__``).
+from . import cdr, info, reader, typestore, writer
+from .cdr import *
+from .info import *
+from .reader import *
+from .typestore import *
+from .writer import *
 
-__all__ = [
-    "IMAGE_TYPE",
-    "COMPRESSED_IMAGE_TYPE",
-    "IMAGE_TYPES",
-    "QOS_PRESETS",
-    "STORAGES",
-    "RawImageMsg",
-    "CompressedImageMsg",
-    "encode_image_cdr",
-    "encode_compressed_cdr",
-    "parse_image_cdr",
-    "parse_compressed_cdr",
-    "header_stamp",
-    "load_msg_definitions",
-    "project_msg_dir",
-    "make_typestore",
-    "BagWriter",
-    "ImageRecord",
-    "BagReader",
-    "is_bag_dir",
-    "bag_duration_s",
-    "find_bags",
-]
+__all__ = [*cdr.__all__, *typestore.__all__, *writer.__all__, *reader.__all__, *info.__all__]

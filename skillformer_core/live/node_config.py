@@ -17,7 +17,13 @@ import yaml
 
 from ..errors import ConfigError
 from ..images import RAW_ENCODINGS
-from ..streams import DEFAULT_RGB_TOPIC, DEFAULT_TACTILE_LEFT_TOPIC, DEFAULT_TACTILE_RIGHT_TOPIC
+from ..streams import (
+    DEFAULT_RGB_TOPIC,
+    DEFAULT_TACTILE_LEFT_TOPIC,
+    DEFAULT_TACTILE_RIGHT_TOPIC,
+    PerStreamSettings,
+    per_stream,
+)
 from ..sync.rates import RATE_ADAPTATIONS
 from ..sync.stamps import STAMP_SOURCES
 from ..sync.policy import SYNC_POLICIES
@@ -79,7 +85,7 @@ def _check_choice(name: str, value: str, choices: tuple[str, ...]) -> None:
 
 
 @dataclass(frozen=True)
-class _SensorInputs:
+class _SensorInputs(PerStreamSettings):
     """The sensor inputs and the synchronizer policy: skillformer-sync's, and skillformer-infer's when it
     runs the synchronizer in-process (one definition, one validation, one synchronizer factory)."""
 
@@ -170,17 +176,7 @@ class _SensorInputs:
     @property
     def reliabilities(self) -> tuple[str, str, str]:
         """Subscription reliability of the (rgb, left, right) streams."""
-        return (self.rgb_reliability, self.tactile_reliability, self.tactile_reliability)
-
-    @property
-    def stamp_sources(self) -> tuple[str, str, str]:
-        """Stamp source of the (rgb, left, right) streams."""
-        return (self.rgb_stamp_source, self.tactile_stamp_source, self.tactile_stamp_source)
-
-    @property
-    def passthrough_encodings(self) -> tuple[str, str, str]:
-        """Declared channel order of passthrough images of the (rgb, left, right) streams."""
-        return (self.rgb_passthrough_encoding, self.tactile_passthrough_encoding, self.tactile_passthrough_encoding)
+        return per_stream(self.rgb_reliability, self.tactile_reliability)
 
     @property
     def slop_ns(self) -> int:
@@ -190,13 +186,13 @@ class _SensorInputs:
     def min_interval_ns(self) -> tuple[int, int, int]:
         """Per-stream lower bounds (rgb, left, right) in nanoseconds."""
         rgb, tac = (int(round(v * 1e6)) for v in (self.rgb_min_interval_ms, self.tactile_min_interval_ms))
-        return (rgb, tac, tac)
+        return per_stream(rgb, tac)
 
     @property
     def max_lag_ns(self) -> tuple[int | None, int | None, int | None]:
         """Per-stream arrival lag bounds (rgb, left, right) in nanoseconds (None: no bound)."""
         rgb, tac = (int(round(v * 1e6)) or None for v in (self.rgb_max_lag_ms, self.tactile_max_lag_ms))
-        return (rgb, tac, tac)
+        return per_stream(rgb, tac)
 
 
 @dataclass(frozen=True)

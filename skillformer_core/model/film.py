@@ -70,16 +70,11 @@ class FiLMBaseline(VisuotactileBase):
         self._init_embeddings()
         assert self.window_embeddings().shape == (self.num_window_tokens, d)
 
-    def fuse(
-        self,
-        current: WindowTokens,
-        memory: WindowTokens | None,
-        skill_embedding: Tensor,
-        memory_valid: Tensor | None = None,
-    ) -> Tensor:
-        """Progress ``(B,)`` in [-1, 1]; ``memory`` / ``memory_valid`` are accepted and ignored."""
+    def _fuse(self, current: WindowTokens, memory: WindowTokens | None, skill: Tensor,
+              memory_valid: Tensor | None) -> Tensor:
+        """The current window modulated by the skill (and touch), pooled; ``memory`` / ``memory_valid``
+        are accepted and ignored."""
         del memory, memory_valid  # no event memory in this baseline
-        skill = self.skill_proj(self._check_skill_embedding(skill_embedding))  # (B, d)
         batch = skill.shape[0]
         tokens = self._window_features(current, slot_axis=False, what="current")  # (Bc, N_win, d)
         if tokens.shape[0] not in (1, batch):

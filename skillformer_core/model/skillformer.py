@@ -304,9 +304,27 @@ class VisuotactileBase(nn.Module):
             out = full
         return out.reshape(*leading, horizon, d)  # (*L, H_m, d)
 
-    def fuse(self, current: WindowTokens, memory: WindowTokens | None, skill_embedding: Tensor,
-             memory_valid: Tensor | None = None) -> Tensor:  # pragma: no cover - implemented by subclasses
-        """Progress ``(B,)`` in [-1, 1] of each queried skill (see :meth:`SkillFormer.fuse`)."""
+    def fuse(
+        self,
+        current: WindowTokens,
+        memory: WindowTokens | None,
+        skill_embedding: Tensor,
+        memory_valid: Tensor | None = None,
+    ) -> Tensor:
+        """Progress ``(B,)`` in [-1, 1] of each queried skill.
+
+        ``skill_embedding (B, E)``: frozen text embeddings of the queried skills. ``current`` / ``memory``
+        may have batch 1 to be shared by all B queries (the online case: one window, all skills).
+        ``memory=None`` means no event yet: all slots empty. ``memory_valid (B|1, K)`` bool zeroes the
+        features of invalid slots (they must be zero anyway). A model without event memory ignores
+        ``memory`` and ``memory_valid``.
+        """
+        skill = self.skill_proj(self._check_skill_embedding(skill_embedding))  # (B, d)
+        return self._fuse(current, memory, skill, memory_valid)
+
+    def _fuse(self, current: WindowTokens, memory: WindowTokens | None, skill: Tensor,
+              memory_valid: Tensor | None) -> Tensor:  # pragma: no cover - implemented by subclasses
+        """:meth:`fuse` with the queried skills already projected: ``skill (B, d)``."""
         raise NotImplementedError
 
     # ------------------------------------------------------------------------------- token helpers
@@ -421,21 +439,11 @@ class SkillFormer(VisuotactileBase):
         tac = torch.zeros(batch_size, k, self.config.tactile_horizon, d, device=dev, dtype=dt)
         return WindowTokens(rgb, tac, tac.clone())
 
-    def fuse(
-        self,
-        current: WindowTokens,
-        memory: WindowTokens | None,
-        skill_embedding: Tensor,
-        memory_valid: Tensor | None = None,
-    ) -> Tensor:
-        """Progress ``(B,)`` in [-1, 1] of each queried skill.
-
-        ``skill_embedding (B, E)``: frozen text embeddings of the queried skills. ``current`` / ``memory``
-        may have batch 1 to be shared by all B queries (the online case: one window, all skills).
-        ``memory=None`` means no event yet: all slots empty. ``memory_valid (B|1, K)`` bool zeroes the
-        features of invalid slots (they must be zero anyway). Ignored when ``use_memory=False``.
-        """
-        query = self.skill_proj(self._check_skill_embedding(skill_embedding)).unsqueeze(1)  # (B, 1, d)
+    def _fuse(self, current: WindowTokens, memory: WindowTokens | None, skill: Tensor,
+              memory_valid: Tensor | None) -> Tensor:
+        """The query token, the current window and the event slots through the transformer; the slots
+        (and ``memory_valid``) are left out when ``use_memory=False``."""
+        query = skill.unsqueeze(1)  # (B, 1, d)
         batch = query.shape[0]
         window_emb = self.window_embeddings()  # (N_win, d)
 

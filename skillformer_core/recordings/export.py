@@ -52,12 +52,17 @@ from .dataset import (
 )
 from ..errors import BagError, ConfigError, DatasetError, ImageError, SkillformerError, TaskError
 from ..images import DEFAULT_PASSTHROUGH, RAW_ENCODINGS, channels_of, compressed_kind
-from ..streams import DEFAULT_RGB_TOPIC, DEFAULT_TACTILE_LEFT_TOPIC, DEFAULT_TACTILE_RIGHT_TOPIC
+from ..streams import (
+    DEFAULT_RGB_TOPIC,
+    DEFAULT_TACTILE_LEFT_TOPIC,
+    DEFAULT_TACTILE_RIGHT_TOPIC,
+    STREAMS,
+    PerStreamSettings,
+)
 from ..sync.rates import TickResampler, held_stamps
 from ..sync.stamps import StreamStamps, check_stamp_source, stamp_quality
 from ..sync.policy import SyncConfig
 from ..tasks import TaskSpec, builtin_task, builtin_task_names, resolve_task
-from ..streams import STREAMS
 
 __all__ = ["ExportConfig", "ExportReport", "export_bag", "export_bags", "DEFAULT_EXPORT_SYNC", "BAD_FRAME_POLICIES",
            "check_record"]
@@ -82,7 +87,7 @@ def _check_size(name: str, value: Any) -> tuple[int, int]:
 
 
 @dataclass(frozen=True)
-class ExportConfig:
+class ExportConfig(PerStreamSettings):
     """How recordings become episodes."""
 
     #: wrist camera topic (sensor_msgs/Image or CompressedImage; the type is read from the bag)
@@ -145,14 +150,6 @@ class ExportConfig:
             TickResampler(self.tick_rate_hz)  # ConfigError for a rate out of range
         if self.on_bad_frame not in BAD_FRAME_POLICIES:
             raise ConfigError(f"on_bad_frame must be one of {', '.join(BAD_FRAME_POLICIES)}, got {self.on_bad_frame!r}")
-
-    @property
-    def stamp_sources(self) -> tuple[str, str, str]:
-        return (self.rgb_stamp_source, self.tactile_stamp_source, self.tactile_stamp_source)
-
-    @property
-    def passthrough_encodings(self) -> tuple[str, str, str]:
-        return (self.rgb_passthrough_encoding, self.tactile_passthrough_encoding, self.tactile_passthrough_encoding)
 
     @property
     def topics(self) -> tuple[str, str, str]:
