@@ -10,7 +10,7 @@ from typing import Any, Sequence
 
 
 from ..fsutil import atomic_write_text as _atomic_write_text
-from .metrics import Summary, aggregate, summarize_pairs
+from .metrics import Summary, summarize_pairs
 from .report import TABLE_ROWS, EvalReport, _json_float, _metric_table, _nan_to_none
 
 __all__ = ["write_combined", "safe_name", "across_tasks", "combined_dict", "combined_markdown"]

@@ -28,7 +28,7 @@ import torch
 
 from .. import __version__
 from ..fsutil import atomic_write_text as _atomic_write_text
-from .metrics import Aggregate, SkillMetrics, aggregate, tick_rate_hz, tracker_agrees
+from .metrics import Aggregate, SkillMetrics, tracker_agrees
 from ..estimator.online import EpisodeRun, EventRecord
 from ..tasks import TaskSpec
 
