@@ -1,7 +1,7 @@
 """Tasks as skill graphs: the skill vocabulary, progress types, event thresholds and transitions.
 
-A task is data (``config/tasks/*.yaml``), validated on load. The three tasks of the paper ship as
-YAML files; users describe their own tasks the same way.
+A task is data (``config/tasks/*.yaml``), validated on load (an invalid one raises :class:`TaskError`).
+The three tasks of the paper ship as YAML files; users describe their own tasks the same way.
 
 YAML schema::
 
@@ -200,7 +200,7 @@ class TaskSpec:
 
 
 def task_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> TaskSpec:
-    """Build and validate a :class:`TaskSpec` from parsed YAML/JSON; errors name ``source``."""
+    """Build and validate a :class:`TaskSpec` from parsed YAML/JSON; a TaskError names ``source``."""
     if not isinstance(data, Mapping):
         raise TaskError(f"{source}: a task must be a mapping, got {type(data).__name__}")
     allowed = {"name", "description", "memory_slots", "start", "skills", "successor_evidence",
@@ -257,7 +257,7 @@ def task_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> TaskSpec:
 
 
 def load_task(path: str | Path) -> TaskSpec:
-    """Load a task definition from a YAML file."""
+    """Load a task definition from a YAML file; TaskError if it cannot be read, parsed or validated."""
     path = Path(path)
     try:
         data = yaml.safe_load(path.read_text())
@@ -273,7 +273,8 @@ def builtin_task_names() -> list[str]:
 
 
 def builtin_task(name: str) -> TaskSpec:
-    """One of the shipped tasks (``lamp_replacement``, ``bottle_capping``, ``blind_cube_search``)."""
+    """One of the shipped tasks (``lamp_replacement``, ``bottle_capping``, ``blind_cube_search``); TaskError
+    for any other name."""
     path = TASKS_DIR / f"{name}.yaml"
     if not path.is_file():
         raise TaskError(f"no built-in task {name!r}; available: {', '.join(builtin_task_names())}")
@@ -290,7 +291,8 @@ def resolve_task(name_or_path: str | Path | TaskSpec) -> TaskSpec:
     This is what every tool's ``task`` option means (export, train, eval, infer, launch). A built-in
     name wins over a file of the same name in the working directory; anything that looks like a path
     (a ``.yaml`` / ``.yml`` suffix or a directory separator) or names an existing file is loaded as a
-    file, so a missing file is reported as such rather than as an unknown name.
+    file, so a missing file is reported as such rather than as an unknown name. Either failure is a
+    :class:`TaskError`.
     """
     if isinstance(name_or_path, TaskSpec):
         return name_or_path

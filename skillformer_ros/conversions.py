@@ -95,7 +95,8 @@ def fill_synced_members(out: Any, members: Sequence[Image | CompressedImage]) ->
 
 
 def synced_members(msg: Any) -> tuple[Image | CompressedImage, Image | CompressedImage, Image | CompressedImage]:
-    """The three member messages of a SyncedObservation (rgb, tactile_left, tactile_right)."""
+    """The three member messages of a SyncedObservation (rgb, tactile_left, tactile_right); ImageError for
+    a member whose transport is unknown."""
     members = []
     for name, transport in zip(STREAMS, msg.transports):
         if transport == msg.TRANSPORT_COMPRESSED:

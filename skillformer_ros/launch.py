@@ -129,7 +129,8 @@ def process_env(spec: LaunchSpec, proc: ProcessSpec, base: dict[str, str] | None
 
 
 def check_launch_paths(spec: LaunchSpec, cwd: str | Path | None = None) -> None:
-    """Every params_file and bag exists (relative paths are taken from ``cwd``), before anything starts."""
+    """ConfigError unless every params_file, bag and driver preset exists (relative paths are taken from
+    ``cwd``) and every preset is valid, before anything starts."""
     root = Path.cwd() if cwd is None else Path(cwd)
     for proc in spec.processes:
         for what, value in (("params_file", proc.params_file), ("bag_play.bag", proc.bag_play and proc.bag_play.bag),

@@ -74,8 +74,8 @@ class BagPlayer:
 
     ``node_or_context``: a Node to create the publishers on, or a Context (None = the default one,
     which must be initialised) in which the player creates its own node. The bag, its topics and
-    message types are checked here, so a bad bag fails before anything is published. One player plays
-    once; :meth:`close` (or the ``with`` block) destroys what it created.
+    message types are checked here, so a bad bag fails (BagError) before anything is published. One
+    player plays once; :meth:`close` (or the ``with`` block) destroys what it created.
     """
 
     def __init__(

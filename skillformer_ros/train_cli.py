@@ -65,7 +65,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
-    """``["a.b=1", "c=x"]`` -> ``{"a": {"b": 1}, "c": "x"}`` (values parsed as YAML scalars/lists)."""
+    """``["a.b=1", "c=x"]`` -> ``{"a": {"b": 1}, "c": "x"}`` (values parsed as YAML scalars/lists);
+    ConfigError for an item that is not ``KEY=VALUE`` with a dotted key and a YAML value."""
     out: dict[str, Any] = {}
     for item in items:
         key, sep, raw = item.partition("=")

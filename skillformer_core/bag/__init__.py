@@ -10,7 +10,9 @@ One module per job:
   :func:`skillformer_core.recordings.info.bag_info`).
 
 Every failure is a :class:`~skillformer_core.errors.BagError` naming the bag, and where it applies the
-topic and the message index within that topic.
+topic and the message index within that topic. The exceptions are the bare :mod:`.cdr` functions: its
+parsers raise ValueError and the ``to_rgb`` of a parsed message ImageError, which
+:class:`~.reader.ImageRecord` turns into BagError.
 """
 
 from __future__ import annotations

@@ -67,7 +67,8 @@ def make_engine(name: str, model: nn.Module, checkpoint_dir: str | Path | None =
     """The engine ``name`` for ``model``; None for "torch" (the estimator builds its own on its device).
 
     "onnxruntime": graphs cached next to ``checkpoint_dir`` (or in ``cache_dir``); a model without a
-    checkpoint directory needs ``cache_dir``.
+    checkpoint directory needs ``cache_dir``. ConfigError for an unknown engine or a missing cache
+    directory; EngineError where the engine cannot run the model.
     """
     check_engine(name)
     if name == "torch":

@@ -185,6 +185,9 @@ class OnlineEstimator:
     ``engine`` computes the encodings and the fusion (:mod:`skillformer_core.engine`); ``None`` runs the
     model's own modules (the "torch" engine). An engine other than torch runs on the CPU in float32, so
     ``device``, ``dtype`` and ``encoder_dtype`` must then leave the model there.
+
+    Settings that do not fit the model or task raise ConfigError; ``skill_embeddings`` of another shape
+    ModelError.
     """
 
     def __init__(
@@ -277,7 +280,8 @@ class OnlineEstimator:
         return self.task.skill_names
 
     def reset(self, start_skill: str | None = None, perturbation: Perturbation | None = None) -> None:
-        """Start a new episode: clear tokens and memory, tracker at ``start_skill`` (default task start).
+        """Start a new episode: clear tokens and memory, tracker at ``start_skill`` (default task start;
+        TaskError for a skill the task does not have).
 
         ``perturbation`` applies to the episode this reset starts (evaluation only); ``None`` = clean.
         """
@@ -302,7 +306,8 @@ class OnlineEstimator:
         self._blank_memory: WindowTokens | None = None  # what the fusion sees under memory blackout
 
     def set_active(self, skill_name: str | None) -> None:
-        """The planner's word on the active skill (tracker mode); tracking resumes after the next event."""
+        """The planner's word on the active skill (tracker mode); tracking resumes after the next event.
+        TaskError for a skill the task does not have."""
         self.tracker.set_active(skill_name)
 
     # ----------------------------------------------------------------------------------------- step
@@ -384,7 +389,12 @@ class OnlineEstimator:
         stamps_ns: Sequence[int],
         oracle_active: int | None = None,
     ) -> TickResult:
-        """Process one synchronized tick (member stamps rgb, left, right) and return its outputs."""
+        """Process one synchronized tick (member stamps rgb, left, right) and return its outputs.
+
+        ImageError for a frame that is not an RGB image; ModelError for stamps that are not three or go
+        back in time and for an invalid ``oracle_active`` (both before any state changes), and for
+        non-finite progress.
+        """
         if len(stamps_ns) != 3:
             raise ModelError(f"tick {self._tick}: stamps_ns must hold 3 stamps (rgb, left, right), got {stamps_ns!r}")
         stamps = tuple(int(s) for s in stamps_ns)

@@ -321,7 +321,8 @@ PAPER_LEVELS: Final[dict[str, tuple[float, ...]]] = {
 
 
 def parse_perturbation(text: str) -> Perturbation:
-    """``"blur:7"``, ``"speed:0.5"``, ``"hflip"`` ... -> the perturbation (``"clean"``: identity)."""
+    """``"blur:7"``, ``"speed:0.5"``, ``"hflip"`` ... -> the perturbation (``"clean"``: identity);
+    ConfigError for an unknown name or a missing, unexpected or out-of-range level."""
     name, sep, raw_level = text.strip().partition(":")
     if name not in PERTURBATIONS:
         raise ConfigError(f"unknown perturbation {name!r}; known: {', '.join(PERTURBATIONS)}")

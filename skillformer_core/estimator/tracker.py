@@ -68,7 +68,8 @@ class SkillTracker:
         """Skill ``skill_index`` ended with ``outcome``; move to its successor and return it (or ``None``).
 
         ``outcome`` is the sign of the triggering progress; only conditional skills branch on it, every
-        other skill has a single successor whatever the sign.
+        other skill has a single successor whatever the sign. TaskError for an index outside the task or
+        an outcome other than +1 / -1.
         """
         if isinstance(skill_index, bool) or not 0 <= int(skill_index) < self._task.num_skills:
             raise TaskError(
@@ -133,13 +134,15 @@ class SkillTracker:
         return (best[1], best[2]) if count >= self._task.successor_ticks else None
 
     def set_active(self, skill_name: str | None) -> None:
-        """Take the planner's word for the active skill (``None``: no skill is being executed)."""
+        """Take the planner's word for the active skill (``None``: no skill is being executed); TaskError
+        for a name the task does not have."""
         self._active = None if skill_name is None else self._task.index(skill_name)
         self._source = "planner"
         self._streak = None
 
     def reset(self, start: str | None = None) -> None:
-        """Start a new episode at ``start`` (default ``task.start``), following the graph."""
+        """Start a new episode at ``start`` (default ``task.start``), following the graph; TaskError for a
+        skill the task does not have."""
         self._active = self._task.index(self._task.start if start is None else start)
         self._source = "tracker"
         self._streak = None

@@ -55,6 +55,8 @@ def _check_episode(episode: Any, task: TaskSpec, name: str) -> None:
 
 
 def task_of(task: TaskSpec | str | None, episodes: Sequence[Any]) -> TaskSpec:
+    """``task`` resolved, else the one task all ``episodes`` name; ConfigError (TaskError when the name
+    does not resolve) otherwise."""
     if isinstance(task, TaskSpec):
         return task
     if isinstance(task, str):
@@ -93,6 +95,10 @@ def evaluate(
     graphs cached next to the checkpoint or in ``onnx_cache_dir`` (required for a model given without a
     checkpoint directory). The ReWiND baseline is a clip model outside the per-tick engines: it always
     runs in torch. The report's ``environment`` names the engine that ran and its version.
+
+    DatasetError for no episodes or one whose skills or targets do not fit the task, ConfigError /
+    TaskError when the task cannot be inferred or resolved, CheckpointError when the model or its
+    embeddings for the task cannot be had.
     """
     if not episodes:
         raise DatasetError("evaluate() needs at least one episode")
@@ -191,7 +197,8 @@ def report_from_predictions(
 
     For models that are not per-tick window models (e.g. the ReWiND baseline, which re-reads a clip per
     query): they produce their curves their own way and are reported side by side with the others.
-    There are no events, latencies or estimator active skills (-1) in such a report.
+    There are no events, latencies or estimator active skills (-1) in such a report. DatasetError for no
+    episodes, an episode that does not fit the task, or a missing or mis-shaped curve.
     """
     if not episodes:
         raise DatasetError("report_from_predictions() needs at least one episode")

@@ -303,6 +303,7 @@ class LaunchSpec:
         _seconds(self.source, "exit_grace_s", self.exit_grace_s, positive=False)
 
     def process(self, name: str) -> ProcessSpec:
+        """The process called ``name``; ConfigError listing the processes if there is none."""
         for proc in self.processes:
             if proc.name == name:
                 return proc
@@ -430,7 +431,7 @@ def launch_spec_from_dict(doc: Any, source: str = "<launch spec>", overrides: It
 
 
 def load_launch_spec(path: str | Path, overrides: Iterable[str] = ()) -> LaunchSpec:
-    """Read and validate a launch YAML file."""
+    """Read and validate a launch YAML file; ConfigError if it cannot be read, parsed or validated."""
     path = Path(path)
     try:
         text = path.read_text()

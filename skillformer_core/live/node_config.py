@@ -3,7 +3,8 @@
 The rclpy nodes declare one ROS parameter per field below (same name, same default), validate every
 change through :meth:`from_mapping`, and hand the dataclass to the core. The same dataclasses load from
 a ROS params file (``config/nodes/*.yaml``, ``<node>: {ros__parameters: {...}}``), so a file is checked
-identically whether the node or a test reads it.
+identically whether the node or a test reads it. Every refused value, key or file is a
+:class:`ConfigError` naming its source and the parameter.
 """
 
 from __future__ import annotations
@@ -322,7 +323,8 @@ def load_driver_preset(path: str | Path) -> dict[str, Any]:
 
     A preset describes how drivers publish (topics, transports, encodings, QoS, stamp source); the nodes
     read it as a second ``--params-file``, and export / eval read it here. Keys other than the
-    :data:`SENSOR_INPUT_FIELDS` are refused, and the values are checked as the nodes check them.
+    :data:`SENSOR_INPUT_FIELDS` are refused, and the values are checked as the nodes check them (any
+    refusal is a ConfigError).
     """
     path = Path(path)
     try:
@@ -342,7 +344,8 @@ def load_driver_preset(path: str | Path) -> dict[str, Any]:
 
 
 def load_ros_params(path: str | Path, node_name: str, cls: type[C]) -> C:
-    """Read ``<node_name>: {ros__parameters: {...}}`` (or ``/**``) from a ROS params file into ``cls``."""
+    """Read ``<node_name>: {ros__parameters: {...}}`` (or ``/**``) from a ROS params file into ``cls``;
+    ConfigError if the file cannot be read, lacks the section or holds an invalid parameter."""
     path = Path(path)
     try:
         data = yaml.safe_load(path.read_text()) or {}

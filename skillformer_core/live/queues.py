@@ -11,17 +11,22 @@ import collections
 import threading
 from typing import Generic, TypeVar
 
+from ..errors import ConfigError
+
 __all__ = ["DropOldestQueue"]
 
 T = TypeVar("T")
 
 
 class DropOldestQueue(Generic[T]):
-    """FIFO of at most ``maxsize`` items; ``put`` never blocks and evicts the oldest item when full."""
+    """FIFO of at most ``maxsize`` items; ``put`` never blocks and evicts the oldest item when full.
+
+    ConfigError for ``maxsize < 1``.
+    """
 
     def __init__(self, maxsize: int) -> None:
         if maxsize < 1:
-            raise ValueError(f"DropOldestQueue maxsize must be >= 1, got {maxsize}")
+            raise ConfigError(f"DropOldestQueue maxsize must be >= 1, got {maxsize}")
         self._items: collections.deque[T] = collections.deque()
         self._maxsize = maxsize
         self._cond = threading.Condition()

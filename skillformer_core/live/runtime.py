@@ -51,7 +51,8 @@ __all__ = ["EpisodeOrigin", "RuntimeCounters", "RuntimeStatus", "InferenceRuntim
 
 def task_for(checkpoint: LoadedCheckpoint, task: str | TaskSpec | None = None) -> TaskSpec:
     """``task`` (a built-in name or a task YAML path) checked against what ``checkpoint`` was trained on,
-    or, when ``task`` is empty, the task graph stored in the checkpoint (:func:`~.tasks.checkpoint_task`)."""
+    or, when ``task`` is empty, the task graph stored in the checkpoint (:func:`~.tasks.checkpoint_task`);
+    TaskError when they do not match."""
     vocabularies = {name: emb.skill_names for name, emb in checkpoint.skill_embeddings.items()}
     return checkpoint_task(checkpoint.metadata, vocabularies, task or None, source=f"checkpoint {checkpoint.path}")
 
@@ -200,7 +201,11 @@ class InferenceRuntime:
              min_rate_ratio: float = 0.5, engine: str = "torch",
              onnx_cache_dir: str | Path | None = None) -> "InferenceRuntime":
         """Load ``checkpoint_dir`` and run it with ``engine`` ("torch" or "onnxruntime", whose ONNX graphs
-        are cached next to the checkpoint or in ``onnx_cache_dir``) on ``num_threads`` threads."""
+        are cached next to the checkpoint or in ``onnx_cache_dir``) on ``num_threads`` threads.
+
+        ConfigError for an empty ``checkpoint_dir`` or invalid settings, EngineError where the engine cannot
+        run the model, CheckpointError for a checkpoint that does not load, TaskError for a task it was not
+        trained on."""
         if not str(checkpoint_dir):
             raise ConfigError("checkpoint must be set to a checkpoint directory")
         if num_threads is not None:
@@ -279,7 +284,8 @@ class InferenceRuntime:
 
         ``now_s`` is the monotonic time the tick's data arrived; besides staleness it lets a forward
         clock jump be told from a pause (after a pause, stamps and arrival times advance together).
-        Malformed frames or stamps raise (ImageError / ModelError) before any state changes.
+        Malformed frames (ImageError) or stamps that are not three non-negative stamps (ConfigError) raise
+        before any state changes; the estimator raises ModelError for non-finite progress.
         """
         frames = (as_rgb_uint8(rgb, "rgb"), as_rgb_uint8(tactile_left, "tactile_left"),
                   as_rgb_uint8(tactile_right, "tactile_right"))
@@ -345,7 +351,9 @@ class InferenceRuntime:
         return cleared
 
     def reset(self, start_skill: str | None = None) -> int:
-        """New episode: clear windows, memory and tracker. Returns the number of discarded events."""
+        """New episode: clear windows, memory and tracker. Returns the number of discarded events.
+
+        TaskError, with nothing changed, for a ``start_skill`` the task does not have."""
         with self._lock:
             if start_skill:
                 self.task.index(start_skill)  # TaskError naming the task if unknown
@@ -369,6 +377,7 @@ class InferenceRuntime:
         """The planner's word on the active skill (``None``/"": no skill is being executed).
 
         Tracking continues from the planner's skill at the next detected event. Returns the previous one.
+        TaskError, with nothing changed, for a skill the task does not have.
         """
         with self._lock:
             if skill:

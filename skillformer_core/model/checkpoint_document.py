@@ -70,7 +70,8 @@ def _read_document(path: Path) -> dict[str, Any]:
 def read_checkpoint_config(path: str | Path) -> dict[str, Any]:
     """The validated ``config.json`` document of a checkpoint directory (no weights are read).
 
-    A version-1 document comes back migrated to version 2 where that is certain, else CheckpointError.
+    A version-1 document comes back migrated to version 2 where that is certain, else CheckpointError;
+    a missing, unreadable or incomplete document is a CheckpointError too.
     """
     path = Path(path)
     config_path = path / CONFIG_FILE
@@ -194,7 +195,8 @@ def migrate_v1_document(document: Mapping[str, Any], source: Path | str,
 def migrate_checkpoint(path: str | Path, background_subtraction: bool | None = None) -> bool:
     """Rewrite a version-1 checkpoint's config.json as version 2 in place (atomically); False if already 2.
 
-    The weights are not touched (their hashes stay valid). See :func:`migrate_v1_document`.
+    The weights are not touched (their hashes stay valid). CheckpointError, before anything is written,
+    if the document is invalid or a missing field is unknowable (see :func:`migrate_v1_document`).
     """
     path = Path(path)
     config_path = path / CONFIG_FILE

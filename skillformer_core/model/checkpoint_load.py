@@ -119,6 +119,7 @@ def load_checkpoint(
     differs (listing the fields). ``expected_vocabularies`` ``{task: skill names}``: refuse unless each
     task's stored vocabulary is exactly that (same skills, same order). ``verify_hashes``: compare the
     files' SHA-256 with config.json (detects corruption that safetensors' header check cannot).
+    Every refusal (a missing, corrupted or mismatched file, config or vocabulary) is a CheckpointError.
     """
     from safetensors import SafetensorError
     from safetensors.torch import load_file

@@ -30,7 +30,7 @@ __all__ = ["model_type_of", "save_checkpoint"]
 
 
 def model_type_of(model: nn.Module) -> str:
-    """"skillformer", "film" or "rewind" for a model of this package."""
+    """"skillformer", "film" or "rewind" for a model of this package; CheckpointError for any other model."""
     from .film import FiLMBaseline
     from .rewind import ReWiNDModel
     from .skillformer import SkillFormer

@@ -79,7 +79,8 @@ def split_packaged_weights(model: nn.Module, state: dict[str, Tensor]) -> dict[s
 
 def restore_packaged_weights(model: nn.Module, references: Any, state: dict[str, Tensor], path: Path) -> None:
     """Add to ``state`` the weights ``references`` (config.json's ``packaged_weights``) point to,
-    after checking each against its recorded SHA-256."""
+    after checking each against its recorded SHA-256; CheckpointError if a reference is malformed, its
+    package cannot be read or its weights differ."""
     if not isinstance(references, dict):
         raise CheckpointError(f"{path / CONFIG_FILE}: field 'packaged_weights' must be an object")
     available = _packaged_encoders(model)

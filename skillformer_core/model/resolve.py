@@ -22,7 +22,8 @@ def skill_embeddings_for(source: Any, task: TaskSpec) -> Tensor:
     """``(S, E)`` embeddings of ``task``'s vocabulary in its order, from what a checkpoint stores.
 
     Accepts a :class:`~skillformer_core.model.text.SkillEmbeddings`, a mapping ``task name -> that``
-    (a checkpoint serving several tasks), or an ``(S, E)`` tensor already in task order.
+    (a checkpoint serving several tasks), or an ``(S, E)`` tensor already in task order. CheckpointError
+    when there are none for ``task`` or they do not fit its vocabulary.
     """
     if source is None:
         raise CheckpointError(f"no skill embeddings for task {task.name!r}: pass skill_embeddings=")
@@ -56,6 +57,7 @@ def resolve_model(source: Any, skill_embeddings: Any = None, clip_models: bool =
     """A model and its skill embeddings from a checkpoint directory, a loaded checkpoint or a module.
 
     ``clip_models``: also accept the ReWiND baseline (a clip model, not a per-tick window model).
+    CheckpointError for a checkpoint that does not load or a source that is not a per-tick window model.
     """
     if isinstance(source, ResolvedModel):
         if skill_embeddings is None:

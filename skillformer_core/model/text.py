@@ -82,7 +82,8 @@ class SkillEmbeddings:
         return int(self.embeddings.shape[1])
 
     def select(self, names: Iterable[str]) -> Tensor:
-        """``(len(names), E)`` embeddings of the given skills, in that order."""
+        """``(len(names), E)`` embeddings of the given skills, in that order; CheckpointError for a skill
+        outside the stored vocabulary."""
         index = {n: i for i, n in enumerate(self.skill_names)}
         rows = []
         for name in names:
@@ -111,7 +112,8 @@ class SkillTextEncoder:
 
     MiniLM: mean of the last hidden states over real tokens, L2 normalised (sentence-transformers'
     all-MiniLM-L6-v2 recipe). CLIP: the projected ``text_embeds`` of the text tower, L2 normalised.
-    Both load from a local directory only.
+    Both load from a local directory only: CheckpointError if the weights there cannot be loaded,
+    ConfigError if the packaged MiniLM is needed but not installed.
     """
 
     def __init__(self, config: TextConfig | None = None) -> None:
@@ -148,7 +150,8 @@ class SkillTextEncoder:
 
     @torch.no_grad()
     def embed(self, texts: Sequence[str]) -> Tensor:
-        """``(S, dim)`` float32 embeddings of ``texts`` (L2-normalised rows)."""
+        """``(S, dim)`` float32 embeddings of ``texts`` (L2-normalised rows); ModelError unless ``texts`` is a
+        non-empty list of non-empty strings."""
         if isinstance(texts, str) or not all(isinstance(t, str) and t for t in texts) or not texts:
             raise ModelError(f"embed() needs a non-empty list of non-empty strings, got {texts!r}")
         batch = self.tokenizer(

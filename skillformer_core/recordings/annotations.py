@@ -103,6 +103,7 @@ class EpisodeAnnotation:
 
     @classmethod
     def from_dict(cls, data: Any, source: str = "<dict>") -> "EpisodeAnnotation":
+        """The annotation of a :meth:`to_dict` document; AnnotationError naming ``source`` and the bad field."""
         check_header(data, _FORMAT, _VERSION, source, AnnotationError)
         for key in ("task", "episode", "skills"):
             if key not in data:
@@ -172,7 +173,10 @@ def validate_annotation(annotation: EpisodeAnnotation, task: TaskSpec, source: s
 
 
 def load_annotation(path: str | Path, task: TaskSpec | None = None) -> EpisodeAnnotation:
-    """Read ``annotations.json`` (or a bag directory containing it); validate against ``task`` if given."""
+    """Read ``annotations.json`` (or a bag directory containing it); validate against ``task`` if given.
+
+    An unreadable, malformed or (with ``task``) inconsistent file raises :class:`AnnotationError`.
+    """
     path = Path(path)
     if path.is_dir():
         path = path / ANNOTATION_FILENAME
@@ -211,7 +215,11 @@ def progress_targets(
     ramp_frames: int = 5,
     conditional_ramp: bool = False,
 ) -> np.ndarray:
-    """Progress targets ``(T, num_skills)`` float32 in [-1, 1] at the given tick stamps."""
+    """Progress targets ``(T, num_skills)`` float32 in [-1, 1] at the given tick stamps.
+
+    AnnotationError if ``ramp_frames < 1`` or ``stamps_ns`` is not 1-D; TaskError if an annotated skill
+    is not in ``task``.
+    """
     if ramp_frames < 1:
         raise AnnotationError(f"ramp_frames must be >= 1, got {ramp_frames}")
     stamps = np.asarray(stamps_ns, dtype=np.int64)

@@ -75,7 +75,8 @@ _REQUIRED_META = ("task", "episode", "source_bag", "skill_names", "num_ticks", "
 
 
 def check_episode_id(episode: str, source: str = "") -> str:
-    """Episode ids name directories: letters, digits, ``.``, ``_``, ``-``; not starting with a dot."""
+    """``episode``, checked: ids name directories (letters, digits, ``.``, ``_``, ``-``; not starting with a
+    dot), so any other id raises DatasetError."""
     if not isinstance(episode, str) or not _EPISODE_ID.match(episode) or len(episode) > 200:
         prefix = f"{source}: " if source else ""
         raise DatasetError(
@@ -89,7 +90,8 @@ def split_of(episode: str, test_fraction: float = 0.1) -> str:
     """Deterministic train/test assignment from the episode id alone (stable across machines and runs).
 
     The first 8 bytes of SHA-256(episode) as a fraction of 2**64 are compared with ``test_fraction``, so
-    about that fraction of episodes is "test", and adding episodes never moves existing ones.
+    about that fraction of episodes is "test", and adding episodes never moves existing ones. DatasetError
+    unless ``test_fraction`` is in [0, 1].
     """
     if not 0.0 <= test_fraction <= 1.0:
         raise DatasetError(f"test_fraction must be in [0, 1], got {test_fraction!r}")
@@ -164,7 +166,8 @@ class SplitRule:
 
 def load_split_file(path: str | Path) -> SplitRule:
     """Held-out episodes from a split file: YAML / JSON ``{test: [names or patterns]}`` or plain text with
-    one name or pattern per line (blank lines and ``#`` comments ignored)."""
+    one name or pattern per line (blank lines and ``#`` comments ignored). DatasetError if the file cannot
+    be read or parsed, or names no episode."""
     path = Path(path)
     try:
         text = path.read_text()
@@ -342,7 +345,8 @@ class EpisodeData:
 
     @classmethod
     def open(cls, path: str | Path) -> "EpisodeData":
-        """Open an episode directory, checking it against its ``episode.json``."""
+        """Open an episode directory, checking it against its ``episode.json``; DatasetError naming the file
+        that is missing, unreadable or inconsistent."""
         path = Path(path)
         meta_path = path / EPISODE_FILENAME
         if not path.is_dir():
@@ -427,7 +431,8 @@ def write_episode(root: str | Path, meta: Mapping[str, Any], arrays: Mapping[str
                   overwrite: bool = False) -> Path:
     """Write one episode atomically as ``<root>/<meta['episode']>``; returns its directory.
 
-    Arrays are validated against ``meta`` first. Everything goes to ``<root>/.<episode>.tmp`` (a stale
+    Arrays are validated against ``meta`` first (DatasetError, as for an existing episode without
+    ``overwrite``). Everything goes to ``<root>/.<episode>.tmp`` (a stale
     one from a killed run is removed), ``episode.json`` last, then one rename publishes the directory.
     On any failure, including KeyboardInterrupt, the temporary directory is removed.
     """
@@ -456,7 +461,8 @@ def write_episode(root: str | Path, meta: Mapping[str, Any], arrays: Mapping[str
 
 
 def scan_episodes(root: str | Path) -> list[dict[str, Any]]:
-    """``episode.json`` contents of every complete episode directly under ``root`` (sorted by id)."""
+    """``episode.json`` contents of every complete episode directly under ``root`` (sorted by id);
+    DatasetError for an ``episode.json`` that is unreadable, invalid or names another directory."""
     root = Path(root)
     found = []
     if not root.is_dir():
@@ -519,6 +525,7 @@ def write_index(root: str | Path, episodes: Iterable[Mapping[str, Any]], test_fr
 
 
 def read_index(root: str | Path) -> dict[str, Any]:
+    """The ``<root>/index.json`` document, its header checked; DatasetError if it is missing or invalid."""
     path = Path(root) / INDEX_FILENAME
     try:
         index = json.loads(path.read_text())
@@ -533,7 +540,8 @@ def read_index(root: str | Path) -> dict[str, Any]:
 
 
 def open_dataset(root: str | Path, split: str | None = None) -> list[EpisodeData]:
-    """Open the episodes listed in ``<root>/index.json`` (optionally only one split), in index order."""
+    """Open the episodes listed in ``<root>/index.json`` (optionally only one split), in index order;
+    DatasetError for an unknown split, an invalid index or an episode that does not match its entry."""
     if split is not None and split not in SPLITS:
         raise DatasetError(f"split must be one of {SPLITS} or None, got {split!r}")
     root = Path(root)
@@ -555,7 +563,8 @@ def open_dataset(root: str | Path, split: str | None = None) -> list[EpisodeData
 
 
 def episode_stream(episode: Any, stream: str) -> np.ndarray:
-    """The ``(T, H, W, 3)`` uint8 array of ``stream`` of an episode, checked."""
+    """The ``(T, H, W, 3)`` uint8 array of ``stream`` of an episode; DatasetError if it is absent or of
+    another shape or dtype."""
     try:
         array = getattr(episode, stream)
     except AttributeError:

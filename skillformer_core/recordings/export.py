@@ -88,7 +88,7 @@ def _check_size(name: str, value: Any) -> tuple[int, int]:
 
 @dataclass(frozen=True)
 class ExportConfig(PerStreamSettings):
-    """How recordings become episodes."""
+    """How recordings become episodes; an invalid field raises ConfigError."""
 
     #: wrist camera topic (sensor_msgs/Image or CompressedImage; the type is read from the bag)
     rgb_topic: str = DEFAULT_RGB_TOPIC
@@ -450,7 +450,9 @@ def export_bag(
 
     ``task`` (a TaskSpec, a built-in name or a task YAML path) defaults to the annotation's task, which must
     then be a built-in one. Does not touch ``index.json``; use
-    :func:`export_bags` (or :func:`.dataset.write_index`) for a dataset root.
+    :func:`export_bags` (or :func:`.dataset.write_index`) for a dataset root. A bad annotation raises
+    AnnotationError or TaskError, a bad recording (bad frames under ``on_bad_frame="fail"`` included)
+    BagError, an existing episode without ``overwrite`` DatasetError.
     """
     result = _export_one(Path(bag_dir), Path(out_root), task, config or ExportConfig(), overwrite)
     return Path(result["dir"])
@@ -500,7 +502,10 @@ def export_bags(
     ``index.json`` is rewritten atomically from every complete episode in the root, split by ``split``
     (default: the hash split at ``config.test_fraction``; named test episodes must each match an episode
     of the root or of the bags), and then, if any bag failed, a :class:`DatasetError` lists them.
-    ``task`` (a TaskSpec, a built-in name or a task YAML path) is resolved once, before anything starts.
+    ``task`` (a TaskSpec, a built-in name or a task YAML path) is resolved once, before anything starts,
+    and so are the checks that stop the whole export: ConfigError for ``workers``, TaskError, BagError for a
+    missing path or no bag found, AnnotationError, and DatasetError for an episode id in two bags or a named test
+    episode matching nothing.
     """
     from tqdm import tqdm
 

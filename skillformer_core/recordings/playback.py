@@ -58,7 +58,8 @@ def check_topic_name(name: Any, what: str) -> str:
 
 
 def parse_remap(rule: str) -> tuple[str, str]:
-    """``"/from:=/to"`` -> ``("/from", "/to")`` (the syntax of ``ros2 bag play --remap``)."""
+    """``"/from:=/to"`` -> ``("/from", "/to")`` (the syntax of ``ros2 bag play --remap``); ConfigError for
+    any other form or a name that is not an absolute topic."""
     if not isinstance(rule, str) or rule.count(":=") != 1:
         raise ConfigError(f"remap rule must look like '/from:=/to', got {rule!r}")
     source, target = rule.split(":=")
@@ -75,7 +76,8 @@ def _finite(name: str, value: Any, minimum: float, inclusive: bool = True) -> fl
 
 @dataclass(frozen=True)
 class PlaybackOptions:
-    """How a recording is replayed. Every field has the meaning of the ``skillformer-bag play`` flag.
+    """How a recording is replayed. Every field has the meaning of the ``skillformer-bag play`` flag; an
+    invalid value raises ConfigError naming the field.
 
     ``remap`` is stored as sorted ``(source, target)`` pairs so the options stay hashable and compare
     by value; pass a mapping or pairs.
@@ -308,7 +310,8 @@ class PlaybackSchedule:
         self._count = 0
 
     def due_s(self, log_time_ns: int) -> float:
-        """Seconds after the playback start at which the message logged at ``log_time_ns`` is due."""
+        """Seconds after the playback start at which the message logged at ``log_time_ns`` is due; BagError
+        if log times decrease within a pass."""
         log_time_ns = int(log_time_ns)
         if self._first_ns is None:
             self._first_ns = log_time_ns
@@ -319,7 +322,8 @@ class PlaybackSchedule:
         return (self._base_ns + (log_time_ns - self._first_ns)) / self.rate / _NS_PER_S
 
     def end_pass(self) -> None:
-        """The current pass is over: the next one starts one gap after its last message."""
+        """The current pass is over: the next one starts one gap after its last message; BagError if the
+        pass scheduled no message."""
         if self._first_ns is None or self._last_ns is None:
             raise BagError("a playback pass ended before any message was scheduled (empty range)")
         span_ns = self._last_ns - self._first_ns

@@ -25,7 +25,11 @@ __all__ = ["LiveSynchronizer"]
 
 
 class LiveSynchronizer:
-    """``add(stream, stamp_ns, payload) -> completed sets``, resetting on a backward clock jump."""
+    """``add(stream, stamp_ns, payload) -> completed sets``, resetting on a backward clock jump.
+
+    Invalid synchronizer options raise SyncError (:class:`~.policy.SyncConfig`), an unknown stamp source
+    ConfigError.
+    """
 
     def __init__(self, num_streams: int = 3, queue_size: int = 30, max_interval_ns: int | None = None,
                  age_penalty: float = 0.0, jump_tolerance_ns: int = 500_000_000,

@@ -19,6 +19,8 @@ import enum
 from dataclasses import dataclass
 from typing import Mapping, Sequence
 
+from ..errors import ConfigError
+
 __all__ = ["Health", "Level", "StreamStatus", "StreamMonitor", "StreamVerdict", "stream_verdict", "summarize",
            "with_upstream", "SequenceGaps", "StampGaps", "is_backward_jump"]
 
@@ -45,13 +47,16 @@ class StreamStatus:
 
 
 class StreamMonitor:
-    """Rate over a sliding window of receive times, staleness, received / rejected counters."""
+    """Rate over a sliding window of receive times, staleness, received / rejected counters.
+
+    ConfigError unless ``stale_after_s`` and ``window_s`` are > 0.
+    """
 
     def __init__(self, name: str, stale_after_s: float = 0.5, window_s: float = 2.0) -> None:
         if stale_after_s <= 0:
-            raise ValueError(f"{name}: stale_after_s must be > 0, got {stale_after_s}")
+            raise ConfigError(f"{name}: stale_after_s must be > 0, got {stale_after_s}")
         if window_s <= 0:
-            raise ValueError(f"{name}: window_s must be > 0, got {window_s}")
+            raise ConfigError(f"{name}: window_s must be > 0, got {window_s}")
         self.name = name
         self.stale_after_s = stale_after_s
         self.window_s = window_s
@@ -230,17 +235,18 @@ class StampGaps:
     Nothing is counted before ``min_intervals`` intervals have fixed the period. Intervals shorter than
     ``min_interval_s`` (no camera or GelSight streams at 1 kHz) are bursts -- stamps taken on arrival by a
     node catching up on a backlog -- and never enter the period, which they would shrink until every
-    ordinary interval counted thousands of missing frames.
+    ordinary interval counted thousands of missing frames. ConfigError unless 1 <= ``min_intervals`` <=
+    ``history``, ``factor`` > 1 and 0 <= ``min_interval_s`` < ``max_gap_s``.
     """
 
     def __init__(self, history: int = 64, factor: float = 1.5, max_gap_s: float = 1.0,
                  min_intervals: int = 8, min_interval_s: float = 0.001) -> None:
         if history < 1 or min_intervals < 1 or min_intervals > history:
-            raise ValueError(f"StampGaps: need 1 <= min_intervals <= history, got {min_intervals}, {history}")
+            raise ConfigError(f"StampGaps: need 1 <= min_intervals <= history, got {min_intervals}, {history}")
         if factor <= 1.0 or max_gap_s <= 0:
-            raise ValueError(f"StampGaps: factor must be > 1 and max_gap_s > 0, got {factor}, {max_gap_s}")
+            raise ConfigError(f"StampGaps: factor must be > 1 and max_gap_s > 0, got {factor}, {max_gap_s}")
         if not 0 <= min_interval_s < max_gap_s:
-            raise ValueError(f"StampGaps: need 0 <= min_interval_s < max_gap_s, got {min_interval_s}, {max_gap_s}")
+            raise ConfigError(f"StampGaps: need 0 <= min_interval_s < max_gap_s, got {min_interval_s}, {max_gap_s}")
         self.factor = factor
         self.min_interval_ns = int(min_interval_s * 1e9)
         self.max_gap_ns = int(max_gap_s * 1e9)

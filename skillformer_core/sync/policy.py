@@ -89,7 +89,8 @@ def _check_int(name: str, value: Any, minimum: int) -> int:
 
 @dataclass(frozen=True)
 class SyncConfig:
-    """Options of :class:`ApproximateTimeSynchronizer` (e.g. loaded from YAML)."""
+    """Options of :class:`ApproximateTimeSynchronizer` (e.g. loaded from YAML); an invalid option raises
+    SyncError."""
 
     #: unused messages kept per stream before the oldest is dropped
     queue_size: int = 30
@@ -245,7 +246,8 @@ class ApproximateTimeSynchronizer(_SyncCounters):
         self._out: list[SyncedSet] = []
 
     def add(self, stream: int, stamp_ns: int, payload: Any) -> list[SyncedSet]:
-        """Feed one message; returns the sets this message completed (oldest first)."""
+        """Feed one message; returns the sets this message completed (oldest first). SyncError for a stream
+        outside ``[0, num_streams)`` or a stamp that is not an integer."""
         if type(stream) is not int:
             if isinstance(stream, bool) or not isinstance(stream, numbers.Integral):
                 raise SyncError(f"stream must be an integer in [0, {self.num_streams}), got {stream!r}")
@@ -497,7 +499,8 @@ class LatestTimeSynchronizer(_SyncCounters):
         self._zero_counters()
 
     def add(self, stream: int, stamp_ns: int, payload: Any) -> list[SyncedSet]:
-        """Feed one message; returns the set it completed, if any."""
+        """Feed one message; returns the set it completed, if any. SyncError for a stream outside
+        ``[0, num_streams)`` or a stamp that is not an integer."""
         if isinstance(stream, bool) or not isinstance(stream, numbers.Integral) or not 0 <= stream < self.num_streams:
             raise SyncError(f"stream must be an integer in [0, {self.num_streams}), got {stream!r}")
         if isinstance(stamp_ns, bool) or not isinstance(stamp_ns, numbers.Integral):

@@ -66,6 +66,7 @@ def trained_tick_rate(metadata: Mapping[str, Any], override_hz: float | None = N
 
     ``override_hz`` (a node parameter, for a checkpoint trained at a known rate that it does not store)
     wins; then ``metadata["tick_rate_hz"]``; else :data:`DEFAULT_TRAINED_RATE_HZ`, marked as assumed.
+    A given rate outside (0, 1000] Hz raises ConfigError.
     """
     if override_hz:
         return TrainedRate(_positive_rate("trained_tick_rate_hz", override_hz), "parameter")
@@ -86,7 +87,7 @@ class TickResampler:
     it arrives with :meth:`observe` (a live node whose queue may drop sets while the model is busy): then
     the rate is the sensors' own, and sets dropped before estimation do not make the input look slower
     (which would repeat held sets, cost more compute and drop more). :meth:`observe` may be called from
-    another thread than :meth:`ticks_for`.
+    another thread than :meth:`ticks_for`. Invalid settings raise ConfigError.
     """
 
     def __init__(self, trained_rate_hz: float, mode: str = "resample", tolerance: float = 0.1,

@@ -48,7 +48,10 @@ def check_stamp_source(name: str, value: str) -> str:
 
 
 class StreamStamps:
-    """Per message, the stamp a stream is synchronized by (see the module docstring for the rule)."""
+    """Per message, the stamp a stream is synchronized by (see the module docstring for the rule).
+
+    ConfigError for an unknown ``source`` or a ``frozen_after`` that is not an integer >= 1.
+    """
 
     def __init__(self, name: str, source: str = "auto", frozen_after: int = 3) -> None:
         check_stamp_source(f"{name} stamp source", source)

@@ -14,6 +14,7 @@ A relative ``base`` is looked up next to the file that names it, then among the 
 folder that needs no base at all. ``base`` files are deep-merged: mappings merge key by key (recursively), every other value (lists
 included) is replaced by the overriding file's. Unknown keys are errors naming the key and the file
 that holds it; values are validated by the dataclasses below, whose errors name the field and value.
+Every such error is a :class:`ConfigError`.
 
 Path defaults: ``data`` is ``data/export/<task name>`` and ``out`` is ``artifacts/runs/<config stem>``
 (the stem of the file given on the command line, not of its base), both relative to the working
@@ -378,7 +379,8 @@ def _check_keys(data: Mapping[str, Any], source: Path) -> None:
 
 
 def load_config_dict(path: str | Path, _chain: tuple[Path, ...] = ()) -> dict[str, Any]:
-    """The merged plain dict of ``path`` and its ``base`` chain (keys checked per file)."""
+    """The merged plain dict of ``path`` and its ``base`` chain (keys checked per file); ConfigError for an
+    unreadable file, an unknown key or a ``base`` cycle."""
     path = Path(path)
     resolved = path.resolve()
     if resolved in _chain:
@@ -438,7 +440,7 @@ def _parse_model(raw: Mapping[str, Any], source: str) -> tuple[str, Any]:
 
 
 def train_config_from_dict(data: Mapping[str, Any], source: str = "<dict>", stem: str | None = None) -> TrainConfig:
-    """Build a :class:`TrainConfig` from a merged plain dict; errors name ``source``."""
+    """Build a :class:`TrainConfig` from a merged plain dict; a ConfigError names ``source``."""
     if not isinstance(data, Mapping):
         raise ConfigError(f"{source}: a training config must be a mapping, got {type(data).__name__}")
     unknown = sorted(set(data) - (_TOP_KEYS - {"base"}))
@@ -488,7 +490,8 @@ def train_config_from_dict(data: Mapping[str, Any], source: str = "<dict>", stem
 
 
 def resolve_config_path(name: str | Path) -> Path:
-    """``name`` as a file, or a shipped config named by its stem (``cpu_lamp_replacement``)."""
+    """``name`` as a file, or a shipped config named by its stem (``cpu_lamp_replacement``); ConfigError
+    listing the shipped configs when it is neither."""
     path = Path(name)
     if path.exists() or path.suffix in (".yaml", ".yml") or len(path.parts) > 1:
         return path
@@ -511,7 +514,8 @@ def init_config_dict(task: str, data: str | Path, out: str | Path, template: str
     ``config/train/_base_cpu_single_run.yaml``, the shipped recipe in one run); its whole ``base`` chain is merged in, its own task, data and out are
     replaced, and ``overrides`` are deep-merged last. The task is resolved (a built-in name or a task YAML
     path, relative to the working directory like ``data`` and ``out``) and the model gets at least the
-    task's ``memory_slots`` event slots. The result is validated as :func:`load_train_config` would.
+    task's ``memory_slots`` event slots. The result is validated as :func:`load_train_config` would
+    (ConfigError; TaskError for the task).
     """
     from ..tasks import resolve_task as resolve
 
@@ -536,7 +540,8 @@ def init_config_dict(task: str, data: str | Path, out: str | Path, template: str
 def load_train_config(path: str | Path, overrides: Mapping[str, Any] | None = None) -> TrainConfig:
     """Load ``path`` (with its ``base`` chain), apply ``overrides`` (deep-merged last) and validate.
 
-    ``path`` may also be the stem of a shipped config (``cpu_lamp_replacement``).
+    ``path`` may also be the stem of a shipped config (``cpu_lamp_replacement``). Anything invalid is a
+    ConfigError naming the file, key or field.
     """
     path = resolve_config_path(path)
     data = load_config_dict(path)

@@ -81,7 +81,8 @@ class RunDir:
         return f"step_{step:08d}"
 
     def latest(self) -> Path | None:
-        """The newest complete checkpoint directory, or None when there is none."""
+        """The newest complete checkpoint directory, or None when there is none; CheckpointError when
+        ``LATEST`` names one that is not complete."""
         pointer = self.checkpoints / "LATEST"
         if not pointer.is_file():
             return None

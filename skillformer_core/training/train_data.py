@@ -17,6 +17,7 @@ __all__ = ["check_episodes", "training_targets"]
 
 
 def check_episodes(episodes: Sequence[EpisodeData], task: TaskSpec, root: Path, split: str) -> None:
+    """DatasetError unless there are ``episodes`` and each carries exactly ``task``'s skill names."""
     if not episodes:
         raise DatasetError(f"{root}: no {split!r} episodes in the export")
     for ep in episodes:
@@ -33,6 +34,7 @@ def training_targets(episode: EpisodeData, task: TaskSpec, conditional: str) -> 
     Recomputed from the annotation stored with the episode at its tick stamps, with the export's
     ``ramp_frames``. The export's own setting must reproduce its stored targets exactly (else the task or
     the annotation changed since the export: :class:`DatasetError`), so only the conditional skills differ.
+    A ``conditional`` other than "terminal" or "ramp" raises ConfigError.
     """
     if conditional not in ("terminal", "ramp"):
         raise ConfigError(f"conditional targets must be 'terminal' or 'ramp', got {conditional!r}")

@@ -132,7 +132,8 @@ def load_episodes(
 
     ``split`` "train" / "test" / "all"; ``None``: "test" of an export root, every bag otherwise. ``rule``
     (a :class:`~skillformer_core.recordings.dataset.SplitRule`) replaces the export's split (``split`` then defaults
-    to "test"). An empty split of an export root is a DatasetError saying how to choose one."""
+    to "test"). An empty split is a DatasetError saying how to choose one, and so is a ``data`` that does
+    not exist."""
     from skillformer_core.recordings.dataset import INDEX_FILENAME, EpisodeData, SplitRule, check_split_nonempty, open_dataset
     from skillformer_core.errors import DatasetError
 
@@ -178,7 +179,8 @@ def load_episodes(
 
 def checkpoint_task_of(resolved: Any, requested: str | None, checkpoint: str) -> Any:
     """The task to score: ``requested`` checked against the checkpoint's vocabulary, or the task the
-    checkpoint was trained on; None (the episodes' task) for a checkpoint that records no task at all."""
+    checkpoint was trained on; None (the episodes' task) for a checkpoint that records no task at all.
+    TaskError when the requested task does not resolve or does not match the checkpoint's vocabulary."""
     from collections.abc import Mapping
 
     from skillformer_core.tasks import checkpoint_task
@@ -210,7 +212,8 @@ def check_episode_rates(episodes: list[Any], trained_hz: float, what: str, toler
                         trained_range: Any = None) -> None:
     """Refuse episodes whose tick rate is more than ``tolerance`` outside the rates the model was trained on:
     ``trained_range`` ``[lowest, highest]`` of its training episodes (checkpoint ``tick_rate_range_hz``),
-    else ``trained_hz`` alone. Recordings of one setup vary by a few percent (dropped frames)."""
+    else ``trained_hz`` alone, with a DatasetError naming them. Recordings of one setup vary by a few
+    percent (dropped frames)."""
     from skillformer_core.errors import DatasetError
 
     low = high = trained_hz

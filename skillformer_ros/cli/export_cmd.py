@@ -110,7 +110,8 @@ def config_from_args(args: argparse.Namespace) -> ExportConfig:
 
 def split_from_args(args: argparse.Namespace, root: Path | None = None) -> SplitRule | None:
     """The split the flags ask for; None when they ask for none. With none and ``root`` an existing export,
-    the split recorded in its index (so adding recordings keeps the held-out episodes)."""
+    the split recorded in its index (so adding recordings keeps the held-out episodes). ConfigError for
+    more than one way of choosing, DatasetError for a bad split file, names or index."""
     chosen = [flag for flag, value in (("--test-fraction", args.test_fraction), ("--test-episodes", args.test_episodes),
                                        ("--split-file", args.split_file)) if value is not None]
     if len(chosen) > 1:

@@ -53,7 +53,8 @@ def add_input_options(p: argparse.ArgumentParser) -> None:
 
 
 def input_options(args: argparse.Namespace) -> dict[str, Any]:
-    """ExportConfig keyword arguments: the nodes' defaults, then the preset's values, then the flags."""
+    """ExportConfig keyword arguments: the nodes' defaults, then the preset's values, then the flags;
+    ConfigError for a driver preset that cannot be read or is invalid."""
     values: dict[str, Any] = dict(_OPTIONS)
     for path in getattr(args, "drivers", None) or ():
         preset = load_driver_preset(path)

@@ -66,7 +66,8 @@ def _msg_dirs(entries: list[str]) -> tuple[tuple[str, str], ...]:
 
 
 def options_from_args(args: argparse.Namespace) -> Any:
-    """The validated :class:`~skillformer_ros.recorder.RecorderOptions` the flags describe."""
+    """The validated :class:`~skillformer_ros.recorder.RecorderOptions` the flags describe (ConfigError
+    naming the bad one)."""
     from ..recorder import ROS_INTERNAL_TOPICS, RecorderOptions
 
     if args.exclude and not args.all:
