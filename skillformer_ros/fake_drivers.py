@@ -37,6 +37,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from sensor_msgs.msg import Image
 
+from skillformer_core.errors import ConfigError
 from skillformer_core.images import image_to_raw
 from skillformer_core.streams import DEFAULT_RGB_TOPIC, DEFAULT_TACTILE_LEFT_TOPIC, DEFAULT_TACTILE_RIGHT_TOPIC
 from skillformer_core.recordings.pattern_bags import pattern_frame
@@ -57,7 +58,8 @@ class DriverTiming:
     The camera is stamped with its capture time and published at once (realsense-ros); each GelSight
     captures on its own free-running 25 Hz clock (phase drawn from ``seed``) and publishes
     ``tactile_publish_delay_ms`` (uniform) after capture, stamped with the publish time (the community
-    drivers); a tactile frame is lost with ``tactile_drop_probability``.
+    drivers); a tactile frame is lost with ``tactile_drop_probability``. ConfigError for a delay range
+    outside 0..1000 ms or a probability outside [0, 1).
     """
 
     tactile_publish_delay_ms: tuple[float, float] = (5.0, 28.0)
@@ -67,9 +69,9 @@ class DriverTiming:
     def __post_init__(self) -> None:
         low, high = self.tactile_publish_delay_ms
         if not 0.0 <= low <= high <= 1000.0:
-            raise ValueError(f"tactile_publish_delay_ms must be 0 <= low <= high <= 1000, got {self.tactile_publish_delay_ms}")
+            raise ConfigError(f"tactile_publish_delay_ms must be 0 <= low <= high <= 1000, got {self.tactile_publish_delay_ms}")
         if not 0.0 <= self.tactile_drop_probability < 1.0:
-            raise ValueError(f"tactile_drop_probability must be in [0, 1), got {self.tactile_drop_probability}")
+            raise ConfigError(f"tactile_drop_probability must be in [0, 1), got {self.tactile_drop_probability}")
 
 
 class FakeUmiTacDrivers:
@@ -86,7 +88,7 @@ class FakeUmiTacDrivers:
         rates_hz: Sequence[float] = (30.0, 25.0, 25.0),
     ) -> None:
         if len(topics) != 3 or len(rates_hz) != 3:
-            raise ValueError(f"need three topics and three rates (rgb, left, right), got {topics!r}, {rates_hz!r}")
+            raise ConfigError(f"need three topics and three rates (rgb, left, right), got {topics!r}, {rates_hz!r}")
         self.node = node
         self.topics = tuple(topics)
         self.rates_hz = tuple(float(r) for r in rates_hz)

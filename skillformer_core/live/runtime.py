@@ -27,6 +27,7 @@ the result back.
 from __future__ import annotations
 
 import enum
+import numbers
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,7 +37,7 @@ import numpy as np
 import torch
 
 from ..engine import check_engine, make_engine
-from ..errors import ConfigError
+from ..errors import ConfigError, ModelError
 from ..images import as_rgb_uint8
 from ..model import load_checkpoint
 from ..model.checkpoint import LoadedCheckpoint
@@ -137,6 +138,13 @@ class RuntimeStatus:
         if self.episode_note:
             parts.append(self.episode_note)
         return level, "; ".join(parts) if parts else "ok"
+
+
+def _stamp(value: object) -> int:
+    """One member stamp as an int; TypeError for a bool or a non-integral number."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise TypeError(f"not an integer stamp: {value!r}")
+    return int(value)
 
 
 class InferenceRuntime:
@@ -284,14 +292,18 @@ class InferenceRuntime:
 
         ``now_s`` is the monotonic time the tick's data arrived; besides staleness it lets a forward
         clock jump be told from a pause (after a pause, stamps and arrival times advance together).
-        Malformed frames (ImageError) or stamps that are not three non-negative stamps (ConfigError) raise
-        before any state changes; the estimator raises ModelError for non-finite progress.
+        Malformed frames (ImageError) or stamps that are not three non-negative integer stamps (ModelError,
+        as :meth:`OnlineEstimator.step` for its own stamps) raise before any state changes; the estimator
+        raises ModelError for non-finite progress.
         """
         frames = (as_rgb_uint8(rgb, "rgb"), as_rgb_uint8(tactile_left, "tactile_left"),
                   as_rgb_uint8(tactile_right, "tactile_right"))
-        stamps = tuple(int(s) for s in stamps_ns)
+        try:
+            stamps = tuple(_stamp(s) for s in stamps_ns)
+        except (TypeError, ValueError):
+            stamps = ()
         if len(stamps) != 3 or min(stamps) < 0:
-            raise ConfigError(f"stamps_ns must be three non-negative stamps, got {stamps_ns!r}")
+            raise ModelError(f"stamps_ns must be three non-negative integer stamps (ns), got {stamps_ns!r}")
         with self._lock:
             if now_s is not None and self.stale_streams(now_s):
                 self.counters.stale_skipped += 1

@@ -67,6 +67,9 @@ def _normalize_embeddings(
             rows = [value[n] for n in names]
             if not rows or not all(isinstance(r, Tensor) and r.ndim == 1 for r in rows):
                 raise CheckpointError(f"task {task!r}: skill embeddings must map skill names to (E,) tensors")
+            sizes = {n: int(r.shape[0]) for n, r in zip(names, rows)}
+            if len(set(sizes.values())) > 1:
+                raise CheckpointError(f"task {task!r}: skill embeddings must all have one size E, got {sizes}")
             out[task] = SkillEmbeddings(task, tuple(names), torch.stack(rows))
         else:
             raise CheckpointError(f"task {task!r}: unsupported skill embedding value {type(value).__name__}")

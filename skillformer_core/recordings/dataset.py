@@ -161,7 +161,7 @@ class SplitRule:
         names = data.get("test_episodes", [])
         if not isinstance(names, list):
             raise DatasetError(f"{where}: test_episodes must be a list of names, got {names!r}")
-        return cls(float(data.get("test_fraction", 0.1)), tuple(names), data.get("source"))
+        return cls(_fraction(data.get("test_fraction", 0.1)), tuple(names), data.get("source"))
 
 
 def load_split_file(path: str | Path) -> SplitRule:
@@ -196,7 +196,12 @@ def split_rule_of(index: Mapping[str, Any], where: str = INDEX_FILENAME) -> Spli
     """The rule an ``index.json`` was split by (indexes written before rules were recorded: the hash)."""
     if "split_rule" in index:
         return SplitRule.from_dict(index["split_rule"], f"{where}: split_rule")
-    return SplitRule(float(index.get("test_fraction", 0.1)))
+    return SplitRule(_fraction(index.get("test_fraction", 0.1)))
+
+
+def _fraction(value: Any) -> Any:
+    """A stored test fraction as a float; anything else is left for :class:`SplitRule` to refuse."""
+    return float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else value
 
 
 _HOW_TO_SPLIT = ("name the held-out episodes when exporting (skillformer-bag export ... --test-episodes NAME_OR_PATTERN "

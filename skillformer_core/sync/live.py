@@ -18,7 +18,7 @@ from typing import Any, Sequence
 
 from .monitor import StreamStatus, StreamVerdict, is_backward_jump, stream_verdict
 from .stamps import StreamStamps
-from .policy import SyncConfig, SyncedSet
+from .policy import SyncConfig, SyncedSet, check_stream
 from ..streams import STREAMS
 
 __all__ = ["LiveSynchronizer"]
@@ -55,10 +55,15 @@ class LiveSynchronizer:
         self.clock_resets = 0
 
     def add_message(self, stream: int, header_ns: int, receipt_ns: int, payload: Any) -> list[SyncedSet]:
-        """Feed one message stamped by its stream's stamp source (header stamp or receipt time)."""
+        """Feed one message stamped by its stream's stamp source (header stamp or receipt time); SyncError
+        for a stream outside ``[0, num_streams)``."""
+        stream = check_stream(stream, len(self._last))
         return self.add(stream, self.stamps[stream].choose(header_ns, receipt_ns), payload)
 
     def add(self, stream: int, stamp_ns: int, payload: Any) -> list[SyncedSet]:
+        """Feed one message at ``stamp_ns``; the sets it completed. SyncError for a stream outside
+        ``[0, num_streams)`` or a stamp that is not an integer."""
+        stream = check_stream(stream, len(self._last))
         if is_backward_jump(self._last[stream], stamp_ns, self._jump_tolerance_ns):
             self.reset()
             self.clock_resets += 1

@@ -54,7 +54,8 @@ from typing import Any, Callable, Sequence
 
 from ..errors import SyncError
 
-__all__ = ["SyncedSet", "SyncConfig", "SYNC_POLICIES", "ApproximateTimeSynchronizer", "LatestTimeSynchronizer"]
+__all__ = ["SyncedSet", "SyncConfig", "SYNC_POLICIES", "ApproximateTimeSynchronizer", "LatestTimeSynchronizer",
+           "check_stream"]
 
 #: "approximate": ApproximateTime (the default; the sets training was exported with); "latest":
 #: :class:`LatestTimeSynchronizer` (no waiting, larger spread, depends on arrival order).
@@ -79,6 +80,13 @@ class SyncedSet:
     def stamp_ns(self) -> int:
         """The set stamp: its newest member (the tick stamp)."""
         return max(self.stamps_ns)
+
+
+def check_stream(stream: Any, num_streams: int) -> int:
+    """``stream`` as an index into ``[0, num_streams)``; SyncError for anything else (bools included)."""
+    if isinstance(stream, bool) or not isinstance(stream, numbers.Integral) or not 0 <= stream < num_streams:
+        raise SyncError(f"stream must be an integer in [0, {num_streams}), got {stream!r}")
+    return int(stream)
 
 
 def _check_int(name: str, value: Any, minimum: int) -> int:
@@ -248,12 +256,7 @@ class ApproximateTimeSynchronizer(_SyncCounters):
     def add(self, stream: int, stamp_ns: int, payload: Any) -> list[SyncedSet]:
         """Feed one message; returns the sets this message completed (oldest first). SyncError for a stream
         outside ``[0, num_streams)`` or a stamp that is not an integer."""
-        if type(stream) is not int:
-            if isinstance(stream, bool) or not isinstance(stream, numbers.Integral):
-                raise SyncError(f"stream must be an integer in [0, {self.num_streams}), got {stream!r}")
-            stream = int(stream)
-        if not 0 <= stream < self.num_streams:
-            raise SyncError(f"stream must be an integer in [0, {self.num_streams}), got {stream!r}")
+        stream = check_stream(stream, self.num_streams)
         if type(stamp_ns) is not int:
             if isinstance(stamp_ns, bool) or not isinstance(stamp_ns, numbers.Integral):
                 raise SyncError(f"stamp_ns must be an integer (nanoseconds), got {stamp_ns!r}")
@@ -501,8 +504,7 @@ class LatestTimeSynchronizer(_SyncCounters):
     def add(self, stream: int, stamp_ns: int, payload: Any) -> list[SyncedSet]:
         """Feed one message; returns the set it completed, if any. SyncError for a stream outside
         ``[0, num_streams)`` or a stamp that is not an integer."""
-        if isinstance(stream, bool) or not isinstance(stream, numbers.Integral) or not 0 <= stream < self.num_streams:
-            raise SyncError(f"stream must be an integer in [0, {self.num_streams}), got {stream!r}")
+        stream = check_stream(stream, self.num_streams)
         if isinstance(stamp_ns, bool) or not isinstance(stamp_ns, numbers.Integral):
             raise SyncError(f"stamp_ns must be an integer (nanoseconds), got {stamp_ns!r}")
         stream, stamp_ns = int(stream), int(stamp_ns)

@@ -21,9 +21,11 @@ TOPICS = ("/fd/camera/color/image_raw", "/fd/gsmini_left/image_raw", "/fd/gsmini
 
 
 def test_driver_timing_is_validated() -> None:
-    with pytest.raises(ValueError, match="tactile_publish_delay_ms"):
+    from skillformer_core.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="tactile_publish_delay_ms"):
         DriverTiming(tactile_publish_delay_ms=(30.0, 5.0))
-    with pytest.raises(ValueError, match="tactile_drop_probability"):
+    with pytest.raises(ConfigError, match="tactile_drop_probability"):
         DriverTiming(tactile_drop_probability=1.0)
 
 

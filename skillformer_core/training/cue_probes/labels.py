@@ -15,7 +15,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ...errors import DatasetError
+from ...errors import ConfigError, DatasetError
 from ...recordings.annotations import EpisodeAnnotation, SkillInstance
 
 __all__ = [
@@ -83,7 +83,7 @@ def skill_end_labels(annotation: EpisodeAnnotation, stamps_ns: np.ndarray, skill
     there are positives, spread evenly over that pool.
     """
     if (end_s is None) == (end_ticks is None):
-        raise ValueError("skill_end_labels: give exactly one of end_s and end_ticks")
+        raise ConfigError("skill_end_labels: give exactly one of end_s and end_ticks")
     stamps = np.asarray(stamps_ns, dtype=np.int64)
     parts = []
     for instance in skill_instances(annotation, skill):

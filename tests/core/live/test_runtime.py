@@ -12,7 +12,7 @@ import yaml
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 from factories import tiny_checkpoint  # noqa: E402
 
-from skillformer_core.errors import CheckpointError, ImageError, TaskError  # noqa: E402
+from skillformer_core.errors import CheckpointError, ImageError, ModelError, TaskError  # noqa: E402
 from skillformer_core.live.runtime import EpisodeOrigin, InferenceRuntime  # noqa: E402
 from skillformer_core.tasks import builtin_task  # noqa: E402
 
@@ -306,3 +306,15 @@ def test_diagnostic_level_and_message() -> None:
         Level.ERROR, "input at 15 Hz, trained at 30 Hz; episode 2 began: clock reset")
     unadapted = status(Health.OK, rate_state="unadapted", rate_note="input at 15 Hz")
     assert unadapted.diagnostic(ok, published=3) == (Level.WARN, "input at 15 Hz")
+
+
+def test_malformed_stamps_are_a_model_error_and_change_nothing(checkpoint) -> None:
+    rt = InferenceRuntime.load(checkpoint, "lamp_replacement")
+    rng = np.random.default_rng(7)
+    _feed_fresh(rt, 1.0)
+    first = rt.process(*_frames(rng), (0, 0, 0), now_s=1.0)
+    for bad in ((1, 2), (1, 2, 3, 4), (-1, 0, 0), ("a", 0, 0), (1.5, 0, 0), (True, 0, 0), None, 7):
+        with pytest.raises(ModelError, match="three non-negative integer stamps"):
+            rt.process(*_frames(rng), bad, now_s=1.0)
+    after = rt.process(*_frames(rng), (40_000_000,) * 3, now_s=1.0)
+    assert first.tick == 0 and after.tick == 1 and rt.status(1.0).counters.ticks == 2

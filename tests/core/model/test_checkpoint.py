@@ -146,6 +146,9 @@ def test_save_refusals(tmp_path: Path) -> None:
         save_checkpoint(tmp_path / "a", model, {"t": SkillEmbeddings("t", ("a",), torch.zeros(1, 8))})
     with pytest.raises(CheckpointError, match="JSON"):
         save_checkpoint(tmp_path / "b", model, None, {"bad": object()})
+    with pytest.raises(CheckpointError, match=r"one size E, got \{'a': 384, 'b': 8\}"):
+        save_checkpoint(tmp_path / "d", model, {"t": {"a": torch.zeros(384), "b": torch.zeros(8)}})
+    assert not (tmp_path / "d").exists()
     with pytest.raises(CheckpointError, match="Linear"):
         save_checkpoint(tmp_path / "c", torch.nn.Linear(2, 2))
     assert not any(tmp_path.iterdir())

@@ -235,6 +235,13 @@ def test_named_test_episodes_and_split_files(tmp_path: Path) -> None:
         load_split_file(text)
     # Indexes written before split rules: the hash split at their test_fraction.
     assert split_rule_of({"test_fraction": 0.3}) == SplitRule(0.3)
+    assert split_rule_of({"test_fraction": 1}) == SplitRule(1.0)
+    # A corrupt index.json: a typed error naming the field, never a bare ValueError from float().
+    for bad in ("lots", None, True, [0.1]):
+        with pytest.raises(DatasetError, match="test_fraction must be in"):
+            split_rule_of({"test_fraction": bad})
+        with pytest.raises(DatasetError, match="test_fraction must be in"):
+            split_rule_of({"split_rule": {"test_fraction": bad}})
 
 
 def test_an_empty_split_says_which_and_how_to_choose(tmp_path: Path) -> None:

@@ -119,3 +119,24 @@ def test_gap_stamps_only_pass_header_stamps_on() -> None:
     sync.add_message(2, 1_005 * MS, 1_011 * MS, "right")
     assert sync.last_stamps() == (1_000 * MS, 1_009 * MS, 1_005 * MS)
     assert sync.gap_stamps() == (1_000 * MS, None, 1_005 * MS)
+
+
+def test_a_stream_outside_the_streams_is_a_sync_error_and_changes_nothing() -> None:
+    import pytest
+
+    from skillformer_core.errors import SyncError
+
+    sync, clean = LiveSynchronizer(3, max_interval_ns=20 * MS), LiveSynchronizer(3, max_interval_ns=20 * MS)
+    sync.add(0, 100 * MS, "rgb")
+    clean.add(0, 100 * MS, "rgb")
+    for bad in (3, -1, 1.0, True, "1"):
+        with pytest.raises(SyncError, match=r"stream must be an integer in \[0, 3\)"):
+            sync.add(bad, 101 * MS, "x")
+        with pytest.raises(SyncError, match=r"stream must be an integer in \[0, 3\)"):
+            sync.add_message(bad, 101 * MS, 101 * MS, "x")
+    # Nothing was queued or counted: fed on, it emits exactly what a synchronizer that saw no bad input does.
+    feed = [(1, 101, "left"), (2, 102, "right"), (0, 140, "rgb2"), (1, 141, "left2"), (2, 142, "right2"),
+            (0, 180, "rgb3"), (1, 181, "left3"), (2, 182, "right3")]
+    got = [s.payloads for stream, ms, p in feed for s in sync.add(stream, ms * MS, p)]
+    want = [s.payloads for stream, ms, p in feed for s in clean.add(stream, ms * MS, p)]
+    assert got == want and got[0] == ("rgb", "left", "right")
