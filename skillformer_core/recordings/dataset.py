@@ -22,15 +22,12 @@ access.
 
 from __future__ import annotations
 
-import fnmatch
-import hashlib
 import json
 import os
 import re
 import shutil
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Iterable, Mapping
 
 import numpy as np
 
@@ -38,6 +35,7 @@ from ..fsutil import replace_directory
 from ..errors import DatasetError
 from ..formats import check_header
 from ..streams import STREAMS
+from .splits import HOW_TO_SPLIT, SplitRule, load_split_file, split_of, split_rule_of
 
 __all__ = [
     "DATASET_FORMAT",
@@ -86,128 +84,6 @@ def check_episode_id(episode: str, source: str = "") -> str:
     return episode
 
 
-def split_of(episode: str, test_fraction: float = 0.1) -> str:
-    """Deterministic train/test assignment from the episode id alone (stable across machines and runs).
-
-    The first 8 bytes of SHA-256(episode) as a fraction of 2**64 are compared with ``test_fraction``, so
-    about that fraction of episodes is "test", and adding episodes never moves existing ones. DatasetError
-    unless ``test_fraction`` is in [0, 1].
-    """
-    if not 0.0 <= test_fraction <= 1.0:
-        raise DatasetError(f"test_fraction must be in [0, 1], got {test_fraction!r}")
-    digest = hashlib.sha256(episode.encode("utf-8")).digest()
-    return "test" if int.from_bytes(digest[:8], "big") / 2.0**64 < test_fraction else "train"
-
-
-@dataclass(frozen=True)
-class SplitRule:
-    """Which episodes of an export are held out (the "test" split).
-
-    By default a hash of the episode id (:func:`split_of`, about ``test_fraction`` of the episodes).
-    With ``test_episodes`` exactly the episodes whose id equals one of them or matches it as a
-    shell-style pattern (``day3_*``, ``ep_00[0-4]``) are "test" and every other one is "train", so a lab
-    can hold out whole objects, days or operators. ``source`` names the split file the names came from.
-    """
-
-    test_fraction: float = 0.1
-    test_episodes: tuple[str, ...] = ()
-    source: str | None = None
-
-    def __post_init__(self) -> None:
-        fraction = self.test_fraction
-        if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) or not 0.0 <= fraction <= 1.0:
-            raise DatasetError(f"test_fraction must be in [0, 1], got {fraction!r}")
-        names = tuple(self.test_episodes)
-        for name in names:
-            if not isinstance(name, str) or not name.strip():
-                raise DatasetError(f"test episode names must be non-empty strings, got {name!r}"
-                                   + (f" (in {self.source})" if self.source else ""))
-        object.__setattr__(self, "test_episodes", tuple(n.strip() for n in names))
-
-    @property
-    def kind(self) -> str:
-        """"names" (held-out episodes named) or "hash" (from the episode id)."""
-        return "names" if self.test_episodes else "hash"
-
-    def split_of(self, episode: str) -> str:
-        if self.test_episodes:
-            return "test" if any(fnmatch.fnmatchcase(episode, p) for p in self.test_episodes) else "train"
-        return split_of(episode, self.test_fraction)
-
-    def check_matches(self, episodes: Sequence[str]) -> None:
-        """DatasetError naming every test name / pattern that matches none of ``episodes`` (a typo)."""
-        unmatched = [p for p in self.test_episodes if not any(fnmatch.fnmatchcase(e, p) for e in episodes)]
-        if unmatched:
-            shown = ", ".join(sorted(episodes)[:8]) + (" ..." if len(episodes) > 8 else "")
-            where = f" (from {self.source})" if self.source else ""
-            raise DatasetError(f"test episode name(s) {unmatched}{where} match no episode; the episodes are: "
-                               f"{shown or 'none'}")
-
-    def describe(self) -> str:
-        if self.test_episodes:
-            where = f" from {self.source}" if self.source else ""
-            return f"the test episodes named{where}: {', '.join(self.test_episodes)}"
-        return f"the hash split of the episode ids (test_fraction {self.test_fraction:g})"
-
-    def to_dict(self) -> dict[str, Any]:
-        # Every field, always (``kind`` is derived, for readers of index.json).
-        return {"kind": self.kind, "test_fraction": self.test_fraction,
-                "test_episodes": list(self.test_episodes), "source": self.source}
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any], where: str = "split_rule") -> "SplitRule":
-        if not isinstance(data, Mapping):
-            raise DatasetError(f"{where}: must be a mapping, got {type(data).__name__}")
-        names = data.get("test_episodes", [])
-        if not isinstance(names, list):
-            raise DatasetError(f"{where}: test_episodes must be a list of names, got {names!r}")
-        return cls(_fraction(data.get("test_fraction", 0.1)), tuple(names), data.get("source"))
-
-
-def load_split_file(path: str | Path) -> SplitRule:
-    """Held-out episodes from a split file: YAML / JSON ``{test: [names or patterns]}`` or plain text with
-    one name or pattern per line (blank lines and ``#`` comments ignored). DatasetError if the file cannot
-    be read or parsed, or names no episode."""
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise DatasetError(f"Could not read split file {path}: {exc}") from exc
-    if path.suffix in (".yaml", ".yml", ".json"):
-        import yaml
-
-        try:
-            data = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            raise DatasetError(f"Could not parse split file {path}: {exc}") from exc
-        if not isinstance(data, Mapping) or set(data) != {"test"} or not isinstance(data["test"], list):
-            raise DatasetError(f"{path}: a split file holds one key, test: [episode names or patterns], "
-                               f"got {data!r}")
-        names = [str(n) for n in data["test"]]
-    else:
-        names = [line.split("#", 1)[0].strip() for line in text.splitlines()]
-        names = [n for n in names if n]
-    if not names:
-        raise DatasetError(f"{path}: the split file names no test episode")
-    return SplitRule(test_episodes=tuple(names), source=str(path))
-
-
-def split_rule_of(index: Mapping[str, Any], where: str = INDEX_FILENAME) -> SplitRule:
-    """The rule an ``index.json`` was split by (indexes written before rules were recorded: the hash)."""
-    if "split_rule" in index:
-        return SplitRule.from_dict(index["split_rule"], f"{where}: split_rule")
-    return SplitRule(_fraction(index.get("test_fraction", 0.1)))
-
-
-def _fraction(value: Any) -> Any:
-    """A stored test fraction as a float; anything else is left for :class:`SplitRule` to refuse."""
-    return float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else value
-
-
-_HOW_TO_SPLIT = ("name the held-out episodes when exporting (skillformer-bag export ... --test-episodes NAME_OR_PATTERN "
-                 "..., or --split-file FILE; re-running the export with it only rewrites index.json)")
-
-
 def check_split_nonempty(root: str | Path, split: str, what: str = "") -> int:
     """Number of ``split`` episodes in the export ``root``; DatasetError saying which split is empty, how
     the export was split, and how to choose held-out episodes when there are none."""
@@ -226,7 +102,7 @@ def check_split_nonempty(root: str | Path, split: str, what: str = "") -> int:
     other = "train" if split == "test" else "test"
     ids = ", ".join(str(e.get("episode")) for e in entries[:6]) + (" ..." if len(entries) > 6 else "")
     raise DatasetError(f"{prefix}the {split!r} split of {root} is empty: all {len(entries)} episode(s) ({ids}) are "
-                       f"in {other!r} under {rule.describe()}; {_HOW_TO_SPLIT}")
+                       f"in {other!r} under {rule.describe()}; {HOW_TO_SPLIT}")
 
 
 def _expected_arrays(meta: Mapping[str, Any]) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
