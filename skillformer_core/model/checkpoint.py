@@ -32,35 +32,11 @@ by reference, the fit of weights to a model), :mod:`.checkpoint_save` and :mod:`
 
 from __future__ import annotations
 
-from .checkpoint_document import (
-    CHECKPOINT_FORMAT,
-    CHECKPOINT_VERSION,
-    CONFIG_FILE,
-    EMBEDDINGS_FILE,
-    WEIGHTS_FILE,
-    incomplete_config_fields,
-    migrate_checkpoint,
-    migrate_v1_document,
-    read_checkpoint_config,
-)
-from .checkpoint_load import LoadedCheckpoint, config_differences, load_checkpoint
-from .checkpoint_save import model_type_of, save_checkpoint
+# The entry exports what the document, save and load modules export, and the weights' digest.
+from . import checkpoint_document, checkpoint_load, checkpoint_save
+from .checkpoint_document import *
+from .checkpoint_load import *
+from .checkpoint_save import *
 from .checkpoint_weights import tensor_digest
 
-__all__ = [
-    "CHECKPOINT_FORMAT",
-    "CHECKPOINT_VERSION",
-    "CONFIG_FILE",
-    "WEIGHTS_FILE",
-    "EMBEDDINGS_FILE",
-    "LoadedCheckpoint",
-    "save_checkpoint",
-    "load_checkpoint",
-    "read_checkpoint_config",
-    "model_type_of",
-    "config_differences",
-    "tensor_digest",
-    "migrate_v1_document",
-    "migrate_checkpoint",
-    "incomplete_config_fields",
-]
+__all__ = [*checkpoint_document.__all__, *checkpoint_save.__all__, *checkpoint_load.__all__, "tensor_digest"]

@@ -1,4 +1,4 @@
-"""Cue probes: which modality can see each cue that the synthetic tasks plant (issue 18, item 6).
+"""Cue probes: which modality can see each cue that the synthetic tasks plant.
 
 The benchmark is meant to be a controlled experiment: every skill termination is made observable in
 one modality only (:mod:`skillformer_core.synth.scripts`). This package checks that claim on the exported
@@ -13,46 +13,12 @@ scores), :mod:`.report` (a whole run and its table).
 
 from __future__ import annotations
 
-from .cues import CUES, CueSamples, CueSpec, cue_samples
-from .labels import (
-    CueLabels,
-    generator_facts,
-    instance_ticks,
-    outcome_labels,
-    same_phase_windows,
-    skill_end_labels,
-    skill_instances,
-    which_box_labels,
-)
-from .probes import CONV_VIEWS, ConvProbe, ConvProbeConfig, ProbeRow, bootstrap_interval, conv_probe, probe_view
-from .report import markdown_table, run_cue_probes
-from .views import PIXEL_SIZE, VIEWS, ModalityFeatures, frozen_modalities, view_features
+# The package exports what each module exports (its ``__all__``).
+from . import cues, labels, probes, report, views
+from .cues import *
+from .labels import *
+from .probes import *
+from .report import *
+from .views import *
 
-__all__ = [
-    "CueLabels",
-    "CueSpec",
-    "CUES",
-    "CueSamples",
-    "VIEWS",
-    "PIXEL_SIZE",
-    "ModalityFeatures",
-    "ProbeRow",
-    "instance_ticks",
-    "skill_instances",
-    "skill_end_labels",
-    "outcome_labels",
-    "which_box_labels",
-    "same_phase_windows",
-    "generator_facts",
-    "cue_samples",
-    "view_features",
-    "bootstrap_interval",
-    "probe_view",
-    "CONV_VIEWS",
-    "ConvProbeConfig",
-    "ConvProbe",
-    "conv_probe",
-    "frozen_modalities",
-    "run_cue_probes",
-    "markdown_table",
-]
+__all__ = [*labels.__all__, *cues.__all__, *views.__all__, *probes.__all__, *report.__all__]
