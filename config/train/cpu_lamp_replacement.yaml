@@ -5,3 +5,6 @@
 base: _base_cpu.yaml
 task: lamp_replacement
 init_from: artifacts/runs/cpu_lamp_replacement_rgb/model
+# 40 stage-2 epochs (the CPU base has 20): lamp's held-out error keeps falling past 20 epochs for every
+# method, bottle's does not (docs/journal.md, 2026-12-18). The lamp ablations inherit it.
+stage2_epochs: 40
