@@ -217,7 +217,9 @@ def _bottle_capping(b: ScriptBuilder) -> float:
         b.to(slip_at, peak, "out", imprint_dx=0.3 * jump * slip_dir[0], imprint_dy=0.3 * jump * slip_dir[1])
         b.to(slip_at, peak, "smooth", force=b.grasp_force - 0.1)
         b.to(peak, settle, "smooth", force=b.grasp_force + 0.05)
-        b.skill("slide cap", slide_start, peak)
+        # The skill ends once the slip has settled (the cap sits on the thread), as an annotator marks it:
+        # the discrete target's ramp over the last frames then covers the slip, the cue that ends it.
+        b.skill("slide cap", slide_start, settle)
         b.facts.update(n_slides=n, slide_strokes=strokes, slip_start_s=round(slip_at, 6),
                        slip_peak_s=round(peak, 6), slip_end_s=round(settle, 6), slip_frames=slip_frames,
                        slip_jump_px=round(jump, 6))

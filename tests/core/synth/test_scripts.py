@@ -83,14 +83,14 @@ def test_twist_strokes_repeat_identically_and_only_the_last_builds_force() -> No
     assert len(counts) >= 3  # the number of twists varies
 
 
-def test_slide_ends_at_a_brief_slip_in_the_last_stroke() -> None:
+def test_slide_ends_once_a_brief_slip_in_the_last_stroke_settles() -> None:
     for seed in range(12):
         script = _script("bottle_capping", seed)
         f = script.facts
         slide = script.skill("slide cap")
         assert 2 <= f["n_slides"] <= 6
         last_start, last_end = f["slide_strokes"][-1]
-        assert last_start < f["slip_start_s"] < f["slip_peak_s"] == pytest.approx(slide.end_s)
+        assert last_start < f["slip_start_s"] < f["slip_peak_s"] < f["slip_end_s"] == pytest.approx(slide.end_s)
         assert 3 <= f["slip_frames"] <= 6
         assert f["slip_end_s"] - f["slip_start_s"] == pytest.approx(f["slip_frames"] / 25.0)
         before = script.contact_state(f["slip_start_s"] - 0.01)
