@@ -5,10 +5,14 @@ a set is released when some *later* message arrives, not when its own newest mem
 recordings through the one synchronizer (``skillformer_core.sync.policy``) in their recorded arrival order
 (log time = when the recorder received each message) and measures, per emitted set,
 
-    wait = arrival of the message whose arrival released the set - arrival of the set's newest member
+    wait = when the set was released - arrival of the set's newest member
+
+(released by a later message's arrival, or with receipt delay bounds by the node's clock: the replay
+then runs the sync node's release timer between arrivals at its ``release_period_ms``)
 
 for several settings of the node's stamp-gap bounds (``rgb_min_interval_ms`` / ``tactile_min_interval_ms``),
-arrival lag bounds (``rgb_max_lag_ms`` / ``tactile_max_lag_ms``), age penalty and the ``latest`` policy (no
+arrival lag bounds (``rgb_max_lag_ms`` / ``tactile_max_lag_ms``), receipt delay bounds (``rgb_max_delay_ms`` /
+``tactile_max_delay_ms``: the clock releases sets), age penalty and the ``latest`` policy (no
 wait by construction; it pays in spread, reported per setting). It also reports ``rate``: sets per frame of
 the slowest tactile stream, lowest and highest over the inputs (1.0 = a set for every frame of the sensor
 that limits the rate). The replay is deterministic (no timing noise): it isolates the policy's share of
@@ -49,8 +53,13 @@ SETTINGS = {
     "intervals 25/10 + tactile lag 30 ms (default)": dict(rgb_min_interval_ms=25.0, tactile_min_interval_ms=10.0),
     "intervals 25/10 + lags 15/5 ms": dict(rgb_min_interval_ms=25.0, tactile_min_interval_ms=10.0,
                                            rgb_max_lag_ms=15.0, tactile_max_lag_ms=5.0),
+    "default + clock, delays 15/5 ms": dict(rgb_max_delay_ms=15.0, tactile_max_delay_ms=5.0),
+    "lags 15/5 + clock, delays 15/5 ms": dict(rgb_min_interval_ms=25.0, tactile_min_interval_ms=10.0,
+                                              rgb_max_lag_ms=15.0, tactile_max_lag_ms=5.0,
+                                              rgb_max_delay_ms=15.0, tactile_max_delay_ms=5.0),
     "default + age penalty 5": dict(age_penalty=5.0),
     "lags 15/5 ms + age penalty 5": dict(rgb_max_lag_ms=15.0, tactile_max_lag_ms=5.0, age_penalty=5.0),
+    "clock, delays 15/5 ms + age penalty 5": dict(rgb_max_delay_ms=15.0, tactile_max_delay_ms=5.0, age_penalty=5.0),
     "sync_policy: latest": dict(sync_policy="latest"),
 }
 #: issue #16's driver form (see the module docstring)
@@ -77,18 +86,33 @@ def _driver_form(seed: int, duration_s: float = 20.0) -> list[tuple[int, int, in
 
 
 def replay(messages: list[tuple[int, int, int]], settings: dict[str, Any]) -> dict[str, Any]:
-    sync = SyncNodeConfig(**settings).make_synchronizer()
+    config = SyncNodeConfig(**settings)
+    sync = config.make_synchronizer()
+    period_ns = int(round(config.release_period_ms * 1e6))
+    timer = sync.clock_release != "off"  # the sync node starts its release timer only then
     arrival: dict[tuple[int, int], int] = {}
     waits, sets, spreads = [], [], []
-    for now, stream, stamp in messages:
-        arrival[(stream, stamp)] = now
-        for synced in sync.add(stream, stamp, None):
+
+    def take(released: list, now: int) -> None:
+        for synced in released:
             newest = max(arrival[(i, s)] for i, s in enumerate(synced.stamps_ns))
             waits.append((now - newest) / 1e6)
             sets.append(synced.stamps_ns)
             spreads.append(synced.spread_ns / 1e6)
+
+    tick = None
+    for now, stream, stamp in messages:
+        if timer and tick is not None:
+            while tick < now:
+                if sync.waiting:
+                    take(sync.advance(tick), tick)
+                tick += period_ns
+        arrival[(stream, stamp)] = now
+        take(sync.add_message(stream, stamp, now, None), now)
+        if tick is None:
+            tick = now + period_ns
     return {"waits": waits, "sets": sets, "spreads": spreads, "violations": sync.bound_violations,
-            "lag_violations": sync.lag_violations}
+            "lag_violations": sync.lag_violations, "delay_violations": sync.delay_violations}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -110,6 +134,7 @@ def main(argv: list[str] | None = None) -> int:
     same = {name: True for name in SETTINGS}
     violations = {name: 0 for name in SETTINGS}
     lag_violations = {name: 0 for name in SETTINGS}
+    delay_violations = {name: 0 for name in SETTINGS}
     counts = {name: 0 for name in SETTINGS}
     rates: dict[str, list[float]] = {name: [] for name in SETTINGS}
     for source in sources:
@@ -124,6 +149,7 @@ def main(argv: list[str] | None = None) -> int:
             rates[name].append(len(result["sets"]) / slowest)
             violations[name] += sum(result["violations"])
             lag_violations[name] += sum(result["lag_violations"])
+            delay_violations[name] += sum(result["delay_violations"])
             if exact is None:
                 exact = result["sets"]
             elif not any(tag in name for tag in OTHER_SETS):
@@ -138,14 +164,15 @@ def main(argv: list[str] | None = None) -> int:
                       "spread_p50_ms": round(float(np.percentile(sp, 50)), 1),
                       "spread_p99_ms": round(float(np.percentile(sp, 99)), 1),
                       "same_sets_as_exact": None if any(tag in name for tag in OTHER_SETS) else same[name],
-                      "bound_violations": violations[name], "lag_violations": lag_violations[name]}
+                      "bound_violations": violations[name], "lag_violations": lag_violations[name],
+                      "delay_violations": delay_violations[name]}
     doc = {"benchmark": "bench_sync_wait", "bags": sources, "settings": rows}
     print(f"{'setting':46s} {'sets':>6s} {'rate':>10s} {'p50':>6s} {'p90':>6s} {'p99':>6s} {'max':>6s}  "
-          "spread p50/p99  same sets  violations (interval/lag)")
+          "spread p50/p99  same sets  violations (interval/lag/delay)")
     for name, r in rows.items():
         print(f"{name:46s} {r['sets']:6d} {r['rate_min']:4.2f}-{r['rate_max']:4.2f} {r['p50_ms']:6.1f} {r['p90_ms']:6.1f} "
               f"{r['p99_ms']:6.1f} {r['max_ms']:6.1f}  {r['spread_p50_ms']:6.1f} /{r['spread_p99_ms']:5.1f}   "
-              f"{str(r['same_sets_as_exact']):9s}  {r['bound_violations']}/{r['lag_violations']}")
+              f"{str(r['same_sets_as_exact']):9s}  {r['bound_violations']}/{r['lag_violations']}/{r['delay_violations']}")
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(doc, indent=1) + "\n")

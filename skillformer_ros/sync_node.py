@@ -8,7 +8,10 @@ never stamps; :mod:`skillformer_core.sync.stamps`); a ``passthrough`` member is 
 channel order, so the set says how to decode it. Subscription
 callbacks only check the message and run the O(1) synchronizer step; publishing a set happens on a
 worker thread behind a bounded drop-oldest queue. Members are passed through as received (raw or
-compressed), never re-encoded, so the consumer decodes exactly as the offline exporter does.
+compressed), never re-encoded, so the consumer decodes exactly as the offline exporter does. With a
+receipt delay bound (``rgb_max_delay_ms`` / ``tactile_max_delay_ms``) a timer gives the node's clock to the
+synchronizer every ``release_period_ms`` while a set waits, so the clock releases it
+(:class:`~skillformer_core.sync.live.LiveSynchronizer`).
 
 Run: ``skillformer-sync --ros-args --params-file config/nodes/sync.yaml -p slop_ms:=30``
 """
@@ -68,6 +71,8 @@ class SyncNode(Node):
         self._slop_ns = cfg.slop_ns
         self._stamp_logged = [False, False, False]
         self.create_timer(cfg.diagnostics_period_s, self._publish_diagnostics)
+        if self._sync.clock_release != "off":
+            self.create_timer(cfg.release_period_ms / 1e3, self._on_release_timer)
         self._stop = threading.Event()
         self._worker = threading.Thread(target=self._run_worker, name="sync_publisher", daemon=True)
         self._worker.start()
@@ -100,6 +105,12 @@ class SyncNode(Node):
         if stamps.note and not self._stamp_logged[stream] and (stamps.fallback or stamps.broken):
             self._stamp_logged[stream] = True
             self.get_logger().warning(f"{where}: {stamps.note}")
+
+    def _on_release_timer(self) -> None:
+        if not self._sync.waiting:
+            return
+        for synced in self._sync.advance(self.get_clock().now().nanoseconds):
+            self._out.put(synced)
 
     # -- worker: convert and publish ------------------------------------------------------------------
     def _run_worker(self) -> None:
@@ -134,7 +145,8 @@ class SyncNode(Node):
         status = DiagnosticStatus(name=f"{self.get_name()}: synchronizer", hardware_id="umi_tac")
         values = [KeyValue(key="sets_published", value=str(self._sequence)),
                   KeyValue(key="output_queue_drops", value=str(self._out.dropped)),
-                  KeyValue(key="clock_resets", value=str(self._sync.clock_resets))]
+                  KeyValue(key="clock_resets", value=str(self._sync.clock_resets)),
+                  KeyValue(key="clock_release", value=self._sync.clock_release)]
         statuses = [monitor.status(now) for monitor in self._monitors]
         verdicts = self._sync.verdicts(statuses, self._slop_ns)
         for stream, (st, verdict) in enumerate(zip(statuses, verdicts)):
@@ -154,7 +166,11 @@ class SyncNode(Node):
                        KeyValue(key=f"{st.name}.min_interval_violations",
                                 value=str(self._sync.bound_violations[stream])),
                        KeyValue(key=f"{st.name}.max_lag_violations",
-                                value=str(self._sync.lag_violations[stream]))]
+                                value=str(self._sync.lag_violations[stream])),
+                       KeyValue(key=f"{st.name}.max_delay_violations",
+                                value=str(self._sync.delay_violations[stream])),
+                       # the longest receipt - stamp seen: what rgb_/tactile_max_delay_ms must cover
+                       KeyValue(key=f"{st.name}.delay_max_ms", value=_ms(self._sync.max_delay_seen_ns[stream]))]
         level, message = summarize(verdicts)
         status.level = bytes([int(level)])
         status.message = message
@@ -167,6 +183,10 @@ class SyncNode(Node):
         self._out.close()
         self._worker.join(timeout=2.0)
         super().destroy_node()
+
+
+def _ms(value_ns: int | None) -> str:
+    return "" if value_ns is None else f"{value_ns / 1e6:.1f}"
 
 
 def main(argv: Sequence[str] | None = None) -> int:

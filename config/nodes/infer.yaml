@@ -18,6 +18,8 @@ skillformer_infer:
     tactile_min_interval_ms: 10.0
     rgb_max_lag_ms: 0.0           # in_process mode only; see config/nodes/sync.yaml
     tactile_max_lag_ms: 30.0
+    rgb_max_delay_ms: 0.0         # in_process mode only: each arrival's clock releases held sets (no timer)
+    tactile_max_delay_ms: 0.0
     sync_policy: approximate      # approximate (ApproximateTime) | latest (no policy wait, larger spread)
     rgb_stamp_source: auto        # header | receipt (arrival time) | auto (header; receipt if zero or frozen)
     tactile_stamp_source: auto

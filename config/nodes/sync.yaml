@@ -17,6 +17,8 @@ skillformer_sync:
     tactile_min_interval_ms: 10.0
     rgb_max_lag_ms: 0.0           # arrival lag bounds, as stamps (0 = none): a lost frame is known lost sooner; see SyncNodeConfig
     tactile_max_lag_ms: 30.0
+    rgb_max_delay_ms: 0.0         # receipt delay bounds on this node's clock (0 = none): the clock releases held sets; see SyncNodeConfig
+    tactile_max_delay_ms: 0.0     # (/diagnostics <stream>.delay_max_ms: the longest receipt - stamp seen)
     sync_policy: approximate      # approximate (ApproximateTime) | latest (no policy wait, larger spread)
     rgb_stamp_source: auto        # header | receipt (arrival time) | auto (header; receipt if zero or frozen)
     tactile_stamp_source: auto
@@ -24,5 +26,6 @@ skillformer_sync:
     tactile_passthrough_encoding: bgr8
     output_topic: /skillformer/synced_observation
     output_queue_size: 4
+    release_period_ms: 2.0        # the clock-release timer, with a receipt delay bound only
     stale_after_s: 0.5            # no frame from a sensor for this long: reported stale on /diagnostics
     diagnostics_period_s: 1.0

@@ -128,6 +128,17 @@ class _SensorInputs(PerStreamSettings):
     #: bound by default.
     rgb_max_lag_ms: float = 0.0
     tactile_max_lag_ms: float = 30.0
+    #: Upper bounds on how long after its own stamp a stream's message reaches this node, on the node's
+    #: clock, milliseconds (0 = none). With one, the clock releases the sets ApproximateTime holds back
+    #: (each message's receipt time, and in the sync node a timer every ``release_period_ms``): a set goes
+    #: out once no better partner can still arrive, instead of when the next message happens to (same sets
+    #: while the bounds hold). Needs the stamps on the node's clock (live drivers on this machine's clock,
+    #: or a bag played with --clock and use_sim_time): while a stream's latest message arrives later than
+    #: its bound, the clock release is suspended and /diagnostics says why. Capture-stamped camera frames
+    #: arrive after the driver's and the transport's time (the diagnostics report the longest delay seen
+    #: per stream); publish-stamped GelSight frames within a few ms.
+    rgb_max_delay_ms: float = 0.0
+    tactile_max_delay_ms: float = 0.0
     #: "approximate" (ApproximateTime, the sets the shipped models were exported with; offline export
     #: reproduces them exactly) or "latest" (a set goes out as soon as every stream has a fresh frame:
     #: no policy wait, but up to one frame period of spread, and sets depend on arrival order; see
@@ -170,7 +181,8 @@ class _SensorInputs(PerStreamSettings):
             raise ConfigError(f"slop_ms must be in (0, 10000], got {self.slop_ms}")
         if self.age_penalty < 0:
             raise ConfigError(f"age_penalty must be >= 0, got {self.age_penalty}")
-        for name in ("rgb_min_interval_ms", "tactile_min_interval_ms", "rgb_max_lag_ms", "tactile_max_lag_ms"):
+        for name in ("rgb_min_interval_ms", "tactile_min_interval_ms", "rgb_max_lag_ms", "tactile_max_lag_ms",
+                     "rgb_max_delay_ms", "tactile_max_delay_ms"):
             if not 0.0 <= getattr(self, name) <= 1_000.0:
                 raise ConfigError(f"{name} must be in [0, 1000], got {getattr(self, name)}")
 
@@ -195,6 +207,12 @@ class _SensorInputs(PerStreamSettings):
         rgb, tac = (int(round(v * 1e6)) or None for v in (self.rgb_max_lag_ms, self.tactile_max_lag_ms))
         return per_stream(rgb, tac)
 
+    @property
+    def max_delay_ns(self) -> tuple[int | None, int | None, int | None]:
+        """Per-stream receipt delay bounds (rgb, left, right) in nanoseconds (None: no bound)."""
+        rgb, tac = (int(round(v * 1e6)) or None for v in (self.rgb_max_delay_ms, self.tactile_max_delay_ms))
+        return per_stream(rgb, tac)
+
 
 @dataclass(frozen=True)
 class SyncNodeConfig(_SensorInputs, _NodeConfig):
@@ -207,6 +225,9 @@ class SyncNodeConfig(_SensorInputs, _NodeConfig):
     output_topic: str = "/skillformer/synced_observation"
     #: Sets waiting to be converted and published (drop-oldest beyond this).
     output_queue_size: int = 4
+    #: Period of the clock-release timer, milliseconds (with a receipt delay bound only; see
+    #: ``rgb_max_delay_ms``). In the inference node's in-process mode each arrival is the only reading.
+    release_period_ms: float = 2.0
 
     def __post_init__(self) -> None:
         self._check_inputs()
@@ -217,6 +238,8 @@ class SyncNodeConfig(_SensorInputs, _NodeConfig):
             raise ConfigError(f"input_depth must be >= 1, got {self.input_depth}")
         if self.output_queue_size < 1:
             raise ConfigError(f"output_queue_size must be >= 1, got {self.output_queue_size}")
+        if not 0.0 < self.release_period_ms <= 1_000.0:
+            raise ConfigError(f"release_period_ms must be in (0, 1000], got {self.release_period_ms}")
 
     def make_synchronizer(self) -> "LiveSynchronizer":
         """The live synchronizer these settings describe (the sync node's and in-process mode's)."""
@@ -224,8 +247,8 @@ class SyncNodeConfig(_SensorInputs, _NodeConfig):
 
         return LiveSynchronizer(num_streams=3, queue_size=self.queue_size, max_interval_ns=self.slop_ns,
                                 age_penalty=self.age_penalty, min_interval_ns=self.min_interval_ns,
-                                max_lag_ns=self.max_lag_ns, policy=self.sync_policy,
-                                stamp_sources=self.stamp_sources)
+                                max_lag_ns=self.max_lag_ns, max_delay_ns=self.max_delay_ns,
+                                policy=self.sync_policy, stamp_sources=self.stamp_sources)
 
 
 @dataclass(frozen=True)

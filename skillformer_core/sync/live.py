@@ -10,6 +10,14 @@ in-process mode both use this one class, around the one core policy.
 :meth:`LiveSynchronizer.add_message` also picks each message's stamp by its stream's stamp source
 (:class:`~skillformer_core.sync.stamps.StreamStamps`: header, receipt, or auto), so a driver that never stamps
 its messages still synchronizes, on receipt time.
+
+With ``max_delay_ns`` (how long after its stamp a stream's message arrives at most, on the node's clock)
+the node's clock releases sets: every message's receipt time is a clock reading, and :meth:`advance`
+takes one from a timer, so a set that ApproximateTime holds back goes out once the clock proves that
+no better partner can still arrive, not when the next message happens to. That is only sound while the
+stamps are on the node's clock: while the latest message of any stream arrived later than its bound
+after its stamp (a bag played without ``use_sim_time``, a driver on another clock, a transport stall),
+the clock proves nothing (:attr:`clock_release` says why) and sets wait for messages as without it.
 """
 
 from __future__ import annotations
@@ -36,15 +44,25 @@ class LiveSynchronizer:
                  min_interval_ns: tuple[int, ...] | None = None, policy: str = "approximate",
                  stamp_sources: tuple[str, ...] | None = None,
                  stream_names: tuple[str, ...] = STREAMS,
-                 max_lag_ns: tuple[int | None, ...] | None = None) -> None:
+                 max_lag_ns: tuple[int | None, ...] | None = None,
+                 max_delay_ns: tuple[int | None, ...] | None = None) -> None:
         sources = stamp_sources or ("header",) * num_streams
         names = stream_names if len(stream_names) == num_streams else tuple(f"stream{i}" for i in range(num_streams))
         #: per stream, how its stamps are chosen and what was seen in its header stamps
         self.stamps = [StreamStamps(name, source) for name, source in zip(names, sources)]
         config = SyncConfig(queue_size=queue_size, max_interval_ns=max_interval_ns, age_penalty=age_penalty,
-                            min_interval_ns=min_interval_ns, max_lag_ns=max_lag_ns, policy=policy)
+                            min_interval_ns=min_interval_ns, max_lag_ns=max_lag_ns, max_delay_ns=max_delay_ns,
+                            policy=policy)
         self.policy = policy
         self._sync = config.make(num_streams)
+        self._delays = tuple(config.max_delay_ns or (None,) * num_streams)
+        self._clocked = any(d is not None for d in self._delays)
+        self._delay_violations = [0] * num_streams
+        self._names = names
+        #: per stream, how long after its stamp its latest message arrived (ns; None before one; 0 on receipt time)
+        self.last_delay_ns: list[int | None] = [None] * num_streams
+        #: per stream, the longest such delay seen since construction (ns)
+        self.max_delay_seen_ns: list[int | None] = [None] * num_streams
         self._jump_tolerance_ns = jump_tolerance_ns
         self._last: list[int | None] = [None] * num_streams
         self._dropped_before = [0] * num_streams
@@ -58,7 +76,41 @@ class LiveSynchronizer:
         """Feed one message stamped by its stream's stamp source (header stamp or receipt time); SyncError
         for a stream outside ``[0, num_streams)``."""
         stream = check_stream(stream, len(self._last))
-        return self.add(stream, self.stamps[stream].choose(header_ns, receipt_ns), payload)
+        stamp_ns = self.stamps[stream].choose(header_ns, receipt_ns)
+        released: list[SyncedSet] = []
+        delay = int(receipt_ns) - int(stamp_ns)  # measured with or without a bound: it is what a bound must cover
+        bound = self._delays[stream]
+        if bound is not None and delay > bound:
+            self._delay_violations[stream] += 1
+        self.last_delay_ns[stream] = delay
+        seen = self.max_delay_seen_ns[stream]
+        self.max_delay_seen_ns[stream] = delay if seen is None else max(seen, delay)
+        if self._clocked:
+            released = self.advance(receipt_ns)  # this message is stamped after receipt - its bound, if on time
+        return released + self.add(stream, stamp_ns, payload)
+
+    def advance(self, now_ns: int) -> list[SyncedSet]:
+        """The node's clock reads ``now_ns``: the sets it proves optimal with the delay bounds (none without
+        them, or while :attr:`clock_release` is suspended). SyncError for a reading that is not an integer."""
+        if self.clock_release != "on":
+            return []
+        return self._sync.advance(now_ns)
+
+    @property
+    def clock_release(self) -> str:
+        """"on", "off" (no delay bound, or the latest policy) or "suspended: <why>" (see the module docstring)."""
+        if self.policy != "approximate" or all(d is None for d in self._delays):
+            return "off"
+        for name, bound, delay in zip(self._names, self._delays, self.last_delay_ns):
+            if bound is not None and delay is not None and delay > bound:
+                return (f"suspended: {name}'s latest message arrived {delay / 1e6:.1f} ms after its stamp "
+                        f"(bound {bound / 1e6:.1f} ms)")
+        return "on"
+
+    @property
+    def waiting(self) -> bool:
+        """True while a set waits for the proof that it is optimal (a clock reading may release it)."""
+        return bool(self._sync.waiting)
 
     def add(self, stream: int, stamp_ns: int, payload: Any) -> list[SyncedSet]:
         """Feed one message at ``stamp_ns``; the sets it completed. SyncError for a stream outside
@@ -84,6 +136,7 @@ class LiveSynchronizer:
         for stamps in self.stamps:
             stamps.reset()
         self._last = [None] * len(self._last)
+        self.last_delay_ns = [None] * len(self._last)
 
     def queued(self) -> tuple[int, ...]:
         """Per stream, messages held and not yet decided."""
@@ -116,6 +169,12 @@ class LiveSynchronizer:
         """Per-stream messages that arrived later than the configured ``max_lag_ns`` bound, since construction."""
         current = self._sync.stats()["lag_violations"]
         return tuple(a + b for a, b in zip(self._lag_violations_before, current))
+
+    @property
+    def delay_violations(self) -> tuple[int, ...]:
+        """Per-stream messages received later than the configured ``max_delay_ns`` bound after their stamp,
+        since construction."""
+        return tuple(self._delay_violations)
 
     # ------------------------------------------------------------------------------ diagnostics
     def last_stamps(self) -> tuple[int | None, ...]:

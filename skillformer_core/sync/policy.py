@@ -20,6 +20,10 @@ implementation of that algorithm, checked against a brute-force reference in the
   seen, and with it what the lag bounds promise. Without the lag bound a candidate whose oldest
   member's stream then dropped a frame waits for that stream's frame after next (two periods and its
   jitter); with it the wait ends once the other streams run the bound past the missing frame.
+  ``max_delay_ns`` is the same promise against the receiver's clock (a stream's message arrives at most
+  the bound after its own stamp, on the stamps' clock): with it, :meth:`ApproximateTimeSynchronizer.advance`
+  (the clock reads ``now``) proves the candidate on time alone, so a set goes out once the clock has
+  passed the bound, not when the next message of some stream happens to arrive.
 * Every message is used at most once. Messages older than an emitted member of their stream (on that
   stream) are dropped, so per stream the members of successive sets are strictly increasing ("sets do
   not cross"). Note that, as in C++, two successive sets may still overlap as time intervals.
@@ -34,9 +38,10 @@ implementation of that algorithm, checked against a brute-force reference in the
 Out-of-order input (this implementation's choice; C++ only warns): a message whose stamp is not newer
 than the last stamp accepted on its stream is dropped and counted (``out_of_order``), so each stream
 the algorithm sees is strictly increasing. A message arriving sooner than ``min_interval_ns`` after its
-predecessor is kept but counted in ``bound_violations``, and a message stamped more than ``max_lag_ns``
-before the newest stamp already received is kept but counted in ``lag_violations`` (a set emitted early
-on the strength of a bound may then not be optimal). While every bound holds, the sets are exactly
+predecessor is kept but counted in ``bound_violations``, a message stamped more than ``max_lag_ns``
+before the newest stamp already received is kept but counted in ``lag_violations``, and one stamped more
+than ``max_delay_ns`` before the clock last given to ``advance`` in ``delay_violations`` (a set emitted
+early on the strength of a bound may then not be optimal). While every bound holds, the sets are exactly
 those of the policy without bounds; the bounds only decide how soon each goes out.
 
 Every message that is never part of an emitted set is reported exactly once to
@@ -111,6 +116,9 @@ class SyncConfig:
     #: per stream, how late its messages may arrive: each arrives before any message (of any stream)
     #: stamped more than this after it (None: no bound for any stream; an entry of None: none for it)
     max_lag_ns: tuple[int | None, ...] | None = None
+    #: per stream, how long after its own stamp a message arrives at most, on the clock ``advance`` is
+    #: given (the stamps' clock): None, or an entry of None, is no bound (``advance`` then proves nothing)
+    max_delay_ns: tuple[int | None, ...] | None = None
     #: one of SYNC_POLICIES
     policy: str = "approximate"
 
@@ -133,6 +141,10 @@ class SyncConfig:
         if self.max_lag_ns is not None:
             lags = tuple(None if b is None else _check_int(f"max_lag_ns[{i}]", b, 0) for i, b in enumerate(self.max_lag_ns))
             object.__setattr__(self, "max_lag_ns", lags)
+        if self.max_delay_ns is not None:
+            delays = tuple(None if b is None else _check_int(f"max_delay_ns[{i}]", b, 0)
+                           for i, b in enumerate(self.max_delay_ns))
+            object.__setattr__(self, "max_delay_ns", delays)
 
     def make(self, num_streams: int, on_drop: DropCallback | None = None) -> "ApproximateTimeSynchronizer | LatestTimeSynchronizer":
         if self.policy == "latest":
@@ -145,6 +157,7 @@ class SyncConfig:
             age_penalty=self.age_penalty,
             min_interval_ns=self.min_interval_ns,
             max_lag_ns=self.max_lag_ns,
+            max_delay_ns=self.max_delay_ns,
             on_drop=on_drop,
         )
 
@@ -158,6 +171,7 @@ class _SyncCounters:
     _overflow_drops: list[int]
     _bound_violations: list[int]
     _lag_violations: list[int]
+    _delay_violations: list[int]
     _received: list[int]
     _emitted: int
 
@@ -168,6 +182,7 @@ class _SyncCounters:
         self._overflow_drops = [0] * n
         self._bound_violations = [0] * n
         self._lag_violations = [0] * n
+        self._delay_violations = [0] * n
         self._received = [0] * n
         self._emitted = 0
 
@@ -193,6 +208,7 @@ class _SyncCounters:
             "queue_overflow": list(self._overflow_drops),
             "bound_violations": list(self._bound_violations),
             "lag_violations": list(self._lag_violations),
+            "delay_violations": list(self._delay_violations),
             "queued": list(self.queued()),
         }
 
@@ -209,6 +225,7 @@ class ApproximateTimeSynchronizer(_SyncCounters):
         min_interval_ns: Sequence[int] | None = None,
         on_drop: DropCallback | None = None,
         max_lag_ns: Sequence[int | None] | None = None,
+        max_delay_ns: Sequence[int | None] | None = None,
     ) -> None:
         num_streams = _check_int("num_streams", num_streams, 2)
         config = SyncConfig(
@@ -217,8 +234,9 @@ class ApproximateTimeSynchronizer(_SyncCounters):
             age_penalty=age_penalty,
             min_interval_ns=None if min_interval_ns is None else tuple(min_interval_ns),
             max_lag_ns=None if max_lag_ns is None else tuple(max_lag_ns),
+            max_delay_ns=None if max_delay_ns is None else tuple(max_delay_ns),
         )
-        for name in ("min_interval_ns", "max_lag_ns"):
+        for name in ("min_interval_ns", "max_lag_ns", "max_delay_ns"):
             bounds = getattr(config, name)
             if bounds is not None and len(bounds) != num_streams:
                 raise SyncError(f"{name} has {len(bounds)} entries for {num_streams} streams")
@@ -229,6 +247,7 @@ class ApproximateTimeSynchronizer(_SyncCounters):
         self._age_factor = 1.0 + float(config.age_penalty)
         self._lower_bounds = list(config.min_interval_ns or (0,) * num_streams)
         self._lags = list(config.max_lag_ns or (None,) * num_streams)
+        self._delays = list(config.max_delay_ns or (None,) * num_streams)
         self._on_drop = on_drop
         self.reset()
 
@@ -249,6 +268,7 @@ class ApproximateTimeSynchronizer(_SyncCounters):
         self._overflowed = [False] * n
         self._last_ns: list[int | None] = [None] * n
         self._newest_ns: int | None = None  # the newest stamp accepted on any stream (for the lag bounds)
+        self._clock_ns: int | None = None  # the latest clock reading given to advance (for the delay bounds)
         self._zero_counters()
         self._pending_drops: list[tuple[int, int, Any]] = []
         self._out: list[SyncedSet] = []
@@ -272,6 +292,9 @@ class ApproximateTimeSynchronizer(_SyncCounters):
         lag = self._lags[stream]
         if lag is not None and self._newest_ns is not None and stamp_ns < self._newest_ns - lag:
             self._lag_violations[stream] += 1
+        delay = self._delays[stream]
+        if delay is not None and self._clock_ns is not None and stamp_ns < self._clock_ns - delay:
+            self._delay_violations[stream] += 1
         self._last_ns[stream] = stamp_ns
         if self._newest_ns is None or stamp_ns > self._newest_ns:
             self._newest_ns = stamp_ns
@@ -291,6 +314,31 @@ class ApproximateTimeSynchronizer(_SyncCounters):
         if len(queue) > self._queue_size:
             self._overflow(stream)
         return self._finish()
+
+    def advance(self, now_ns: int) -> list[SyncedSet]:
+        """The receiver's clock, on the stamps' clock, reads ``now_ns``: the sets that proves optimal.
+
+        With ``max_delay_ns``, every message of stream i that has not been added yet is stamped after
+        ``now_ns - max_delay_ns[i]``, which can prove a waiting candidate optimal without a further
+        message (a timer calls this while a set waits; a message's own arrival time is a reading too).
+        The clock only moves forward (an older reading is ignored). Without delay bounds nothing is proven
+        and nothing is emitted. SyncError for a reading that is not an integer.
+        """
+        if isinstance(now_ns, bool) or not isinstance(now_ns, numbers.Integral):
+            raise SyncError(f"now_ns must be an integer (nanoseconds), got {now_ns!r}")
+        now_ns = int(now_ns)
+        if self._clock_ns is None or now_ns > self._clock_ns:
+            self._clock_ns = now_ns
+            if self._pivot is not None and any(d is not None for d in self._delays):
+                self._virtual_search()
+                if self._pivot is None:
+                    self._process()
+        return self._finish()
+
+    @property
+    def waiting(self) -> bool:
+        """True while a candidate set waits for its proof (a clock reading may release it)."""
+        return self._pivot is not None
 
     def flush(self) -> list[SyncedSet]:
         """End of input: emit every set that is still decidable and drop the rest.
@@ -413,13 +461,22 @@ class ApproximateTimeSynchronizer(_SyncCounters):
         """With a stream exhausted, use the per-stream bounds to prove the candidate optimal.
 
         An exhausted stream's next message cannot be older than its last stamp + its interval bound, nor
-        than the newest stamp received - its lag bound (nor, to matter, older than the pivot); sweeping on
+        than the newest stamp received - its lag bound, nor than the clock - its delay bound (nor, to
+        matter, older than the pivot); sweeping on
         with those optimistic heads either proves that no future set beats the candidate (publish) or
         finds one that might (undo the sweep and wait).
         """
         moved = [0] * self.num_streams
         newest = self._newest_ns if self._newest_ns is not None else self._pivot_ns
-        floors = [max(self._pivot_ns, newest - lag) if lag is not None else self._pivot_ns for lag in self._lags]
+        clock = self._clock_ns
+        floors = []
+        for lag, delay in zip(self._lags, self._delays):
+            floor = self._pivot_ns
+            if lag is not None:
+                floor = max(floor, newest - lag)
+            if delay is not None and clock is not None:
+                floor = max(floor, clock - delay)
+            floors.append(floor)
         while True:
             start_i = end_i = -1
             start_ns = end_ns = 0
@@ -548,6 +605,16 @@ class LatestTimeSynchronizer(_SyncCounters):
             self._emitted += 1
             self._held = [None] * self.num_streams
             return
+
+    def advance(self, now_ns: int) -> list[SyncedSet]:
+        """A clock reading: this policy never waits, so it releases nothing (the same call as
+        :meth:`ApproximateTimeSynchronizer.advance`)."""
+        if isinstance(now_ns, bool) or not isinstance(now_ns, numbers.Integral):
+            raise SyncError(f"now_ns must be an integer (nanoseconds), got {now_ns!r}")
+        return []
+
+    #: this policy never holds a set back
+    waiting = False
 
     def flush(self) -> list[SyncedSet]:
         """End of input: the held messages can no longer complete a set; they are dropped."""

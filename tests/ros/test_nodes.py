@@ -145,6 +145,29 @@ def test_sync_node_publishes_triples(ros_node, tmp_path) -> None:
     assert seqs == sorted(seqs)
 
 
+def test_sync_node_with_delay_bounds_suspends_the_clock_release_for_stamps_on_another_clock(ros_node, tmp_path) -> None:
+    """The fake drivers stamp from 1970 (a bag played without use_sim_time): the node's clock would prove
+    every set at once, so the release is suspended, said on /diagnostics, and the sets still come."""
+    received: list[SyncedObservation] = []
+    diagnostics: list[DiagnosticArray] = []
+    subs = [ros_node.create_subscription(SyncedObservation, "/t/synced_clock", received.append, 50),
+            ros_node.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, 50)]
+    drivers = FakeDrivers(ros_node)
+    params = _sync_params(output_topic="/t/synced_clock", rgb_max_delay_ms=15.0, tactile_max_delay_ms=5.0,
+                          diagnostics_period_s=0.2)
+    with node_process("skillformer_ros.sync_node", tmp_path / "sync.log", params) as proc:
+        assert wait_for(lambda: len(received) >= 10 and len(diagnostics) >= 2, 25.0,
+                        spin=lambda: _spin_for(ros_node, 0.05, drivers)), (tmp_path / "sync.log").read_text()
+        assert proc.poll() is None
+    for sub in subs:
+        ros_node.destroy_subscription(sub)
+    values = {kv.key: kv.value for array in diagnostics for st in array.status if "synchronizer" in st.name
+              for kv in st.values}
+    assert values["clock_release"].startswith("suspended: ") and "after its stamp" in values["clock_release"]
+    assert int(values["tactile_left.max_delay_violations"]) > 0 and float(values["rgb.delay_max_ms"]) > 1e9
+    assert all(m.spread_ns == 8_000_000 for m in received)
+
+
 def test_infer_pipeline_progress_staleness_and_bad_input(ros_node, tmp_path) -> None:
     ckpt = tiny_checkpoint(tmp_path / "ckpt")
     progress, diagnostics, subs = _listen(ros_node, "/t/skill_progress")

@@ -2,7 +2,15 @@
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
+import numpy as np
+
 from skillformer_core.sync.live import LiveSynchronizer
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+from driver_forms import driver_form_arrivals  # noqa: E402
 
 MS = 1_000_000
 
@@ -37,7 +45,6 @@ def test_small_reordering_is_not_a_jump() -> None:
 
 def _jittered_streams(seed: int, n: int = 120) -> list[tuple[int, int, int]]:
     """(arrival_ns, stream, stamp_ns): RGB at 30 Hz, two tactile streams at 25 Hz with publish jitter."""
-    import numpy as np
 
     rng = np.random.default_rng(seed)
     out = []
@@ -140,3 +147,54 @@ def test_a_stream_outside_the_streams_is_a_sync_error_and_changes_nothing() -> N
     got = [s.payloads for stream, ms, p in feed for s in sync.add(stream, ms * MS, p)]
     want = [s.payloads for stream, ms, p in feed for s in clean.add(stream, ms * MS, p)]
     assert got == want and got[0] == ("rgb", "left", "right")
+
+
+def _driver_form_sets(sync: LiveSynchronizer, events, timer_ns: int = 0) -> tuple[list, list[float]]:
+    """Feed ``(arrival_ns, stream, stamp_ns)`` as the sync node does (receipt = arrival), with its release
+    timer every ``timer_ns`` between arrivals; sets and each one's wait after its newest member (ms)."""
+    arrival, sets, waits = {}, [], []
+
+    def take(released, now):
+        for s in released:
+            sets.append(s.stamps_ns)
+            waits.append((now - max(arrival[(i, t)] for i, t in enumerate(s.stamps_ns))) / MS)
+
+    tick = None
+    for now, stream, stamp in events:
+        while timer_ns and tick is not None and tick < now:
+            if sync.waiting:
+                take(sync.advance(tick), tick)
+            tick += timer_ns
+        arrival[(stream, stamp)] = now
+        take(sync.add_message(stream, stamp, now, None), now)
+        tick = now + timer_ns if tick is None else tick
+    return sets, waits
+
+
+def test_the_node_clock_releases_sets_sooner_and_the_same() -> None:
+    events = driver_form_arrivals(1, duration_s=8.0)
+    bounds = dict(max_interval_ns=40 * MS, min_interval_ns=(25 * MS, 10 * MS, 10 * MS))
+    plain_sets, plain_waits = _driver_form_sets(LiveSynchronizer(3, **bounds), events)
+    clocked = LiveSynchronizer(3, max_delay_ns=(15 * MS, 5 * MS, 5 * MS), **bounds)
+    assert clocked.clock_release == "on"
+    sets, waits = _driver_form_sets(clocked, events, timer_ns=2 * MS)
+    assert sets == plain_sets[: len(sets)] and len(sets) >= len(plain_sets) - 1
+    assert np.median(waits) < 0.6 * np.median(plain_waits) and max(waits) <= 40 + 15 + 2
+    assert clocked.delay_violations == (0, 0, 0)
+    assert 3 * MS <= clocked.max_delay_seen_ns[0] <= 12 * MS and clocked.max_delay_seen_ns[1] <= 2 * MS
+
+
+def test_stamps_on_another_clock_suspend_the_clock_release() -> None:
+    """A bag played without use_sim_time: stamps from the recording, receipt on today's clock. The clock
+    would prove every set at once; it is suspended instead and the sets are the policy's own."""
+    events = driver_form_arrivals(2, duration_s=4.0)
+    offset = 3_600 * 1_000 * MS  # replayed an hour after it was recorded
+    played = [(now + offset, stream, stamp) for now, stream, stamp in events]
+    plain_sets, _ = _driver_form_sets(LiveSynchronizer(3, max_interval_ns=40 * MS), played)
+    sync = LiveSynchronizer(3, max_interval_ns=40 * MS, max_delay_ns=(15 * MS, 5 * MS, 5 * MS))
+    sets, _ = _driver_form_sets(sync, played, timer_ns=2 * MS)
+    assert sets == plain_sets
+    assert sync.clock_release.startswith("suspended: rgb's latest message arrived 36000")
+    assert all(v > 0 for v in sync.delay_violations)
+    assert LiveSynchronizer(3).clock_release == "off"
+    assert LiveSynchronizer(3, policy="latest", max_delay_ns=(MS, MS, MS)).clock_release == "off"

@@ -512,3 +512,81 @@ def test_driver_form_rate_with_an_age_penalty(phases_ms: tuple[float, float]) ->
         assert max(holds) <= 40.0 + 23.0
         if phases_ms == (0.0, 0.0):
             assert len(_replay_driver_form(events, **bounds)[0]) >= 0.95 * slowest
+
+
+def _replay_with_clock(events: list[tuple[int, int, int]], period_ns: int = MS,
+                       **options) -> tuple[list[tuple[int, ...]], list[float]]:
+    """Like :func:`_replay_driver_form`, with every arrival a clock reading and a timer every ``period_ns``
+    between arrivals while a set waits (the sync node's release timer)."""
+    sync = ApproximateTimeSynchronizer(3, max_interval_ns=40 * MS, **options)
+    arrival: dict[tuple[int, int], int] = {}
+    sets, holds = [], []
+
+    def take(released: list[SyncedSet], now: int) -> None:
+        for s in released:
+            sets.append(s.stamps_ns)
+            holds.append((now - max(arrival[(i, t)] for i, t in enumerate(s.stamps_ns))) / MS)
+
+    tick = None
+    for now, stream, stamp in events:
+        while tick is not None and tick < now:
+            if sync.waiting:
+                take(sync.advance(tick), tick)
+            tick += period_ns
+        arrival[(stream, stamp)] = now
+        take(sync.advance(now), now)
+        take(sync.add(stream, stamp, None), now)
+        tick = now + period_ns if tick is None else tick
+    return sets, holds
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_clock_releases_the_same_sets_within_the_slop_and_the_delay(seed: int) -> None:
+    """Issue #16's driver form with receipt delay bounds: the clock proves a set optimal once no better
+    partner can still arrive, so no set waits longer than the slop plus the largest delay bound (plus
+    one timer period) after its newest member, whatever the next message does; the sets are the exact
+    policy's."""
+    events = driver_form_arrivals(seed)  # camera frames arrive 3-12 ms after capture, tactile 0.5-2 ms after publish
+    assert all(now - stamp <= (12 if s == 0 else 2) * MS for now, s, stamp in events)  # so 15/5 ms are valid
+    exact, _ = _replay_driver_form(events)
+    bounds = dict(min_interval_ns=(25 * MS, 10 * MS, 10 * MS), max_lag_ns=(15 * MS, 5 * MS, 5 * MS))
+    bounded, bounded_holds = _replay_driver_form(events, **bounds)
+    clocked, holds = _replay_with_clock(events, max_delay_ns=(15 * MS, 5 * MS, 5 * MS), **bounds)
+    assert clocked == exact[: len(clocked)] and len(clocked) >= len(exact)
+    assert max(holds) <= 40.0 + 15.0 + 1.0
+    assert np.median(holds) < 0.6 * np.median(bounded_holds)  # sooner than with the stamp bounds alone
+
+
+def test_advance_proves_nothing_without_delay_bounds_and_only_moves_forward() -> None:
+    plain = ApproximateTimeSynchronizer(2)
+    plain.add(0, 100 * MS, "a")
+    plain.add(1, 101 * MS, "b")
+    assert plain.waiting and plain.advance(10_000 * MS) == [] and plain.waiting
+    sync = ApproximateTimeSynchronizer(2, max_delay_ns=(5 * MS, 5 * MS))
+    assert sync.advance(50 * MS) == [] and not sync.waiting  # nothing queued: nothing to prove
+    sync.add(0, 100 * MS, "a")
+    sync.add(1, 103 * MS, "b")  # waits: stream 0 may still send a frame stamped in (100, 106] ms
+    assert sync.waiting
+    assert sync.advance(108 * MS) == []  # a frame stamped 103-106 ms can still arrive
+    assert sync.advance(100 * MS) == []  # an older reading is ignored
+    released = sync.advance(112 * MS)  # anything not received yet is stamped after 107 ms: none is better
+    assert [s.payloads for s in released] == [("a", "b")] and not sync.waiting
+    with pytest.raises(SyncError, match="now_ns must be an integer"):
+        sync.advance(1.5)
+
+
+def test_a_message_later_than_its_delay_bound_is_counted() -> None:
+    sync = ApproximateTimeSynchronizer(2, max_delay_ns=(None, 5 * MS))
+    sync.advance(100 * MS)
+    sync.add(1, 90 * MS, "late")  # received at >= 100 ms, 10 ms after its stamp: its bound is 5 ms
+    sync.add(0, 80 * MS, "unbounded")
+    assert sync.stats()["delay_violations"] == [0, 1]
+    sync.reset()
+    assert sync.stats()["delay_violations"] == [0, 0] and sync.advance(0) == []
+
+
+def test_latest_never_waits_for_the_clock() -> None:
+    sync = LatestTimeSynchronizer(2)
+    sync.add(0, 100 * MS, "a")
+    assert sync.advance(10_000 * MS) == [] and sync.waiting is False
+    assert [s.payloads for s in sync.add(1, 101 * MS, "b")] == [("a", "b")]
