@@ -167,9 +167,12 @@ def _cell(entry: Entry, mode: str, episodes: Sequence[Any]) -> dict[str, Any]:
                          for e in episodes]}
 
 
-def read_report(directory: Path, episodes: Sequence[Any]) -> EvalReport:
+def read_report(directory: Path, episodes: Sequence[Any], label: str | None = None) -> EvalReport:
     """An :class:`EvalReport` from what :meth:`EvalReport.write` left in ``directory`` (``report.json`` and
-    ``predictions/<episode>.npz``), scored again on ``episodes`` (their targets and annotated skills)."""
+    ``predictions/<episode>.npz``), scored again on ``episodes`` (their targets and annotated skills).
+    ``label``: the method's name in the tables (default: the one saved with the report). The results
+    table passes the checkpoint's own, so a report written under another name -- an evaluation of the
+    run directory before it was shipped -- is still filed under its method."""
     doc = json.loads((directory / "report.json").read_text())
     task = task_from_dict(doc["task"], source=str(directory / "report.json"))
     by_name = {e["episode"]: e for e in doc["episodes"]}
@@ -190,7 +193,7 @@ def read_report(directory: Path, episodes: Sequence[Any]) -> EvalReport:
     return EvalReport(
         task=task, episodes=results, aggregate=aggregate([r.metrics for r in results], task.skill_names),
         active_source=doc["active_source"], perturbation=doc["perturbation"], memory_capacity=doc["memory_capacity"],
-        checkpoint=doc["checkpoint"], label=doc["label"], model_config=doc["model_config"],
+        checkpoint=doc["checkpoint"], label=doc["label"] if label is None else label, model_config=doc["model_config"],
         checkpoint_metadata=doc["checkpoint_metadata"], environment=doc["environment"])
 
 
@@ -213,7 +216,7 @@ def _evaluate_all(found: Sequence[Entry], data: Path, split: str, workers: int, 
             directory = _report_dir(out, entry, mode)
             cell = _cell(entry, mode, episodes[entry.task])
             if _reusable(directory, cell):
-                reports[i], reused[i] = read_report(directory, episodes[entry.task]), True
+                reports[i], reused[i] = read_report(directory, episodes[entry.task], label=entry.label), True
     todo = [i for i, report in enumerate(reports) if report is None]
     args = [(jobs[i][0].task, jobs[i][0].label, str(jobs[i][0].path), str(data), split, jobs[i][1]) for i in todo]
     if workers <= 1:

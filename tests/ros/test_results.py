@@ -125,6 +125,16 @@ def test_resume_reuses_matching_evaluations_and_redoes_changed_ones(tmp_path, ca
     assert results.main(argv) == 0
     assert capsys.readouterr().out.count("reused ") == 4
     assert json.loads((out / "summary.json").read_text()) == first  # read back and scored again: the same
+    combined = (out / "results.md").read_text()
+    # A cell whose report was saved under another name (evaluated as a run directory, then shipped) is
+    # filed under the checkpoint's method, not the saved label.
+    saved = out / "lamp_replacement" / "w_o_Events" / "report.json"
+    doc = json.loads(saved.read_text())
+    doc["label"] = "model"
+    saved.write_text(json.dumps(doc))
+    assert results.main(argv) == 0
+    assert capsys.readouterr().out.count("reused ") == 4
+    assert (out / "results.md").read_text() == combined and "| model |" not in combined
     tiny_checkpoint(ckpts / "cpu_lamp_replacement_no_events", seed=5)  # retrained: other weights
     assert results.main(argv) == 0
     printed = capsys.readouterr().out
