@@ -47,7 +47,7 @@ from skillformer_core.evaluation.run import evaluate
 from skillformer_core.fsutil import atomic_write_text
 from skillformer_core.evaluation.metrics import aggregate, episode_metrics
 from skillformer_core.estimator.online import EpisodeRun, EventRecord
-from skillformer_core.tasks import builtin_task_names, task_from_dict
+from skillformer_core.tasks import builtin_task, builtin_task_names, task_from_dict
 
 __all__ = ["VARIANT_LABELS", "KEY_SKILLS", "Entry", "discover", "checkpoint_digest", "read_report", "summarize",
            "summary_table", "check_claims", "main"]
@@ -159,10 +159,11 @@ def checkpoint_digest(path: Path) -> str:
 
 
 def _cell(entry: Entry, mode: str, episodes: Sequence[Any]) -> dict[str, Any]:
-    """What an evaluation depends on: the checkpoint's content, the active source and the episodes (name,
+    """What an evaluation depends on: the checkpoint's content, the active source, the task as the tracker
+    reads it (a changed task file, e.g. its successor evidence, is evaluated again) and the episodes (name,
     length and tick stamps' span, so a re-export under the same names is not mistaken for the old one)."""
-    return {"format": "skillformer.results_cell", "version": 1, "checkpoint_sha256": checkpoint_digest(entry.path),
-            "active_source": mode,
+    return {"format": "skillformer.results_cell", "version": 2, "checkpoint_sha256": checkpoint_digest(entry.path),
+            "active_source": mode, "task": builtin_task(entry.task).to_dict(),
             "episodes": [[e.episode, int(e.num_ticks), int(e.tick_stamps_ns[0]), int(e.tick_stamps_ns[-1])]
                          for e in episodes]}
 

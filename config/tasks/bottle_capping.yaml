@@ -2,6 +2,12 @@
 name: bottle_capping
 description: pick up the cap and put it on the bottle
 memory_slots: 1
+# The deployed tracker also ends the active skill once its successor has been under way for 5 ticks
+# (a continuous successor's progress >= 0.3, a discrete one past its own threshold): the continuous
+# skills' predictions reach 0.95 late or plateau under it when their event is not yet in memory. Chosen
+# on 20 training episodes (docs/journal.md, 2026-12-23); training's event selection is unaffected.
+successor_evidence: 0.3
+successor_ticks: 5
 start: reach bottle cap
 skills:
   - {name: reach bottle cap, progress_type: continuous, next: grasp cap}

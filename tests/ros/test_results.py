@@ -5,6 +5,7 @@ and lands in one combined table with its training cost."""
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import pytest
 
@@ -111,7 +112,7 @@ def test_claims_name_the_gap() -> None:
     assert claims["tracker-mode MSE / annotated-mode MSE"]["met"] is False  # 1.4 > 1.25
 
 
-def test_resume_reuses_matching_evaluations_and_redoes_changed_ones(tmp_path, capsys) -> None:
+def test_resume_reuses_matching_evaluations_and_redoes_changed_ones(tmp_path, capsys, monkeypatch) -> None:
     data = tmp_path / "export"
     tiny_export(data / "lamp_replacement", "lamp_replacement", episodes=1, ticks=30)
     ckpts = tmp_path / "checkpoints"
@@ -135,6 +136,15 @@ def test_resume_reuses_matching_evaluations_and_redoes_changed_ones(tmp_path, ca
     assert results.main(argv) == 0
     assert capsys.readouterr().out.count("reused ") == 4
     assert (out / "results.md").read_text() == combined and "| model |" not in combined
+    # The task as the tracker reads it is part of a cell: a changed task file is evaluated again.
+    real = results.builtin_task
+    monkeypatch.setattr(results, "builtin_task",
+                        lambda name: replace(real(name), successor_evidence=0.9, successor_ticks=2))
+    assert results.main(argv) == 0
+    assert capsys.readouterr().out.count("evaluated ") == 4
+    monkeypatch.setattr(results, "builtin_task", real)
+    assert results.main(argv) == 0
+    assert capsys.readouterr().out.count("evaluated ") == 4
     tiny_checkpoint(ckpts / "cpu_lamp_replacement_no_events", seed=5)  # retrained: other weights
     assert results.main(argv) == 0
     printed = capsys.readouterr().out

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 
 from skillformer_core.errors import TaskError
-from skillformer_core.tasks import builtin_task
+from skillformer_core.tasks import builtin_task, task_from_dict
 from skillformer_core.estimator.tracker import SkillTracker
 
 
@@ -83,8 +85,6 @@ def test_invalid_inputs_raise_task_error() -> None:
 
 
 def _with_evidence(name: str, level: float = 0.6, ticks: int = 3):
-    from dataclasses import replace
-
     return replace(builtin_task(name), successor_evidence=level, successor_ticks=ticks)
 
 
@@ -96,12 +96,26 @@ def _progress(task, **values: float) -> list[float]:
 
 
 def test_successor_evidence_is_off_by_default() -> None:
-    task = builtin_task("lamp_replacement")
-    assert task.successor_evidence is None
+    task = replace(builtin_task("lamp_replacement"), successor_evidence=None)
     tracker = SkillTracker(task)
     for _ in range(10):
         assert tracker.successor_evidence(_progress(task, reach_bulb=0.9, grasp_bulb=1.0)) is None
     assert tracker.active_name == "reach bulb"
+    assert task_from_dict({k: v for k, v in builtin_task("lamp_replacement").to_dict().items()
+                           if k not in ("successor_evidence", "successor_ticks")}).successor_evidence is None
+
+
+def test_shipped_tasks_successor_evidence() -> None:
+    """Lamp and bottle ship the recovery at (0.3, 5 ticks); blind search keeps the paper's rule only."""
+    for name in ("lamp_replacement", "bottle_capping"):
+        task = builtin_task(name)
+        assert (task.successor_evidence, task.successor_ticks) == (0.3, 5)
+    assert builtin_task("blind_cube_search").successor_evidence is None
+    task = builtin_task("lamp_replacement")
+    tracker = SkillTracker(task)
+    assert tracker.successor_evidence(_progress(task, reach_bulb=0.9, grasp_bulb=0.29)) is None
+    assert [tracker.successor_evidence(_progress(task, reach_bulb=0.9, grasp_bulb=0.3)) for _ in range(5)] == [
+        None, None, None, None, (1, task.index("grasp bulb"))]
 
 
 def test_continuous_successor_must_hold_the_level_for_the_streak() -> None:
