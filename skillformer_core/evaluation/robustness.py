@@ -129,7 +129,7 @@ def run_suite(
             cell_path = key = None
             if cache is not None and digest is not None:
                 cell_path = cache / safe_name(model.label) / f"{safe_name(label)}.json"
-                key = {"task": task.name, "checkpoint_config_sha256": digest, "episodes": list(episode_ids),
+                key = {"task": task.to_dict(), "checkpoint_config_sha256": digest, "episodes": list(episode_ids),
                        "active_source": active_source, "memory_capacity": model.memory_capacity,
                        "dtype": None if dtype is None else str(dtype), "perturbation": label,
                        "skillformer": __version__}

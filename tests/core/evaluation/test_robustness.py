@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -194,6 +195,12 @@ def test_interrupted_run_leaves_whole_cells_and_resume_reuses_them(episodes, che
     # Different episodes: the stored cells do not apply.
     again: list[bool] = []
     run_suite(models, episodes[:1], perturbations=["blur:3"], cache_dir=cache, resume=True,
+              on_cell=lambda cell, was_reused: again.append(was_reused))
+    assert again == [False, False]
+    # A changed task file (here the tracker's successor evidence): evaluated again, not reused.
+    changed = replace(builtin_task("lamp_replacement"), successor_evidence=0.9, successor_ticks=2)
+    again.clear()
+    run_suite(models, episodes[:1], task=changed, perturbations=["blur:3"], cache_dir=cache, resume=True,
               on_cell=lambda cell, was_reused: again.append(was_reused))
     assert again == [False, False]
 
