@@ -135,7 +135,7 @@ class SkillFormerFusionGraph(nn.Module):
                 features = torch.zeros(slots, window_emb.shape[0], window_emb.shape[1], dtype=window_emb.dtype)
             else:
                 slots = self.memory_slots
-                features = torch.cat(streams[n:], dim=2)[0]  # (K, N_win, d)
+                features = model.gate_memory(torch.cat(streams[n:], dim=2)[0])  # (K, N_win, d)
             slot_emb = window_emb.unsqueeze(0) + model.segment[1: 1 + slots].unsqueeze(1)  # (K, N_win, d)
             parts.append((features + slot_emb).flatten(0, 1))  # (K * N_win, d)
         parts.append(model.state_token[0])  # (1, d)

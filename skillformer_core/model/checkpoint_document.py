@@ -43,6 +43,9 @@ _V1_MODEL_FIELDS_ADDED = {"output_activation": "tanh"}
 #: had. Certain, and harmless either way: they name the weights training *started* from, while a
 #: checkpoint always holds the weights it runs with, so they never change what a stored model computes.
 _V2_ENCODER_FIELDS_ADDED = {"init_weights": None, "init_weights_sha256": None}
+#: ModelConfig fields added while version 2 was current, with the behaviour of the code before them
+#: (certain: no earlier model had a memory gate, and its weights hold no gate parameter to load).
+_V2_MODEL_FIELDS_ADDED = {"memory_gate": False}
 CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"
 EMBEDDINGS_FILE = "skill_embeddings.safetensors"
@@ -78,7 +81,7 @@ def read_checkpoint_config(path: str | Path) -> dict[str, Any]:
     document = _read_document(path)
     if document["version"] == 1:
         document = migrate_v1_document(document, config_path)
-    _complete_added_encoder_fields(document)
+    _complete_added_fields(document)
     missing = incomplete_config_fields(document["model_type"], document["model_config"])
     if missing:
         raise CheckpointError(
@@ -88,9 +91,10 @@ def read_checkpoint_config(path: str | Path) -> dict[str, Any]:
     return document
 
 
-def _complete_added_encoder_fields(document: dict[str, Any]) -> None:
+def _complete_added_fields(document: dict[str, Any]) -> None:
     """Fill in :data:`_V2_ENCODER_FIELDS_ADDED` where an encoder config (of the model, and of the training
-    config copy in the metadata) predates them."""
+    config copy in the metadata) predates them, and :data:`_V2_MODEL_FIELDS_ADDED` where a SkillFormer or
+    FiLM model config does."""
     names = ("image_encoder", "rgb_encoder", "tactile_encoder")
     configs = [document.get("model_config")]
     metadata = document.get("metadata")
@@ -100,6 +104,9 @@ def _complete_added_encoder_fields(document: dict[str, Any]) -> None:
     for config_dict in configs:
         if not isinstance(config_dict, dict):
             continue
+        if document.get("model_type") in ("skillformer", "film"):
+            for field_name, before in _V2_MODEL_FIELDS_ADDED.items():
+                config_dict.setdefault(field_name, before)
         for name in names:
             encoder = config_dict.get(name)
             if isinstance(encoder, dict):
@@ -205,7 +212,7 @@ def migrate_checkpoint(path: str | Path, background_subtraction: bool | None = N
         read_checkpoint_config(path)  # complete, or CheckpointError
         return False
     document = migrate_v1_document(raw, config_path, background_subtraction)
-    _complete_added_encoder_fields(document)
+    _complete_added_fields(document)
     missing = incomplete_config_fields(document["model_type"], document["model_config"])
     if missing:  # checked before anything is written
         raise CheckpointError(f"{config_path}: cannot migrate: model_config lacks {', '.join(missing)}")

@@ -271,6 +271,11 @@ class ModelConfig:
     use_tactile: bool = True
     #: False = the paper's "w/o events" ablation: no memory tokens at all.
     use_memory: bool = True
+    #: True: the memory windows' features enter the fusion scaled by ``tanh(g)``, a learned scalar ``g``
+    #: initialised at 0 (a gated residual, as Flamingo gates its cross-attention). Training then starts
+    #: from the w/o-events model (empty-looking slots) and opens the memory as far as it lowers the loss.
+    #: False: the features enter as they are (the paper's Eq. 2).
+    memory_gate: bool = False
     #: "attention" = SkillFormer; "film" = the FiLM baseline (never uses memory).
     fusion: str = "attention"
     #: How the head's output is mapped into [-1, 1]. "tanh": tanh (saturates: a target of exactly +-1 is
@@ -302,6 +307,7 @@ class ModelConfig:
         _check_int(owner, "memory_slots", self.memory_slots, 0)
         _check_bool(owner, "use_tactile", self.use_tactile)
         _check_bool(owner, "use_memory", self.use_memory)
+        _check_bool(owner, "memory_gate", self.memory_gate)
         _check_choice(owner, "fusion", self.fusion, FUSION_KINDS)
         _check_choice(owner, "output_activation", self.output_activation, OUTPUT_ACTIVATIONS)
         if self.use_memory and self.fusion == "attention" and self.memory_slots < 1:

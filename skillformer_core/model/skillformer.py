@@ -404,6 +404,8 @@ class SkillFormer(VisuotactileBase):
         # Row 0: the current window; row k: event slot k (1 = oldest retained event).
         self.segment = nn.Parameter(torch.zeros(1 + self.num_slots, d))
         self.state_token = nn.Parameter(torch.zeros(1, 1, d))
+        # ModelConfig.memory_gate: tanh(0) = 0, so a fresh model sees empty-looking slots.
+        self.memory_gate = nn.Parameter(torch.zeros(1)) if config.memory_gate and self.num_slots > 0 else None
         layer = nn.TransformerEncoderLayer(
             d_model=d,
             nhead=config.n_heads,
@@ -428,6 +430,14 @@ class SkillFormer(VisuotactileBase):
         """Tokens in the fusion sequence: query + current window + memory slots + state token."""
         slots = self.num_slots if num_slots is None else num_slots
         return 1 + self.num_window_tokens * (1 + slots) + 1
+
+    def gate_memory(self, features: Tensor) -> Tensor:
+        """Memory-slot features as the fusion adds their embeddings to them: scaled by ``tanh(g)`` with
+        ``ModelConfig.memory_gate``, unchanged without it. The one place both fusion paths (this module and
+        the exported graph) take them from."""
+        if self.memory_gate is None:
+            return features
+        return features * torch.tanh(self.memory_gate).to(features.dtype)
 
     def empty_memory(self, batch_size: int = 1, num_slots: int | None = None) -> WindowTokens:
         """All-zero memory tokens (no events yet) with ``num_slots`` (default: all) slots."""
@@ -469,6 +479,7 @@ class SkillFormer(VisuotactileBase):
                     raise ModelError(f"memory_valid must be bool ({mem_batch}, {slots}), got "
                                      f"{memory_valid.dtype} {tuple(memory_valid.shape)}")
                 mem_feat = mem_feat * memory_valid[:, :, None, None].to(mem_feat.dtype)
+            mem_feat = self.gate_memory(mem_feat)
             slot_emb = window_emb.unsqueeze(0) + self.segment[1 : 1 + slots].unsqueeze(1)  # (K, N_win, d)
             mem = (mem_feat + slot_emb).reshape(mem_batch, slots * self.num_window_tokens, -1)  # (Bm, K*N_win, d)
             parts.append(mem)

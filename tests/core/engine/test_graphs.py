@@ -72,6 +72,16 @@ def test_fusion_graph_equals_fuse_for_each_variant(changes: dict) -> None:
                                    model.fuse(current, memory, args[0]), rtol=0, atol=2e-6)
 
 
+def test_fusion_graph_equals_fuse_with_an_open_memory_gate() -> None:
+    model = make_model(memory_gate=True)
+    with torch.no_grad():
+        model.memory_gate.fill_(-0.6)
+    args, current, memory = _inputs(model, 2, num_skills=4)
+    with torch.no_grad():
+        torch.testing.assert_close(SkillFormerFusionGraph(model, 2).eval()(*args),
+                                   model.fuse(current, memory, args[0]), rtol=0, atol=2e-6)
+
+
 def test_fusion_graph_keeps_large_scores_finite() -> None:
     # The per-skill key may dominate every context score: the common maximum keeps exp() in range.
     model = make_model(n_layers=2)

@@ -378,6 +378,26 @@ def test_a_stored_config_missing_a_field_is_refused(saved) -> None:
         load_checkpoint(path)
 
 
+def test_a_checkpoint_from_before_the_memory_gate_loads_ungated(saved) -> None:
+    path, model = saved
+    document = json.loads((path / CONFIG_FILE).read_text())
+    del document["model_config"]["memory_gate"]  # as written before the field existed
+    (path / CONFIG_FILE).write_text(json.dumps(document))
+    loaded = load_checkpoint(path)
+    assert loaded.config.memory_gate is False and loaded.model.memory_gate is None
+    assert_same_state(loaded.model, model)
+
+
+def test_a_gated_model_round_trips_with_its_gate(tmp_path: Path) -> None:
+    model = trained_like(build_model(small_config(memory_gate=True)))
+    with torch.no_grad():
+        model.memory_gate.fill_(0.37)
+    loaded = load_checkpoint(save_checkpoint(tmp_path / "gated", model, vocabularies()))
+    assert loaded.config.memory_gate is True
+    assert float(loaded.model.memory_gate.detach()) == pytest.approx(0.37)
+    assert_same_state(loaded.model, model)
+
+
 def test_version_1_with_a_conv_tactile_encoder_is_refused_until_migrated(saved) -> None:
     from skillformer_core.model.checkpoint import migrate_checkpoint
 

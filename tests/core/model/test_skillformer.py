@@ -102,6 +102,32 @@ def test_output_depends_on_memory_only_with_use_memory() -> None:
     torch.testing.assert_close(a, c, rtol=0, atol=0)
 
 
+def test_memory_gate_starts_closed_and_scales_the_memory_features() -> None:
+    skills = torch.randn(2, 384)
+    gated = make_model(memory_gate=True)
+    assert gated.memory_gate is not None and float(gated.memory_gate.detach()) == 0.0
+    current = random_tokens(gated, 2)
+    mem_a, mem_b = random_tokens(gated, 2, 3, seed=10), random_tokens(gated, 2, 3, seed=11)
+    with torch.no_grad():
+        # closed (tanh(0) = 0): the slots look empty whatever they hold
+        a, b, empty = (gated.fuse(current, m, skills) for m in (mem_a, mem_b, None))
+        torch.testing.assert_close(a, b, rtol=0, atol=1e-6)
+        torch.testing.assert_close(a, empty, rtol=0, atol=1e-6)
+        gated.memory_gate.fill_(0.8)
+        opened = gated.fuse(current, mem_a, skills)
+        assert (opened - gated.fuse(current, mem_b, skills)).abs().max() > 1e-4
+        # opened: the same as the ungated model fed the features scaled by tanh(0.8)
+        plain = make_model()
+        plain.load_state_dict({k: v for k, v in gated.state_dict().items() if k != "memory_gate"})
+        scale = float(torch.tanh(torch.tensor(0.8)))
+        scaled = WindowTokens(*(None if t is None else t * scale
+                                for t in (mem_a.rgb, mem_a.tactile_left, mem_a.tactile_right)))
+        torch.testing.assert_close(opened, plain.fuse(current, scaled, skills), rtol=0, atol=1e-5)
+    # the gate is trained, without weight decay (a 1-D parameter)
+    assert gated.memory_gate.requires_grad
+    assert make_model().memory_gate is None and make_model(use_memory=False, memory_gate=True).memory_gate is None
+
+
 def test_empty_slots_are_zero_features_with_embeddings() -> None:
     model = make_model()
     skills = torch.randn(3, 384)
