@@ -11,6 +11,9 @@ YAML schema::
     start: reach bulb               # first skill of every episode
     successor_evidence: 0.7         # optional (default: off, the paper's rule only): see below
     successor_ticks: 10             # optional (default 5): consecutive ticks of that evidence
+    plateau_level: 0.8              # optional (default: off): a continuous skill that stalls this high ends
+    plateau_ticks: 10               # optional (default 10): ... after this many ticks ...
+    plateau_tolerance: 0.02         # optional (default 0.02): ... within this band of its progress
     skills:
       - name: reach bulb            # language description, also the query text
         progress_type: continuous   # continuous | discrete | conditional
@@ -28,6 +31,12 @@ active skill shows that it is under way -- a continuous successor's progress rea
 ``successor_ticks`` consecutive ticks -- the active skill is taken to have ended (on the branch that
 successor belongs to) and its event fires with trigger ``successor``. See
 :meth:`skillformer_core.estimator.tracker.SkillTracker.successor_evidence`.
+
+``plateau_level`` (also beyond the paper) ends an active *continuous* skill whose progress has stopped
+rising high up: on ``plateau_ticks`` consecutive ticks at or above ``plateau_level`` and within
+``plateau_tolerance`` of each other (a skill under way keeps rising; one that has ended but is not yet
+believed ended sits still just under its threshold). Its event fires with trigger ``plateau``. See
+:meth:`skillformer_core.estimator.tracker.SkillTracker.plateau`.
 """
 
 from __future__ import annotations
@@ -120,6 +129,13 @@ class TaskSpec:
     successor_evidence: float | None = None
     #: Consecutive ticks the same successor must show that evidence (filters one-tick spikes).
     successor_ticks: int = 5
+    #: Progress at or above which a continuous active skill that has stopped rising is taken to have
+    #: ended (``None``: off). See the module docstring.
+    plateau_level: float | None = None
+    #: Consecutive ticks the progress must stay at or above ``plateau_level``...
+    plateau_ticks: int = 10
+    #: ... and within this band (max - min over those ticks).
+    plateau_tolerance: float = 0.02
     _index: dict[str, int] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -137,6 +153,16 @@ class TaskSpec:
         ticks = self.successor_ticks
         if isinstance(ticks, bool) or not isinstance(ticks, int) or ticks < 1:
             raise TaskError(f"task {self.name!r}: successor_ticks must be an integer >= 1, got {ticks!r}")
+        level = self.plateau_level
+        if level is not None and (isinstance(level, bool) or not isinstance(level, (int, float))
+                                  or not 0.0 < float(level) <= 1.0):
+            raise TaskError(f"task {self.name!r}: plateau_level must be a number in (0, 1] or null, got {level!r}")
+        ticks = self.plateau_ticks
+        if isinstance(ticks, bool) or not isinstance(ticks, int) or ticks < 2:
+            raise TaskError(f"task {self.name!r}: plateau_ticks must be an integer >= 2, got {ticks!r}")
+        band = self.plateau_tolerance
+        if isinstance(band, bool) or not isinstance(band, (int, float)) or not 0.0 <= float(band) < 1.0:
+            raise TaskError(f"task {self.name!r}: plateau_tolerance must be a number in [0, 1), got {band!r}")
         index: dict[str, int] = {}
         for i, skill in enumerate(self.skills):
             if skill.name in index:
@@ -196,6 +222,9 @@ class TaskSpec:
             "skills": skills,
             **({} if self.successor_evidence is None else {"successor_evidence": self.successor_evidence,
                                                            "successor_ticks": self.successor_ticks}),
+            **({} if self.plateau_level is None else {"plateau_level": self.plateau_level,
+                                                      "plateau_ticks": self.plateau_ticks,
+                                                      "plateau_tolerance": self.plateau_tolerance}),
         }
 
 
@@ -204,7 +233,7 @@ def task_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> TaskSpec:
     if not isinstance(data, Mapping):
         raise TaskError(f"{source}: a task must be a mapping, got {type(data).__name__}")
     allowed = {"name", "description", "memory_slots", "start", "skills", "successor_evidence",
-               "successor_ticks"}
+               "successor_ticks", "plateau_level", "plateau_ticks", "plateau_tolerance"}
     unknown = set(data) - allowed
     if unknown:
         raise TaskError(f"{source}: unknown task field(s) {sorted(unknown)}; allowed {sorted(allowed)}")
@@ -253,6 +282,9 @@ def task_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> TaskSpec:
         description=str(data.get("description", "")),
         successor_evidence=data.get("successor_evidence"),
         successor_ticks=data.get("successor_ticks", 5),
+        plateau_level=data.get("plateau_level"),
+        plateau_ticks=data.get("plateau_ticks", 10),
+        plateau_tolerance=data.get("plateau_tolerance", 0.02),
     )
 
 

@@ -12,7 +12,7 @@ int32 skill_index
 # +1 success; -1 failure (only conditional skills can fail).
 int8 outcome
 # The active skill's predicted progress at the event, and its threshold (crossed unless trigger is
-# TRIGGER_SUCCESSOR).
+# TRIGGER_SUCCESSOR or TRIGGER_PLATEAU).
 float32 progress
 float32 threshold
 # Tick index of the terminal observation since the episode started.
@@ -29,4 +29,5 @@ string next_skill
 # evidence of a successor skill (the tracker recovered from a missed event).
 string TRIGGER_THRESHOLD = "threshold"
 string TRIGGER_SUCCESSOR = "successor"
+string TRIGGER_PLATEAU = "plateau"
 string trigger

@@ -63,7 +63,8 @@ class SelectedEvent:
     skill_index: int
     outcome: int  # +1, or -1 for a failed conditional skill
     progress: float  # the active skill's progress that triggered it
-    #: "threshold" (the paper's rule) or "successor" (the tracker's successor evidence; tracker mode only)
+    #: "threshold" (the paper's rule), "successor" (the tracker's successor evidence) or "plateau" (a stalled
+    #: continuous skill; both tracker mode only)
     trigger: str = "threshold"
 
     def to_dict(self) -> dict[str, Any]:
@@ -271,6 +272,9 @@ def _tracker_events(model: torch.nn.Module, task: TaskSpec, episode: Any, embedd
             found = tracker.successor_evidence(full)
             if found is not None:
                 fired = (i, found[0], "successor")
+                break
+            if tracker.plateau(value):
+                fired = (i, 1, "plateau")
                 break
         if fired is None:
             t = int(ticks[-1]) + 1

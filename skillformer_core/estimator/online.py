@@ -83,7 +83,8 @@ class EventRecord:
     memory_slot: int | None  # slot after insertion, 0 = oldest (None: K = 0 or insertion deferred)
     memory_size: int  # memory size after insertion (now, or at detection when deferred)
     #: "threshold": the paper's rule; "successor": a successor showed the skill had ended (then
-    #: ``progress`` is still the ended skill's own, below ``threshold``; see SkillTracker.successor_evidence)
+    #: ``progress`` is still the ended skill's own, below ``threshold``; see SkillTracker.successor_evidence);
+    #: "plateau": the skill's own progress stalled high up (SkillTracker.plateau)
     trigger: EventTrigger = "threshold"
 
     def to_dict(self) -> dict[str, Any]:
@@ -473,6 +474,8 @@ class OnlineEstimator:
             outcome = -1 if (self._conditional[active] and value < 0) else 1
         elif self.active_source == "tracker" and (found := self.tracker.successor_evidence(progress)) is not None:
             outcome, trigger = found[0], "successor"  # a missed event, recovered (off unless the task sets it)
+        elif self.active_source == "tracker" and self.tracker.plateau(value):
+            outcome, trigger = 1, "plateau"  # a stalled continuous skill (off unless the task sets it)
         else:
             return None
         spec = self.task.skills[active]

@@ -9,8 +9,9 @@ task is finished and no skill is active (``None``).
 A missed event would otherwise stall the tracker for the rest of the episode (a completed continuous
 skill whose prediction plateaus just under 0.95 never fires). With the task's ``successor_evidence``
 set, :meth:`SkillTracker.successor_evidence` also ends the active skill when one of its successors is
-plainly under way; the estimator fires that event with trigger ``"successor"``. Off by default (the
-paper's rule only).
+plainly under way; the estimator fires that event with trigger ``"successor"``; with ``plateau_level`` set, :meth:`SkillTracker.plateau`
+ends an active continuous skill whose progress sits still high up (trigger ``"plateau"``). Both are off
+by default (the paper's rule only).
 
 A planner may know better (it chose the next skill, or a human intervened): :meth:`SkillTracker.set_active`
 takes its word. The source then reads ``"planner"`` until the next event, after which the tracker
@@ -30,7 +31,8 @@ __all__ = ["ActiveSource", "EventTrigger", "SkillTracker"]
 ActiveSource = Literal["tracker", "planner", "oracle"]
 #: What fired an event: the active skill's own progress reaching its threshold (the paper's rule), or
 #: a successor's progress showing the active skill had ended (:meth:`SkillTracker.successor_evidence`).
-EventTrigger = Literal["threshold", "successor"]
+#: ``"plateau"``: the active continuous skill's own progress stopped rising high up (:meth:`SkillTracker.plateau`).
+EventTrigger = Literal["threshold", "successor", "plateau"]
 
 
 class SkillTracker:
@@ -41,6 +43,7 @@ class SkillTracker:
         self._active: int | None = task.index(task.start)
         self._source: ActiveSource = "tracker"
         self._streak: tuple[int, int, int] | None = None  # (outcome, successor, consecutive ticks) of the evidence
+        self._recent: list[float] = []  # the active skill's last progress values (plateau rule)
 
     @property
     def task(self) -> TaskSpec:
@@ -83,6 +86,7 @@ class SkillTracker:
         self._active = None if successor is None else self._task.index(successor)
         self._source = "tracker"
         self._streak = None
+        self._recent = []
         return self._active
 
     def successor_evidence(self, progress: Sequence[float]) -> tuple[int, int] | None:
@@ -133,12 +137,38 @@ class SkillTracker:
         self._streak = (best[1], best[2], count)
         return (best[1], best[2]) if count >= self._task.successor_ticks else None
 
+    def plateau(self, value: float) -> bool:
+        """Call once per tick with the active skill's progress: True once a continuous active skill has
+        stalled high up -- its last ``task.plateau_ticks`` values all at or above ``task.plateau_level``
+        and within ``task.plateau_tolerance`` of each other.
+
+        A continuous skill's progress rises while it runs; one that has ended but whose prediction sits just
+        under its threshold (its event not yet in memory, so the model is not sure) stays flat. Only when the
+        task sets ``plateau_level`` and the active skill is continuous; the history restarts with every
+        change of active skill. The caller fires the event (:meth:`on_event`).
+        """
+        level = self._task.plateau_level
+        if level is None or self._active is None or \
+                self._task.skills[self._active].progress_type is not ProgressType.CONTINUOUS:
+            self._recent = []
+            return False
+        value = float(value)
+        if value < level:
+            self._recent = []
+            return False
+        recent = self._recent
+        recent.append(value)
+        if len(recent) > self._task.plateau_ticks:
+            del recent[0]
+        return len(recent) == self._task.plateau_ticks and max(recent) - min(recent) <= self._task.plateau_tolerance
+
     def set_active(self, skill_name: str | None) -> None:
         """Take the planner's word for the active skill (``None``: no skill is being executed); TaskError
         for a name the task does not have."""
         self._active = None if skill_name is None else self._task.index(skill_name)
         self._source = "planner"
         self._streak = None
+        self._recent = []
 
     def reset(self, start: str | None = None) -> None:
         """Start a new episode at ``start`` (default ``task.start``), following the graph; TaskError for a
@@ -146,3 +176,4 @@ class SkillTracker:
         self._active = self._task.index(self._task.start if start is None else start)
         self._source = "tracker"
         self._streak = None
+        self._recent = []

@@ -47,6 +47,10 @@ def test_unknown_skill_names_the_task_and_vocabulary() -> None:
         (lambda d: d.update(successor_evidence="high"), "successor_evidence must be a number in"),
         (lambda d: d.update(successor_evidence=0.7, successor_ticks=0), "successor_ticks must be an integer >= 1"),
         (lambda d: d.update(successor_ticks=2.5), "successor_ticks must be an integer >= 1"),
+        (lambda d: d.update(plateau_level=1.2), "plateau_level must be a number in"),
+        (lambda d: d.update(plateau_level=True), "plateau_level must be a number in"),
+        (lambda d: d.update(plateau_level=0.8, plateau_ticks=1), "plateau_ticks must be an integer >= 2"),
+        (lambda d: d.update(plateau_level=0.8, plateau_tolerance=-0.1), "plateau_tolerance must be a number in"),
     ],
 )
 def test_invalid_task_definitions(mutate, message) -> None:
@@ -85,6 +89,16 @@ def test_successor_evidence_round_trips_and_defaults_off() -> None:
     assert (task.successor_evidence, task.successor_ticks) == (0.7, 4)
     assert task_from_dict(task.to_dict()) == task
     assert task_from_dict(blind.to_dict() | {"successor_evidence": 0.6}).successor_ticks == 5
+
+
+def test_plateau_rule_round_trips_and_defaults_off() -> None:
+    blind = builtin_task("blind_cube_search")
+    assert blind.plateau_level is None and "plateau_level" not in blind.to_dict()
+    task = task_from_dict(blind.to_dict() | {"plateau_level": 0.8, "plateau_ticks": 7, "plateau_tolerance": 0.03})
+    assert (task.plateau_level, task.plateau_ticks, task.plateau_tolerance) == (0.8, 7, 0.03)
+    assert task_from_dict(task.to_dict()) == task
+    defaults = task_from_dict(blind.to_dict() | {"plateau_level": 0.9})
+    assert (defaults.plateau_ticks, defaults.plateau_tolerance) == (10, 0.02)
 
 
 def test_a_task_is_a_builtin_name_or_a_yaml_path(tmp_path, monkeypatch) -> None:

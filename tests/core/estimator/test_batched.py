@@ -74,11 +74,17 @@ def test_batched_selection_equals_online_oracle(setup) -> None:
     assert 0 < total < runs
 
 
-@pytest.mark.parametrize("evidence", [None, 0.02])
+@pytest.mark.parametrize("evidence", [None, "successor", "plateau"])
 def test_batched_tracker_selection_equals_online_tracker(setup, evidence) -> None:
     task, episodes, model, embeddings = setup
-    if evidence is not None:  # the tracker may also end a skill on its successors' evidence
-        task = task_from_dict({**task.to_dict(), "successor_evidence": evidence, "successor_ticks": 3})
+    if evidence == "successor":  # the tracker may also end a skill on its successors' evidence
+        task = task_from_dict({**task.to_dict(), "successor_evidence": 0.02, "successor_ticks": 3})
+    elif evidence == "plateau":  # ... or a continuous skill whose progress sits still (never crossing tau)
+        data = task.to_dict()
+        for skill in data["skills"]:
+            if skill["progress_type"] == "continuous":
+                skill["event_threshold"] = 1.0
+        task = task_from_dict({**data, "plateau_level": 1e-3, "plateau_ticks": 3, "plateau_tolerance": 0.5})
     estimator = OnlineEstimator(model, task, embeddings, active_source="tracker")
     total, triggers = 0, set()
     for episode in episodes:
@@ -92,7 +98,7 @@ def test_batched_tracker_selection_equals_online_tracker(setup, evidence) -> Non
         triggers |= {e.trigger for e in online}
     assert total > 0
     if evidence is not None:
-        assert "successor" in triggers  # the successor path was exercised
+        assert evidence in triggers  # the recovery path was exercised
     with pytest.raises(ModelError, match="active_source"):
         select_episode_events(model.eval(), task, episodes[0], embeddings, capacity=1, active_source="planner")
 

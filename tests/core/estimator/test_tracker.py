@@ -176,3 +176,41 @@ def test_no_evidence_without_an_active_skill_or_a_successor() -> None:
     assert tracker.successor_evidence(_progress(task, reach_bulb=1.0)) is None
     with pytest.raises(TaskError, match="4 values, expected 5"):
         SkillTracker(task).successor_evidence([0.0] * 4)
+
+
+# ----------------------------------------------------------------------- plateau (a stalled continuous skill)
+
+
+def _with_plateau(name: str = "lamp_replacement", level: float = 0.8, ticks: int = 4, band: float = 0.02):
+    return replace(builtin_task(name), plateau_level=level, plateau_ticks=ticks, plateau_tolerance=band)
+
+
+def test_plateau_is_off_by_default() -> None:
+    tracker = SkillTracker(builtin_task("blind_cube_search"))
+    assert [tracker.plateau(0.9) for _ in range(50)] == [False] * 50
+
+
+def test_a_flat_run_high_up_ends_a_continuous_skill() -> None:
+    tracker = SkillTracker(_with_plateau(ticks=4, band=0.02))
+    # rising: never a plateau, however high
+    assert not any(tracker.plateau(v) for v in (0.5, 0.6, 0.7, 0.8, 0.84, 0.88))
+    # flat within the band for 4 ticks: the 4th fires
+    assert [tracker.plateau(v) for v in (0.92, 0.93, 0.92, 0.93)] == [False, False, False, True]
+
+
+def test_a_plateau_needs_the_level_and_the_band() -> None:
+    tracker = SkillTracker(_with_plateau(level=0.8, ticks=3, band=0.02))
+    assert not any(tracker.plateau(v) for v in [0.75] * 10)  # flat, but below the level
+    assert not any(tracker.plateau(v) for v in (0.85, 0.85, 0.79, 0.85, 0.85))  # a dip restarts the count
+    assert tracker.plateau(0.85)  # three at 0.85 since the dip
+    tracker.on_event(tracker.active_index, 1)  # grasp bulb: the history restarts with the skill
+    assert [tracker.plateau(v) for v in (0.85, 0.90, 0.95, 0.95)] == [False, False, False, False]
+    assert tracker.plateau(0.95)
+
+
+def test_only_continuous_skills_plateau() -> None:
+    tracker = SkillTracker(_with_plateau(ticks=2))
+    tracker.set_active("twist bulb")  # discrete
+    assert not any(tracker.plateau(0.9) for _ in range(10))
+    tracker.set_active(None)
+    assert not tracker.plateau(0.9)
