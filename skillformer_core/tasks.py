@@ -55,6 +55,7 @@ __all__ = [
     "SkillSpec",
     "TaskSpec",
     "DEFAULT_EVENT_THRESHOLDS",
+    "TRACKER_FIELDS",
     "TASKS_DIR",
     "load_task",
     "task_from_dict",
@@ -63,6 +64,10 @@ __all__ = [
     "resolve_task",
     "checkpoint_task",
 ]
+
+#: Task fields that only set how the deployed tracker recovers a missed event (not what a model is trained
+#: on, nor how training selects its events): a shipped task file may change them after its models were trained.
+TRACKER_FIELDS = ("successor_evidence", "successor_ticks", "plateau_level", "plateau_ticks", "plateau_tolerance")
 
 #: Directory holding the shipped task definitions.
 TASKS_DIR = Path(__file__).resolve().parent.parent / "config" / "tasks"
@@ -201,6 +206,12 @@ class TaskSpec:
 
     def thresholds(self) -> tuple[float, ...]:
         return tuple(s.event_threshold for s in self.skills)
+
+    def graph_dict(self) -> dict[str, Any]:
+        """:meth:`to_dict` without the tracker's recovery settings (:data:`TRACKER_FIELDS`): what a model
+        trained on this task depends on. Two tasks with equal graphs differ at most in how the deployed
+        tracker recovers a missed event."""
+        return {k: v for k, v in self.to_dict().items() if k not in TRACKER_FIELDS}
 
     def to_dict(self) -> dict[str, Any]:
         skills = []
@@ -354,6 +365,11 @@ def checkpoint_task(metadata: Mapping[str, Any], vocabularies: Mapping[str, Sequ
     task is resolved like any task option -- the name of the stored task also resolves to the stored
     graph -- and must have exactly the skills the checkpoint embedded for a task of that name; otherwise
     a :class:`TaskError` names both vocabularies.
+
+    Where the stored graph is used and a built-in task of that name has the same graph
+    (:meth:`TaskSpec.graph_dict`), the built-in task is returned: its tracker settings
+    (:data:`TRACKER_FIELDS`) are the shipped ones even for a model trained before they were chosen, so
+    the live node, ``skillformer-bag eval`` and the results tool run the same tracker.
     """
     stored: TaskSpec | None = None
     raw = metadata.get("task_spec") if isinstance(metadata, Mapping) else None
@@ -363,6 +379,10 @@ def checkpoint_task(metadata: Mapping[str, Any], vocabularies: Mapping[str, Sequ
         except TaskError as exc:
             raise TaskError(f"{source}: the stored task graph is invalid: {exc}") from None
     stored_name = stored.name if stored is not None else metadata.get("task")
+    if stored is not None and stored.name in builtin_task_names():
+        shipped = builtin_task(stored.name)
+        if shipped.graph_dict() == stored.graph_dict():
+            stored = shipped  # the same graph: the shipped file's tracker settings apply
     if requested is None or requested == "":
         if stored is not None:
             task = stored

@@ -3,11 +3,15 @@ name: lamp_replacement
 description: pick up the bulb and screw it into the lamp socket
 memory_slots: 1
 # The deployed tracker also ends the active skill once its successor has been under way for 5 ticks
-# (a continuous successor's progress >= 0.3, a discrete one past its own threshold): the continuous
-# skills' predictions reach 0.95 late or plateau under it when their event is not yet in memory. Chosen
-# on 20 training episodes (docs/journal.md, 2026-12-23); training's event selection is unaffected.
+# (a continuous successor's progress >= 0.3, a discrete one past its own threshold), or once a continuous
+# active skill's progress has stood still for 6 ticks at >= 0.75 (within 0.04): the continuous skills'
+# predictions reach 0.95 late or plateau under it when their event is not yet in memory. Both chosen on
+# 20 training episodes (docs/journal.md, 2026-12-23); training's event selection is unaffected.
 successor_evidence: 0.3
 successor_ticks: 5
+plateau_level: 0.75
+plateau_ticks: 6
+plateau_tolerance: 0.04
 start: reach bulb
 skills:
   - {name: reach bulb, progress_type: continuous, next: grasp bulb}

@@ -120,6 +120,29 @@ def test_a_task_is_a_builtin_name_or_a_yaml_path(tmp_path, monkeypatch) -> None:
         resolve_task("pouring")
 
 
+def test_a_stored_builtin_graph_runs_with_the_shipped_tracker_settings() -> None:
+    """A model trained before a shipped task file set its tracker's recovery runs with it, in every tool
+    (the stored graph, the task's name, or no task given); a stored graph that differs stays as stored."""
+    from dataclasses import replace
+
+    from skillformer_core.tasks import TRACKER_FIELDS, checkpoint_task
+
+    lamp = builtin_task("lamp_replacement")
+    assert lamp.successor_evidence is not None and lamp.plateau_level is not None
+    old = {k: v for k, v in lamp.to_dict().items() if k not in TRACKER_FIELDS}  # as trained before them
+    vocab = {lamp.name: lamp.skill_names}
+    for requested in (None, "", "lamp_replacement"):
+        assert checkpoint_task({"task": lamp.name, "task_spec": old}, vocab, requested) == lamp
+    retuned = replace(lamp, plateau_level=0.9)
+    assert checkpoint_task({"task_spec": retuned.to_dict()}, vocab) == lamp  # the shipped settings win
+    changed = replace(lamp, skills=(replace(lamp.skills[0], event_threshold=0.9),) + lamp.skills[1:],
+                      successor_evidence=None, plateau_level=None)
+    got = checkpoint_task({"task_spec": changed.to_dict()}, vocab)  # another graph: as stored
+    assert got == task_from_dict(changed.to_dict()) and got.skills[0].event_threshold == 0.9
+    assert got.successor_evidence is None and got.plateau_level is None
+    assert lamp.graph_dict() == task_from_dict(old).graph_dict() and "plateau_level" not in lamp.graph_dict()
+
+
 def test_checkpoint_task_uses_the_stored_graph_and_checks_a_given_one(tmp_path) -> None:
     from skillformer_core.tasks import checkpoint_task
 
