@@ -214,3 +214,13 @@ def test_only_continuous_skills_plateau() -> None:
     assert not any(tracker.plateau(0.9) for _ in range(10))
     tracker.set_active(None)
     assert not tracker.plateau(0.9)
+
+
+def test_shipped_tasks_plateau_rule() -> None:
+    """Lamp and bottle ship the plateau rule at (0.75, 6 ticks, 0.04); blind search keeps the paper's rule."""
+    for name in ("lamp_replacement", "bottle_capping"):
+        task = builtin_task(name)
+        assert (task.plateau_level, task.plateau_ticks, task.plateau_tolerance) == (0.75, 6, 0.04)
+        tracker = SkillTracker(task)  # the first skill is continuous
+        assert [tracker.plateau(v) for v in (0.80, 0.81, 0.82, 0.83, 0.84, 0.84)] == [False] * 5 + [True]
+    assert builtin_task("blind_cube_search").plateau_level is None
