@@ -213,7 +213,14 @@ class MessageValidator:
                 p.append(f"outcome {msg.outcome} for a {self.task.skills[idx].progress_type.value} skill")
             if abs(float(msg.threshold) - self.thresholds[idx]) > 1e-6:
                 p.append(f"threshold {msg.threshold} != {self.thresholds[idx]}")
-            if not (_finite(msg.progress) and abs(float(msg.progress)) >= float(msg.threshold) - 1e-6):
+            triggers = (msg.TRIGGER_THRESHOLD, msg.TRIGGER_SUCCESSOR, msg.TRIGGER_PLATEAU)
+            if msg.trigger not in triggers:
+                p.append(f"trigger {msg.trigger!r} not one of {triggers}")
+            elif not _finite(msg.progress):
+                p.append(f"progress {msg.progress} not finite")
+            elif msg.trigger == msg.TRIGGER_THRESHOLD and abs(float(msg.progress)) < float(msg.threshold) - 1e-6:
+                # (a recovered event -- successor evidence, a plateau -- carries the ended skill's own
+                # progress, below its threshold by design)
                 p.append(f"|progress| {msg.progress} below its threshold {msg.threshold}")
             if self.conditional[idx] and msg.outcome * float(msg.progress) < 0:
                 p.append(f"outcome {msg.outcome} disagrees with the sign of progress {msg.progress}")

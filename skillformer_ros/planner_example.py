@@ -104,8 +104,9 @@ def format_progress(d: dict[str, Any], name_width: int = 14, bar_width: int = 8)
 
 def format_event(d: dict[str, Any]) -> str:
     nxt = d["next_skill"] or "(task complete)"
-    why = (f"(|p| >= {d['threshold']:.2f})" if d.get("trigger", "threshold") == "threshold"
-           else f"(recovered: {nxt} under way)")
+    trigger = d.get("trigger", "threshold")
+    why = {"threshold": f"(|p| >= {d['threshold']:.2f})", "successor": f"(recovered: {nxt} under way)",
+           "plateau": "(recovered: progress stalled)"}.get(trigger, f"(trigger {trigger})")
     return (f"EVENT tick {d['tick']}: {d['skill']} {d['outcome']}  p={d['progress']:+.2f} "
             f"{why} -> {nxt}  (memory {d['memory_size']})")
 

@@ -59,6 +59,8 @@ def test_message_dicts_and_lines() -> None:
     recovered.progress, recovered.trigger = 0.88, SkillEvent.TRIGGER_SUCCESSOR
     r = event_to_dict(recovered)
     assert r["trigger"] == "successor" and "(recovered: grasp bulb under way)" in format_event(r)
+    recovered.trigger = SkillEvent.TRIGGER_PLATEAU
+    assert "(recovered: progress stalled)" in format_event(event_to_dict(recovered))
     assert progress_bar(0.0, 4) == "    " and progress_bar(1.0, 4) == "████"
     assert progress_bar(-0.5, 4) == "██  "  # the bar shows |progress|
     assert progress_bar(0.5 + 1 / 16, 2) == "█▏"  # eighth-cell resolution
