@@ -120,6 +120,11 @@ class SkillSpec:
         return self.next
 
 
+def _is_number(value: Any) -> bool:
+    """An int or float, not a bool."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
 @dataclass(frozen=True)
 class TaskSpec:
     """A task: ordered skill vocabulary, its graph and the event-memory size."""
@@ -150,23 +155,16 @@ class TaskSpec:
             raise TaskError(f"task {self.name!r}: needs at least one skill")
         if self.memory_slots < 0:
             raise TaskError(f"task {self.name!r}: memory_slots must be >= 0, got {self.memory_slots}")
-        evidence = self.successor_evidence
-        if evidence is not None and (isinstance(evidence, bool) or not isinstance(evidence, (int, float))
-                                     or not 0.0 < float(evidence) <= 1.0):
-            raise TaskError(f"task {self.name!r}: successor_evidence must be a number in (0, 1] or null, "
-                            f"got {evidence!r}")
-        ticks = self.successor_ticks
-        if isinstance(ticks, bool) or not isinstance(ticks, int) or ticks < 1:
-            raise TaskError(f"task {self.name!r}: successor_ticks must be an integer >= 1, got {ticks!r}")
-        level = self.plateau_level
-        if level is not None and (isinstance(level, bool) or not isinstance(level, (int, float))
-                                  or not 0.0 < float(level) <= 1.0):
-            raise TaskError(f"task {self.name!r}: plateau_level must be a number in (0, 1] or null, got {level!r}")
-        ticks = self.plateau_ticks
-        if isinstance(ticks, bool) or not isinstance(ticks, int) or ticks < 2:
-            raise TaskError(f"task {self.name!r}: plateau_ticks must be an integer >= 2, got {ticks!r}")
+        for name in ("successor_evidence", "plateau_level"):
+            level = getattr(self, name)
+            if level is not None and not (_is_number(level) and 0.0 < float(level) <= 1.0):
+                raise TaskError(f"task {self.name!r}: {name} must be a number in (0, 1] or null, got {level!r}")
+        for name, least in (("successor_ticks", 1), ("plateau_ticks", 2)):
+            ticks = getattr(self, name)
+            if isinstance(ticks, bool) or not isinstance(ticks, int) or ticks < least:
+                raise TaskError(f"task {self.name!r}: {name} must be an integer >= {least}, got {ticks!r}")
         band = self.plateau_tolerance
-        if isinstance(band, bool) or not isinstance(band, (int, float)) or not 0.0 <= float(band) < 1.0:
+        if not (_is_number(band) and 0.0 <= float(band) < 1.0):
             raise TaskError(f"task {self.name!r}: plateau_tolerance must be a number in [0, 1), got {band!r}")
         index: dict[str, int] = {}
         for i, skill in enumerate(self.skills):

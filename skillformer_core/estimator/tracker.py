@@ -20,6 +20,7 @@ continues along the graph from the skill that ended.
 
 from __future__ import annotations
 
+from collections import deque
 from typing import Literal, Sequence
 
 from ..errors import TaskError
@@ -43,7 +44,13 @@ class SkillTracker:
         self._active: int | None = task.index(task.start)
         self._source: ActiveSource = "tracker"
         self._streak: tuple[int, int, int] | None = None  # (outcome, successor, consecutive ticks) of the evidence
-        self._recent: list[float] = []  # the active skill's last progress values (plateau rule)
+        # the active skill's last progress values at or above the plateau level (plateau rule)
+        self._recent: deque[float] = deque(maxlen=task.plateau_ticks)
+
+    def _forget_evidence(self) -> None:
+        """The active skill changed: the recoveries' evidence about the previous one no longer counts."""
+        self._streak = None
+        self._recent.clear()
 
     @property
     def task(self) -> TaskSpec:
@@ -85,8 +92,7 @@ class SkillTracker:
         successor = spec.successor(outcome)
         self._active = None if successor is None else self._task.index(successor)
         self._source = "tracker"
-        self._streak = None
-        self._recent = []
+        self._forget_evidence()
         return self._active
 
     def successor_evidence(self, progress: Sequence[float]) -> tuple[int, int] | None:
@@ -148,32 +154,25 @@ class SkillTracker:
         change of active skill. The caller fires the event (:meth:`on_event`).
         """
         level = self._task.plateau_level
-        if level is None or self._active is None or \
-                self._task.skills[self._active].progress_type is not ProgressType.CONTINUOUS:
-            self._recent = []
-            return False
-        value = float(value)
-        if value < level:
-            self._recent = []
-            return False
         recent = self._recent
-        recent.append(value)
-        if len(recent) > self._task.plateau_ticks:
-            del recent[0]
-        return len(recent) == self._task.plateau_ticks and max(recent) - min(recent) <= self._task.plateau_tolerance
+        value = float(value)
+        if level is None or self._active is None or value < level or \
+                self._task.skills[self._active].progress_type is not ProgressType.CONTINUOUS:
+            recent.clear()
+            return False
+        recent.append(value)  # the deque keeps the last plateau_ticks
+        return len(recent) == recent.maxlen and max(recent) - min(recent) <= self._task.plateau_tolerance
 
     def set_active(self, skill_name: str | None) -> None:
         """Take the planner's word for the active skill (``None``: no skill is being executed); TaskError
         for a name the task does not have."""
         self._active = None if skill_name is None else self._task.index(skill_name)
         self._source = "planner"
-        self._streak = None
-        self._recent = []
+        self._forget_evidence()
 
     def reset(self, start: str | None = None) -> None:
         """Start a new episode at ``start`` (default ``task.start``), following the graph; TaskError for a
         skill the task does not have."""
         self._active = self._task.index(self._task.start if start is None else start)
         self._source = "tracker"
-        self._streak = None
-        self._recent = []
+        self._forget_evidence()

@@ -363,15 +363,13 @@ def _detection_table(report: EvalReport) -> list[str]:
     lines.append(f"| active skill agrees with the annotation ({report.active_source}) | "
                  + " | ".join(rate(tracking["per_skill"][s]) for s in report.skill_names)
                  + f" | {rate(tracking['agreement'])} |")
-    by_trigger = tracking["events_by_trigger"]
-    recovered = by_trigger.get("successor", 0)
-    if recovered:
-        lines += ["", f"{recovered} of {sum(events)} events were recovered from a successor's progress "
-                  "(the task's `successor_evidence`), not fired by the skill's own threshold."]
-    stalled = by_trigger.get("plateau", 0)
-    if stalled:
-        lines += ["", f"{stalled} of {sum(events)} events ended a continuous skill whose progress had stalled "
-                  "high up (the task's `plateau_level`), not fired by the skill's own threshold."]
+    recoveries = {"successor": "were recovered from a successor's progress (the task's `successor_evidence`)",
+                  "plateau": "ended a continuous skill whose progress had stalled high up (the task's "
+                             "`plateau_level`)"}
+    for trigger, what in recoveries.items():
+        count = tracking["events_by_trigger"].get(trigger, 0)
+        if count:
+            lines += ["", f"{count} of {sum(events)} events {what}, not fired by the skill's own threshold."]
     return lines
 
 
