@@ -8,3 +8,9 @@ init_from: artifacts/runs/cpu_lamp_replacement_rgb/model
 # 40 stage-2 epochs (the CPU base has 20): lamp's held-out error keeps falling past 20 epochs for every
 # method, bottle's does not (docs/journal.md, 2026-12-18). The lamp ablations inherit it.
 stage2_epochs: 40
+# The end of the twist is a force trend over the last stroke's final 0.3-0.6 s, and its discrete target
+# leaves 0 on the last 5 ticks only (~1% of a lamp episode): drawn uniformly, the model never learns to
+# read it and fires only at the release, after the pause that follows the last stroke, where its event
+# can no longer enter the memory. Drawing the discrete skills' terminal ticks 10x as often makes the
+# event fire within the skill in most episodes (docs/journal.md, 2026-12-23 night). The ablations inherit it.
+terminal_weight: 10

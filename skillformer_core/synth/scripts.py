@@ -17,7 +17,10 @@ How each skill's termination is made observable (and in which modality only):
 * **twist bulb** (discrete, touch): 2-6 strokes with identical motion (the camera view repeats exactly);
   during each stroke the contact is stable (small wobble), and only during the last stroke does the
   grip force rise, over its final 0.3-0.6 s, together with the torsional shear: a *trend* across tactile
-  frames whose per-frame values overlap normal twisting of other episodes.
+  frames whose per-frame values overlap normal twisting of other episodes. After every stroke, the last
+  one included, the grip eases off, the wrist turns back and the hand pauses for 0.1-0.9 s; only then
+  does it grip again or, after the last, let go and retract. For that while after the end the current
+  view and touch are those between strokes: the twist's completion is held by the event memory alone.
 * **slide cap** (discrete, touch): 2-6 near-identical sliding strokes; the end is a slip: for 3-6
   tactile frames the marker field jumps and relaxes while the camera image barely changes.
 * **inspect box k** (conditional, touch): the boxes look alike; while the grip force rises, the hidden

@@ -29,6 +29,16 @@ TASK_NAMES = ("lamp_replacement", "bottle_capping", "blind_cube_search")
 # ---------------------------------------------------------------------------------------------------
 
 
+def _ease_off_and_turn_back(b: ScriptBuilder, t: float, release_s: float, return_s: float, release_force: float,
+                            hold_gap: float) -> float:
+    """After a twist stroke ending at ``t``: the grip eases to ``release_force``, the wrist turns back to
+    roll 0 (the same motion after every stroke, the last one included); returns when the wrist is back."""
+    b.to(t, t + release_s, "smooth", force=release_force, twist=0.0, shear_x=0.0, gap=hold_gap + 0.05)
+    back = t + release_s
+    b.to(back, back + return_s, "smooth", roll=0.0)
+    return back + return_s
+
+
 def _lamp_replacement(b: ScriptBuilder) -> float:
     rng = b.rng
     holder_xy = np.array([b.uniform(-200.0, -60.0), b.uniform(-80.0, 80.0)])
@@ -85,9 +95,14 @@ def _lamp_replacement(b: ScriptBuilder) -> float:
     build_s = min(b.uniform(0.3, 0.6), stroke_s - 0.2)
     rise = b.uniform(0.14, 0.24)
     hold_gap = held_gap(bulb, g)
+    # After every stroke the grip eases off, the wrist turns back, and the hand pauses (0.1-0.9 s) before
+    # it grips again; after the last stroke it does the same before letting go. So for a while after the
+    # twist has ended, camera and touch show what they show between strokes: only the memory of the
+    # twist's end tells the two apart (docs/cue_probes.md, ``twist_done_matched``).
+    pause = (0.1, 0.9)
     twist_start = t
     b.to(t, t + 0.12, "smooth", force=base_force, shear_y=0.0, shear_x=stroke_shear)
-    strokes = []
+    strokes, returns = [], []
     for k in range(n):
         stroke_end = t + stroke_s
         b.to(t, stroke_end, "smooth", roll=amplitude)
@@ -104,21 +119,21 @@ def _lamp_replacement(b: ScriptBuilder) -> float:
             b.to(knee, stroke_end, "out", force=force_now + rise)
             t = stroke_end
             break
-        b.to(stroke_end, stroke_end + release_s, "smooth", force=release_force, twist=0.0, shear_x=0.0,
-             gap=hold_gap + 0.05)
-        back = stroke_end + release_s
-        b.to(back, back + return_s, "smooth", roll=0.0)
-        regrasp = back + return_s
+        regrasp = _ease_off_and_turn_back(b, stroke_end, release_s, return_s, release_force, hold_gap) \
+            + b.uniform(*pause)
+        returns.append([round(stroke_end, 6), round(regrasp, 6)])
         cycle_force = base_force * (1.0 + float(rng.normal(0.0, 0.04)))
         b.to(regrasp, regrasp + regrasp_s, "smooth", gap=hold_gap, force=cycle_force, shear_x=stroke_shear)
         t = regrasp + regrasp_s
     b.skill("twist bulb", twist_start, t)
-    b.facts.update(n_twists=n, twist_strokes=strokes, final_build_start_s=round(t - build_s, 6),
+
+    # Tail: ease off, turn back and pause as after every stroke, then let go (the bulb stays in the
+    # socket) and retract.
+    release_at = _ease_off_and_turn_back(b, t, release_s, return_s, release_force, hold_gap) + b.uniform(*pause)
+    b.facts.update(n_twists=n, twist_strokes=strokes, twist_returns=returns,
+                   final_return=[round(t, 6), round(release_at, 6)], final_build_start_s=round(t - build_s, 6),
                    final_build_s=round(build_s, 6), final_force_rise=round(rise, 6),
                    twist_base_force=round(base_force, 6))
-
-    # Tail: hold, let go (the bulb stays in the socket), retract.
-    release_at = t + b.uniform(0.1, 0.2)
     b.held.append(HeldObject(bulb, hold_from, release_at, g))
     b.add(bulb.placed(*lamp_xy, height_mm=seat_z - g, from_s=release_at))
     t = b.release(release_at)

@@ -10,6 +10,10 @@ lies in ``[start_ns, end_ns]``, the rule of :func:`~skillformer_core.recordings.
 * ``twist_end_matched`` (lamp, touch): the same positives vs the last ``0.5 s`` of every *earlier* stroke
   (stroke times from the generator's script, rebuilt from the bag's ``synth.json``). The camera motion
   of those ticks is the same, so a probe that passes ``twist_end`` by the stroke phase fails here.
+* ``twist_done_matched`` (lamp, none: memory): after the last stroke the hand eases off, turns back and
+  pauses as it does between strokes, then lets go. Ticks of that pause from ``TWIST_DONE_SKIP_S`` after
+  the stroke's end until the fingers open = 1 (the twist is done), vs ticks of the pauses between strokes
+  over the same span = 0. No window of the present should tell them apart; the event memory does.
 * ``slip`` (bottle, touch): the terminal tick of "slide cap" (the instance ends at the slip's peak,
   0.05-0.1 s after its onset) = 1, vs one of its ticks of the ``1 s`` before = 0.
 * ``slip_matched`` (bottle, touch): the same positives vs a tick of the same phase (the ``0.1 s`` up to
@@ -42,7 +46,12 @@ from .labels import (
     skill_end_labels,
     skill_instances,
     which_box_labels,
+    window_labels,
 )
+
+#: ``twist_done_matched`` labels the ticks of a pause from this long after the stroke's end: by then the
+#: model's tactile window (6 frames, stride 2: 0.4 s) no longer holds the stroke.
+TWIST_DONE_SKIP_S = 0.5
 
 __all__ = ["CueSpec", "CUES", "CueSamples", "cue_samples"]
 
@@ -69,6 +78,18 @@ def _matched(episode: Any, skill: str, strokes: str, width_s: float, **end: Any)
 
 def _twist_end_matched(episode: Any) -> CueLabels:
     return _matched(episode, "twist bulb", "twist_strokes", 0.5, end_s=0.5)
+
+
+def _twist_done_matched(episode: Any) -> CueLabels:
+    facts, t0_ns = generator_facts(episode)
+    twist = skill_instances(_annotation(episode), "twist bulb")[-1]
+    skip_ns = int(round(TWIST_DONE_SKIP_S * 1e9))
+
+    def windows(returns: Sequence[Sequence[float]]) -> list[tuple[int, int]]:
+        return [(t0_ns + int(round(start * 1e9)) + skip_ns, t0_ns + int(round(end * 1e9))) for start, end in returns]
+
+    return window_labels(episode.tick_stamps_ns, windows([facts["final_return"]]), windows(facts["twist_returns"]),
+                         twist.start_ns)
 
 
 def _slip_matched(episode: Any) -> CueLabels:
@@ -112,6 +133,9 @@ CUES: dict[str, CueSpec] = {c.name: c for c in (
             "twist bulb: last 0.5 s (1) vs as many of the 1.5 s before (0)", _twist_end),
     CueSpec("twist_end_matched", "lamp_replacement", "tactile",
             "twist bulb: last 0.5 s (1) vs the last 0.5 s of earlier strokes (0)", _twist_end_matched),
+    CueSpec("twist_done_matched", "lamp_replacement", "none (memory)",
+            f"after the last twist: the pause before letting go, from {TWIST_DONE_SKIP_S} s after the stroke (1), "
+            "vs the same part of the pauses between strokes (0)", _twist_done_matched),
     CueSpec("slip", "bottle_capping", "tactile",
             "slide cap: its terminal tick, the slip's peak (1) vs one of the 1 s before (0)", _slip),
     CueSpec("slip_matched", "bottle_capping", "tactile",

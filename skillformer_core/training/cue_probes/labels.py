@@ -26,6 +26,7 @@ __all__ = [
     "outcome_labels",
     "which_box_labels",
     "same_phase_windows",
+    "window_labels",
     "generator_facts",
 ]
 
@@ -152,6 +153,26 @@ def same_phase_windows(strokes_s: Sequence[Sequence[float]], t0_ns: int, end_ns:
     starts = [int(t0_ns + round(float(start) * 1e9)) for start, _ in strokes_s]
     offset, width = int(end_ns) - starts[-1], int(round(width_s * 1e9))
     return [(start + offset - width, start + offset) for start in starts[:-1]]
+
+
+def window_labels(stamps_ns: np.ndarray, positive_windows_ns: Sequence[tuple[int, int]],
+                  negative_windows_ns: Sequence[tuple[int, int]], instance_start_ns: int) -> CueLabels:
+    """The ticks with a stamp in one of ``positive_windows_ns`` (label 1) against as many of those in
+    ``negative_windows_ns`` (0, spread evenly); every ``(lo, hi]``. All ticks count as drawn from the
+    instance starting at ``instance_start_ns`` (the timing views' origin)."""
+    stamps = np.asarray(stamps_ns, dtype=np.int64)
+
+    def inside(windows: Sequence[tuple[int, int]]) -> np.ndarray:
+        mask = np.zeros(stamps.size, bool)
+        for lo, hi in windows:
+            mask |= (stamps > lo) & (stamps <= hi)
+        return np.nonzero(mask)[0]
+
+    positives = inside(positive_windows_ns)
+    negatives = _evenly(inside(negative_windows_ns), positives.size)
+    ticks = np.concatenate([positives, negatives])
+    labels = np.concatenate([np.ones(positives.size, np.int64), np.zeros(negatives.size, np.int64)])
+    return CueLabels(ticks, labels, np.full(ticks.size, int(instance_start_ns), np.int64))
 
 
 def generator_facts(episode: Any) -> tuple[dict[str, Any], int]:

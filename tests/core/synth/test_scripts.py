@@ -83,6 +83,37 @@ def test_twist_strokes_repeat_identically_and_only_the_last_builds_force() -> No
     assert len(counts) >= 3  # the number of twists varies
 
 
+def test_after_the_last_twist_the_hand_does_what_it_does_between_strokes() -> None:
+    """Ease off, turn back, pause: the same camera and contact after the last stroke as after the others,
+    until the hand grips again (between strokes) or lets go (after the last)."""
+    finals, pauses = [], []
+    for seed in range(16):
+        script = _script("lamp_replacement", seed)
+        f, tracks = script.facts, script.tracks
+        twist = script.skill("twist bulb")
+        returns = f["twist_returns"] + [f["final_return"]]
+        assert len(returns) == f["n_twists"]
+        assert f["final_return"][0] == pytest.approx(twist.end_s)
+        for (start, _), (_, end) in zip(returns, f["twist_strokes"]):
+            assert start == pytest.approx(end, abs=2e-6)  # each return follows its stroke
+        common = min(end - start for start, end in returns)
+        pauses += [end - start for start, end in returns]
+        finals.append(f["final_return"][1] - f["final_return"][0])
+        names = ("roll", "cam_x", "cam_y", "cam_z", "gap", "twist", "shear_x")
+        # The grip eases from each stroke's own force, so force matches once the ease-off is done.
+        for phase in np.linspace(0.2, common, 7):
+            values = [[tracks[k](start + phase) for k in names + ("force",)] for start, _ in returns]
+            np.testing.assert_allclose(values, [values[0]] * len(values), atol=1e-5)
+        # The final pause ends with the fingers opening; an earlier one with the grip closing again.
+        release_at = f["final_return"][1]
+        assert tracks["gap"](release_at + 0.3) > tracks["gap"](release_at) + 0.1
+        for _, end in f["twist_returns"]:
+            assert tracks["force"](end + 0.15) > tracks["force"](end) + 0.1
+    # The pause after the last stroke is drawn like any other, so its length does not give it away.
+    assert min(pauses) >= 0.5 and max(pauses) <= 0.7 + 0.9 + 1e-6
+    assert np.std(finals) > 0.15
+
+
 def test_slide_ends_once_a_brief_slip_in_the_last_stroke_settles() -> None:
     for seed in range(12):
         script = _script("bottle_capping", seed)

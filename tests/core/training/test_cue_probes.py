@@ -33,6 +33,7 @@ from skillformer_core.training.cue_probes import (
     skill_end_labels,
     view_features,
     which_box_labels,
+    window_labels,
 )
 from skillformer_core.synth.generate import RenderedEpisode, SynthOptions
 from skillformer_core.training.feature_cache import FrozenFeatures
@@ -89,6 +90,14 @@ def test_matched_negatives_come_from_the_ends_of_earlier_strokes() -> None:
     allowed = {26, 27, 28, 29, 30, 46, 47, 48, 49, 50}  # (1.0, 1.2] and (1.8, 2.0] s
     negatives = labels.ticks[labels.labels == 0]
     assert negatives.size == 5 and set(negatives) <= allowed
+
+
+def test_window_labels_balance_negatives_from_their_windows() -> None:
+    labels = window_labels(STAMPS, [(80 * TICK_NS, 84 * TICK_NS)], [(10 * TICK_NS, 30 * TICK_NS)], 5 * TICK_NS)
+    assert labels.ticks[labels.labels == 1].tolist() == [81, 82, 83, 84]  # (lo, hi]
+    negatives = labels.ticks[labels.labels == 0]
+    assert negatives.size == 4 and set(negatives) <= set(range(11, 31))
+    assert np.all(labels.instance_start_ns == 5 * TICK_NS)
 
 
 def test_outcome_and_which_box_labels() -> None:
@@ -218,6 +227,27 @@ class _Exported:
 
     def __init__(self, path: Path, meta: dict) -> None:
         self.path, self.meta = path, meta
+
+
+def test_twist_done_labels_the_pause_after_the_last_stroke_against_earlier_pauses(tmp_path: Path) -> None:
+    options = SynthOptions(rgb_size=(64, 48), tactile_size=(32, 24))
+    rendered = RenderedEpisode("lamp_replacement", 5, 77, options)
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    (bag / "synth.json").write_text(json.dumps({"task": "lamp_replacement", "index": 5, "seed": 77,
+                                                "options": options.to_dict()}))
+    stamps = rendered.t0_ns + np.arange(0, int(rendered.script.duration_s * 25)) * TICK_NS
+    episode = _Exported(tmp_path / "e", {"source_bag": str(bag), "annotation": rendered.annotation.to_dict()})
+    episode.tick_stamps_ns = stamps
+    labels = CUES["twist_done_matched"].labels_of(episode)
+    twist = next(s for s in rendered.annotation.skills if s.skill == "twist bulb")
+    facts = rendered.script.facts
+    positives, negatives = stamps[labels.ticks[labels.labels == 1]], stamps[labels.ticks[labels.labels == 0]]
+    assert positives.size >= 1 and negatives.size == min(positives.size, negatives.size)
+    assert np.all(positives > twist.end_ns + 0.5e9)  # the twist is over and out of the tactile window
+    release_ns = rendered.t0_ns + facts["final_return"][1] * 1e9
+    assert np.all(positives <= release_ns + 1_000)
+    assert np.all((negatives >= twist.start_ns) & (negatives <= twist.end_ns))  # between strokes
 
 
 def test_generator_facts_rebuild_the_script_and_refuse_another_annotation(tmp_path: Path) -> None:
