@@ -72,6 +72,14 @@ def _evenly(pool: np.ndarray, count: int) -> np.ndarray:
     return pool[((np.arange(count) + 0.5) * pool.size / count).astype(np.int64)]
 
 
+def _in_windows(stamps: np.ndarray, windows_ns: Sequence[tuple[int, int]]) -> np.ndarray:
+    """Mask of the stamps inside any of the ``(lo, hi]`` intervals."""
+    mask = np.zeros(stamps.size, bool)
+    for lo, hi in windows_ns:
+        mask |= (stamps > lo) & (stamps <= hi)
+    return mask
+
+
 def skill_end_labels(annotation: EpisodeAnnotation, stamps_ns: np.ndarray, skill: str, *,
                      end_s: float | None = None, end_ticks: int | None = None, within_s: float | None = None,
                      negative_windows_ns: Sequence[tuple[int, int]] | None = None) -> CueLabels:
@@ -102,10 +110,7 @@ def skill_end_labels(annotation: EpisodeAnnotation, stamps_ns: np.ndarray, skill
         if within_s is not None:
             earlier = earlier[stamps[earlier] >= stamps[positives[0]] - int(round(within_s * 1e9))]
         if negative_windows_ns is not None:
-            in_window = np.zeros(earlier.size, bool)
-            for lo, hi in negative_windows_ns:
-                in_window |= (stamps[earlier] > lo) & (stamps[earlier] <= hi)
-            earlier = earlier[in_window]
+            earlier = earlier[_in_windows(stamps[earlier], negative_windows_ns)]
         negatives = _evenly(earlier, positives.size)
         ticks = np.concatenate([positives, negatives])
         labels = np.concatenate([np.ones(positives.size, np.int64), np.zeros(negatives.size, np.int64)])
@@ -161,15 +166,8 @@ def window_labels(stamps_ns: np.ndarray, positive_windows_ns: Sequence[tuple[int
     ``negative_windows_ns`` (0, spread evenly); every ``(lo, hi]``. All ticks count as drawn from the
     instance starting at ``instance_start_ns`` (the timing views' origin)."""
     stamps = np.asarray(stamps_ns, dtype=np.int64)
-
-    def inside(windows: Sequence[tuple[int, int]]) -> np.ndarray:
-        mask = np.zeros(stamps.size, bool)
-        for lo, hi in windows:
-            mask |= (stamps > lo) & (stamps <= hi)
-        return np.nonzero(mask)[0]
-
-    positives = inside(positive_windows_ns)
-    negatives = _evenly(inside(negative_windows_ns), positives.size)
+    positives = np.nonzero(_in_windows(stamps, positive_windows_ns))[0]
+    negatives = _evenly(np.nonzero(_in_windows(stamps, negative_windows_ns))[0], positives.size)
     ticks = np.concatenate([positives, negatives])
     labels = np.concatenate([np.ones(positives.size, np.int64), np.zeros(negatives.size, np.int64)])
     return CueLabels(ticks, labels, np.full(ticks.size, int(instance_start_ns), np.int64))
