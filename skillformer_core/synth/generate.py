@@ -71,7 +71,7 @@ __all__ = [
 PAPER_SCALE_EPISODES: Mapping[str, int] = {"lamp_replacement": 134, "bottle_capping": 151, "blind_cube_search": 144}
 MANIFEST_FILENAME = "synth.json"
 #: Bumped whenever the same seed would render different data; part of the manifest.
-SYNTH_VERSION = 3
+SYNTH_VERSION = 4
 
 _FRAME_IDS = {"rgb": "camera_color_optical_frame", "tactile_left": "gsmini_left_optical_frame",
               "tactile_right": "gsmini_right_optical_frame"}

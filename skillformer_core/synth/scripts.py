@@ -26,7 +26,10 @@ How each skill's termination is made observable (and in which modality only):
 * **inspect box k** (conditional, touch): the boxes look alike; while the grip force rises, the hidden
   object's end face (square, circle or pentagon) appears in the imprint; the skill ends when the force
   reaches the level that identifies the shape. Outcome +1 (cube: carry it to the puzzle box) or -1
-  (release, withdraw, go to the next box).
+  (release, withdraw, go to the next box). Which box it is shows only at the end of the reach to it
+  (the neighbouring boxes at the image edges: box 2 has one on each side, boxes 1 and 3 one on one
+  side); the close-up of the inspection shows one box top, so during the inspection, and after it,
+  which box it was is held by the event memory.
 
 Durations of free-space motion scale with :attr:`ScriptConfig.motion_time_scale` (used by the small
 sample set); contact timings never scale, so the tactile phenomena keep their physical time constants.

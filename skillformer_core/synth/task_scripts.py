@@ -264,9 +264,12 @@ BOX_SIZE_MM = 130.0
 
 def _blind_cube_search(b: ScriptBuilder) -> float:
     rng = b.rng
-    # Wide enough that from above one box (end of a reach, any inspection frame) no neighbour is in view:
-    # which box is being inspected must not be readable from a single close-up.
-    spacing = b.uniform(265.0, 300.0)
+    # At the end of a reach the camera is high enough to see the neighbouring boxes at the image edges
+    # (box 2 has one on each side, box 1 only one to its right, box 3 only one to its left), as a wrist
+    # camera over a real row of boxes does; in the close-up of an inspection no neighbour is in view. So
+    # which box is being inspected is not readable from the inspection itself: the retained window of
+    # the reach that led to it tells (docs/cue_probes.md, ``which_box_approach``).
+    spacing = b.uniform(205.0, 230.0)
     row_angle = b.uniform(-0.12, 0.12)
     row_dir = np.array([math.cos(row_angle), math.sin(row_angle)])
     origin = np.array([b.uniform(-330.0, -250.0), b.uniform(-60.0, 20.0)])
@@ -307,7 +310,7 @@ def _blind_cube_search(b: ScriptBuilder) -> float:
     for k in (1, 2, 3):
         box = boxes[k - 1]
         duration = b.motion(1.5, 3.0) if k == 1 else b.motion(1.0, 2.2)
-        t = b.reach(f"reach box {k}", t, box.x_mm, box.y_mm, z=box_height + b.uniform(115.0, 135.0),
+        t = b.reach(f"reach box {k}", t, box.x_mm, box.y_mm, z=box_height + b.uniform(240.0, 270.0),
                     duration=duration)
         # Inspect: push through the cover, close, squeeze until the shape can be told apart.
         duration = b.uniform(0.9, 1.6)

@@ -25,8 +25,8 @@ lies in ``[start_ns, end_ns]``, the rule of :func:`~skillformer_core.recordings.
   graph makes it always succeed.
 * ``which_box`` (blind search, should be no single frame): the ticks of "inspect box k" (every 4th),
   label ``k``. A probe above chance from one close-up means the box can be told without memory.
-* ``which_box_approach`` (blind search, should be no single frame): the last ``0.5 s`` of "reach box k"
-  (every 3rd tick), label ``k``: the box coming into view at the end of the reach to it.
+* ``which_box_approach`` (blind search, RGB): the last ``0.5 s`` of "reach box k" (every 3rd tick), label
+  ``k``: the neighbouring boxes at the image edges tell box 1, 2 and 3 apart at the end of the reach.
 """
 
 from __future__ import annotations
@@ -146,7 +146,7 @@ CUES: dict[str, CueSpec] = {c.name: c for c in (
             "inspect box 1/2: last 3 ticks, label = outcome (1 cube, 0 distractor)", _inspection_outcome),
     CueSpec("which_box", "blind_cube_search", "none (memory)",
             "inspect box k (every 4th tick), label k", _which_box),
-    CueSpec("which_box_approach", "blind_cube_search", "none (memory)",
+    CueSpec("which_box_approach", "blind_cube_search", "rgb",
             "last 0.5 s of reach box k (every 3rd tick), label k", _which_box_approach),
 )}
 

@@ -106,6 +106,26 @@ def test_inspected_boxes_look_alike() -> None:
     assert min(mean_abs_diff(views[k], reach_views[k]) for k in range(3)) > 2 * between_boxes
 
 
+def test_the_end_of_a_reach_shows_which_box_and_the_inspection_does_not() -> None:
+    script, renderer = _episode("blind_cube_search", 11)  # the cube is in box 3: all boxes are inspected
+    assert script.facts["cube_box"] == 3
+    reach_ends = [s.end_s for s in script.skills if s.name.startswith("reach box")]
+    inspection_ends = [end for _, _, _, end, _ in script.facts["inspections"]]
+    for k, end in enumerate(reach_ends, start=1):
+        state = script.scene_state(end - 1e-3)
+        masks = {j: _object_mask(renderer, state, f"box {j}") for j in (1, 2, 3)}
+        centre_x = np.nonzero(masks[k])[1].mean()
+        for j in (1, 2, 3):
+            if abs(j - k) == 1:  # a neighbour is in view, on its own side of the image
+                assert masks[j].sum() > 20, (k, j)
+                assert (np.nonzero(masks[j])[1].mean() - centre_x) * (j - k) > 0, (k, j)
+            elif j != k:
+                assert masks[j].sum() == 0, (k, j)
+    for k, end in enumerate(inspection_ends, start=1):  # the close-up shows only the inspected box
+        state = script.scene_state(end - 1e-3)
+        assert all(_object_mask(renderer, state, f"box {j}").sum() == 0 for j in (1, 2, 3) if j != k), k
+
+
 def test_lighting_changes_brightness() -> None:
     renderer = SceneRenderer([WorldObject("cap", 0.0, 0.0, 36.0, 36.0, 18.0)], SIZE, np.random.default_rng(4))
     state = SceneState(0.0, 0.0, 0.0, 250.0, 0.0, OPEN_GAP)
