@@ -223,6 +223,14 @@ class TrainConfig:
     #: and with a missed event the memory holds an older window than any training tick showed it; leaving
     #: some out in training shows it those memories too.
     event_dropout: float = 0.0
+    #: Stage 2, selected memories (``stage2_events`` selected / tracker / mixed): a selected event more
+    #: than this many ticks before the annotated event of the skill instance it fired in (the tick the
+    #: event rule finds on that instance's annotated targets) is replaced by the annotated one, at every
+    #: refresh. A discrete skill repeated in strokes (twist the bulb) can fire on an earlier stroke; the
+    #: window it retains then looks like the true end but is followed by target 0, and the model learns to
+    #: hedge on every such window, the true ones included. Training only: at inference the memory is the
+    #: model's own events. None (the paper): every selected event as selected.
+    event_max_lead: int | None = None
     seed: int = 0
     #: torch intra-op threads. 1 on the shared 2-core machines (see config/train/README.md "Threads").
     num_threads: int = 1
@@ -275,6 +283,8 @@ class TrainConfig:
         _check_int(owner, "queries_per_tick", self.queries_per_tick, 1)
         _check_number(owner, "terminal_weight", self.terminal_weight, 0.0, 1000.0, low_open=True)
         _check_number(owner, "event_dropout", self.event_dropout, 0.0, 0.9)
+        if self.event_max_lead is not None:
+            _check_int(owner, "event_max_lead", self.event_max_lead, 0)
         if self.conditional_targets not in CONDITIONAL_TARGETS:
             raise ConfigError(f"{owner}.conditional_targets must be one of {', '.join(CONDITIONAL_TARGETS)}, "
                               f"got {self.conditional_targets!r}")

@@ -45,7 +45,7 @@ from ..tasks import ProgressType
 from .base_trainer import TrainerBase, TrainResult
 from .batches import SkillFormerStep, WindowBatcher
 from .config import TrainConfig
-from .events import annotated_events, select_events
+from .events import annotated_events, replace_early_events, select_events
 from .feature_cache import FrozenFeatures
 from .run_dir import atomic_write_text
 from .sampler import TickSampler, TickSamples, epoch_rng, shard_indices, terminal_tick_weights
@@ -82,6 +82,7 @@ class SkillFormerTrainer(TrainerBase):
         self.batcher = self._batcher()
         self.events: list[list[SelectedEvent]] | None = None
         self.events_epoch = -1
+        self.events_replaced = 0
         self._schedules = self._empty_schedules()
 
     def build_model(self) -> nn.Module:
@@ -191,10 +192,19 @@ class SkillFormerTrainer(TrainerBase):
             for i in range(0, len(flat), 5):
                 e, tick, skill, outcome, progress = flat[i : i + 5]
                 events[e].append(SelectedEvent(tick, skill, outcome, progress / 1e9))
+        replaced = 0
+        if self.config.event_max_lead is not None and mode != "annotated":
+            corrected = [replace_early_events(self.task, ep, evs, self.config.event_max_lead)
+                         for ep, evs in zip(self.episodes, events)]
+            events = [evs for evs, _ in corrected]
+            replaced = sum(n for _, n in corrected)
+        self.events_replaced = replaced
         total = sum(len(x) for x in events)
         annotated = sum(len(ep.meta["annotation"]["skills"]) for ep in self.episodes)
+        early = (f"; {replaced} fired more than {self.config.event_max_lead} ticks early, replaced by the annotated "
+                 "event" if self.config.event_max_lead is not None and mode != "annotated" else "")
         self._log(f"event selection ({self.config.stage2_events}): {total} events in {len(self.episodes)} episodes "
-                  f"({annotated} annotated skill instances) in {time.perf_counter() - started:.1f} s")
+                  f"({annotated} annotated skill instances) in {time.perf_counter() - started:.1f} s{early}")
         return events
 
     def on_epoch_start(self, epoch: int) -> None:
@@ -206,7 +216,8 @@ class SkillFormerTrainer(TrainerBase):
                 self.run.create()
                 atomic_write_text(self.run.events_path, json.dumps(self._events_json(), indent=1))
                 self._log_record({"step": self.global_step, "epoch": epoch,
-                                  "events": sum(len(x) for x in self.events or [])})
+                                  "events": sum(len(x) for x in self.events or []),
+                                  "events_replaced": self.events_replaced})
 
     def _events_json(self) -> dict[str, Any]:
         return {

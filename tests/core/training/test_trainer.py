@@ -498,3 +498,43 @@ def test_stage2_events_tracker_and_mixed_select_as_deployed(lamp_export: Path, l
     mixed = by_mode["mixed"].select_events()
     assert all(m in (s, t) for m, s, t in zip(mixed, selected, tracker))  # each episode from one of the two
     assert by_mode["mixed"].select_events() == mixed  # the same step draws the same
+
+
+def test_event_max_lead_replaces_events_fired_well_before_the_annotated_end(lamp_export: Path, lamp_embeddings,
+                                                                           tmp_path: Path) -> None:
+    from skillformer_core.estimator.batched import SelectedEvent, active_runs
+    from skillformer_core.training.events import annotated_events, replace_early_events
+
+    trainer = _trainer(lamp_export, tmp_path / "a", lamp_embeddings)
+    ep = trainer.episodes[0]
+    truth = annotated_events(trainer.task, ep)
+    runs = {(s, e, k) for s, e, k in active_runs(np.asarray(ep.active))}
+    # One event of each annotated instance: one tick too early (inside its run), and just early enough.
+    early, in_time = [], []
+    for ev in truth:
+        start = next(s for s, e, k in runs if k == ev.skill_index and s <= ev.tick < e)
+        if ev.tick - 4 >= start:
+            early.append(SelectedEvent(ev.tick - 4, ev.skill_index, ev.outcome, 0.99))
+        in_time.append(SelectedEvent(max(start, ev.tick - 3), ev.skill_index, ev.outcome, 0.97))
+    assert len(early) >= 3
+    fixed, replaced = replace_early_events(trainer.task, ep, early, max_lead=3)
+    assert replaced == len(early)
+    assert fixed == [t for t in truth if any(e.skill_index == t.skill_index and e.tick == t.tick - 4 for e in early)]
+    kept, replaced = replace_early_events(trainer.task, ep, in_time, max_lead=3)
+    assert (kept, replaced) == (in_time, 0)
+    # An event of a skill outside any annotated instance of it is kept.
+    k = truth[0].skill_index
+    outside = next(t for t in range(ep.num_ticks) if ep.active[t] != k)
+    stray = [SelectedEvent(outside, k, 1, 0.96)]
+    assert replace_early_events(trainer.task, ep, stray, max_lead=0) == (stray, 0)
+
+    # Through the trainer: with lead 0 no selected event of an annotated instance precedes its annotated event.
+    task = str(eager_events_task(tmp_path))
+    plain = _trainer(lamp_export, tmp_path / "b", lamp_embeddings, task=task).select_events()
+    guarded = _trainer(lamp_export, tmp_path / "c", lamp_embeddings, task=task, event_max_lead=0)
+    corrected = guarded.select_events()
+    assert guarded.events_replaced > 0 and sum(map(len, plain)) == sum(map(len, corrected))
+    for ep, evs in zip(guarded.episodes, corrected):
+        assert replace_early_events(guarded.task, ep, evs, max_lead=0)[1] == 0
+    with pytest.raises(ConfigError, match=r"event_max_lead must be an integer >= 0"):
+        train_config_from_dict(tiny_train_dict(lamp_export, tmp_path / "x", event_max_lead=-1))
