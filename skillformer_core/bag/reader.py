@@ -43,6 +43,9 @@ class ImageRecord:
     stamp_ns: int
     log_time_ns: int
     data: bytes = field(repr=False)
+    #: The parsed message, once :meth:`message` has parsed it (the export checks a record on arrival and
+    #: decodes it later: one parse serves both).
+    _parsed: RawImageMsg | CompressedImageMsg | None = field(default=None, repr=False, compare=False)
 
     @property
     def where(self) -> str:
@@ -50,12 +53,17 @@ class ImageRecord:
 
     def message(self) -> RawImageMsg | CompressedImageMsg:
         """The parsed fields (pixels not copied); :class:`BagError` if the CDR is malformed."""
+        if self._parsed is not None:
+            return self._parsed
         try:
             if self.msgtype == IMAGE_TYPE:
-                return parse_image_cdr(self.data)
-            return parse_compressed_cdr(self.data)
+                parsed = parse_image_cdr(self.data)
+            else:
+                parsed = parse_compressed_cdr(self.data)
         except ValueError as exc:
             raise BagError(f"{self.where}: {exc}") from None
+        object.__setattr__(self, "_parsed", parsed)  # frozen: a cache, not a change of the record
+        return parsed
 
     def decode(self, size: tuple[int, int] | None = None, reduce: int | None = None,
                passthrough: str = DEFAULT_PASSTHROUGH) -> np.ndarray:
