@@ -9,7 +9,9 @@ Generates (or takes) two sets of recordings, one with a raw rgb8 camera and one 
 
 ``x_realtime`` is recording seconds / wall seconds of :func:`skillformer_core.recordings.export.export_bags`;
 ``x_realtime_per_cpu`` divides by the CPU seconds of the export (parent + workers) instead, which is less
-sensitive to other load on the machine. The synchronizer's own throughput is reported too. The bags
+sensitive to other load on the machine. ``read_and_decode_only`` reads and decodes every image message to
+the export size in one process and nothing else: its ``x_realtime_per_core`` bounds what any export of that
+format can reach per core here. The synchronizer's own throughput is reported too. The bags
 are generated first (not timed) and read from the page cache, as in a repeated export.
 """
 
@@ -74,6 +76,34 @@ def measure(bags: list[Path], out_root: Path, workers: int) -> dict[str, Any]:
     }
 
 
+def decode_floor(bags: list[Path]) -> dict[str, Any]:
+    """One process reads every image message of the bags and decodes it to the export size, nothing else:
+    recording seconds per CPU second of that is a ceiling on any export of this format on one core (the
+    export decodes only the members of emitted sets, so it needs a little less; it also synchronizes,
+    writes and resamples)."""
+    from skillformer_core.bag import BagReader
+    from skillformer_core.recordings.export import _resolve_topics
+
+    config = ExportConfig()
+    sizes = (config.rgb_size, config.tactile_size, config.tactile_size)
+    recording_s = decoded = 0
+    cpu0 = time.process_time()
+    for path in bags:
+        with BagReader(path) as bag:
+            topics = _resolve_topics(bag, config.topics)
+            first = last = None
+            for record in bag.images(topics):
+                first = record.log_time_ns if first is None else first
+                last = record.log_time_ns
+                record.decode(size=sizes[topics.index(record.topic)],
+                              passthrough=config.passthrough_encodings[topics.index(record.topic)])
+                decoded += 1
+            recording_s += (last - first) / 1e9 if first is not None else 0.0
+    cpu = time.process_time() - cpu0
+    return {"messages": decoded, "cpu_s": round(cpu, 3), "ms_per_message": round(1e3 * cpu / max(decoded, 1), 3),
+            "x_realtime_per_core": round(recording_s / cpu, 1) if cpu > 0 else None}
+
+
 def sync_throughput(seconds: float = 120.0) -> dict[str, Any]:
     """Messages per second through ApproximateTimeSynchronizer on 30/25/25 Hz streams with jitter."""
     import random
@@ -133,6 +163,7 @@ def main(argv: list[str] | None = None) -> int:
                 "rgb_type": next(t["type"] for t in first["topics"] if "camera" in t["name"]),
                 "bag_mb_per_recording_s": round(first["size_bytes"] / 1e6 / max(first["duration_s"], 1e-9), 1),
                 "runs": runs,
+                "read_and_decode_only": decode_floor(bags),
             }
         raw_best = max(r["x_realtime"] for r in result["variants"]["raw"]["runs"])
         jpeg_best = max(r["x_realtime"] for r in result["variants"]["compressed"]["runs"])
