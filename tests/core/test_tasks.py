@@ -92,7 +92,10 @@ def test_successor_evidence_round_trips_and_defaults_off() -> None:
 
 
 def test_plateau_rule_round_trips_and_defaults_off() -> None:
-    blind = builtin_task("blind_cube_search")
+    shipped = builtin_task("blind_cube_search")
+    assert (shipped.plateau_level, shipped.plateau_ticks, shipped.plateau_tolerance) == (0.75, 6, 0.04)
+    plain = {k: v for k, v in shipped.to_dict().items() if not k.startswith("plateau_")}
+    blind = task_from_dict(plain)
     assert blind.plateau_level is None and "plateau_level" not in blind.to_dict()
     task = task_from_dict(blind.to_dict() | {"plateau_level": 0.8, "plateau_ticks": 7, "plateau_tolerance": 0.03})
     assert (task.plateau_level, task.plateau_ticks, task.plateau_tolerance) == (0.8, 7, 0.03)

@@ -23,7 +23,8 @@ from skillformer_core.tasks import builtin_task
 from skillformer_core.estimator.windows import window_indices
 
 LAMP = builtin_task("lamp_replacement")  # 5 skills, K = 1
-BLIND = builtin_task("blind_cube_search")  # 10 skills, K = 3, conditional inspections
+# 10 skills, K = 3, conditional inspections; the paper's event rule alone (the shipped file adds the plateau rule)
+BLIND = dataclasses.replace(builtin_task("blind_cube_search"), plateau_level=None)
 W, H = 64, 48
 
 

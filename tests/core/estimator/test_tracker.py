@@ -186,7 +186,8 @@ def _with_plateau(name: str = "lamp_replacement", level: float = 0.8, ticks: int
 
 
 def test_plateau_is_off_by_default() -> None:
-    tracker = SkillTracker(builtin_task("blind_cube_search"))
+    data = {k: v for k, v in builtin_task("blind_cube_search").to_dict().items() if not k.startswith("plateau_")}
+    tracker = SkillTracker(task_from_dict(data))
     assert [tracker.plateau(0.9) for _ in range(50)] == [False] * 50
 
 
@@ -217,10 +218,9 @@ def test_only_continuous_skills_plateau() -> None:
 
 
 def test_shipped_tasks_plateau_rule() -> None:
-    """Lamp and bottle ship the plateau rule at (0.75, 6 ticks, 0.04); blind search keeps the paper's rule."""
-    for name in ("lamp_replacement", "bottle_capping"):
+    """Every shipped task has the plateau rule at (0.75, 6 ticks, 0.04)."""
+    for name in ("lamp_replacement", "bottle_capping", "blind_cube_search"):
         task = builtin_task(name)
         assert (task.plateau_level, task.plateau_ticks, task.plateau_tolerance) == (0.75, 6, 0.04)
         tracker = SkillTracker(task)  # the first skill is continuous
         assert [tracker.plateau(v) for v in (0.80, 0.81, 0.82, 0.83, 0.84, 0.84)] == [False] * 5 + [True]
-    assert builtin_task("blind_cube_search").plateau_level is None
