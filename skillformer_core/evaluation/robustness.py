@@ -8,8 +8,8 @@ eval`` -- so the clean row is exactly a plain evaluation. It keeps the MSE of ev
 overall Delay@0.9 and Pearson r.
 
 With a ``cache_dir``, every finished cell is stored as one JSON file keyed by the checkpoint's
-``config.json`` digest (which holds the weights' SHA-256), the episodes, the active-skill source, the
-memory capacity and the precision; ``resume=True`` reuses matching cells, so an interrupted suite goes on
+``config.json`` digest (which holds the weights' SHA-256), the task (its graph and tracker settings), the
+episodes, the active-skill source, the memory capacity and the precision; ``resume=True`` reuses matching cells, so an interrupted suite goes on
 where it stopped.
 
 The suite's models, perturbations and cells are defined in
