@@ -9,5 +9,6 @@ init_from: artifacts/runs/cpu_blind_cube_search_rgb/model
 # protocol) or from those the deployed tracker retains, drawn at every refresh. With the paper's rule
 # only, the model reads the memories of the paper's protocol (annotated 63.2) but not the ones the node
 # builds live, where late "withdraw box k" events leave other windows in memory (tracker 136.2); mixed:
-# 71.7 / 84.1 (docs/journal.md, 2026-12-18).
+# 71.7 / 84.1 (docs/journal.md, 2026-12-18). The tracker here is the task file's, with its plateau rule,
+# so the model trains on the memories the node builds (docs/journal.md, 2026-12-24).
 stage2_events: mixed
