@@ -192,17 +192,16 @@ class SkillFormerTrainer(TrainerBase):
             for i in range(0, len(flat), 5):
                 e, tick, skill, outcome, progress = flat[i : i + 5]
                 events[e].append(SelectedEvent(tick, skill, outcome, progress / 1e9))
-        replaced = 0
-        if self.config.event_max_lead is not None and mode != "annotated":
-            corrected = [replace_early_events(self.task, ep, evs, self.config.event_max_lead)
-                         for ep, evs in zip(self.episodes, events)]
+        lead = self.config.event_max_lead if mode != "annotated" else None  # annotated events are never early
+        early = ""
+        self.events_replaced = 0
+        if lead is not None:
+            corrected = [replace_early_events(self.task, ep, evs, lead) for ep, evs in zip(self.episodes, events)]
             events = [evs for evs, _ in corrected]
-            replaced = sum(n for _, n in corrected)
-        self.events_replaced = replaced
+            self.events_replaced = sum(n for _, n in corrected)
+            early = f"; {self.events_replaced} fired more than {lead} ticks early, replaced by the annotated event"
         total = sum(len(x) for x in events)
         annotated = sum(len(ep.meta["annotation"]["skills"]) for ep in self.episodes)
-        early = (f"; {replaced} fired more than {self.config.event_max_lead} ticks early, replaced by the annotated "
-                 "event" if self.config.event_max_lead is not None and mode != "annotated" else "")
         self._log(f"event selection ({self.config.stage2_events}): {total} events in {len(self.episodes)} episodes "
                   f"({annotated} annotated skill instances) in {time.perf_counter() - started:.1f} s{early}")
         return events
