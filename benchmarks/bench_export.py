@@ -91,12 +91,14 @@ def decode_floor(bags: list[Path]) -> dict[str, Any]:
     for path in bags:
         with BagReader(path) as bag:
             topics = _resolve_topics(bag, config.topics)
+            settings = {topic: (size, passthrough) for topic, size, passthrough
+                        in zip(topics, sizes, config.passthrough_encodings)}
             first = last = None
             for record in bag.images(topics):
                 first = record.log_time_ns if first is None else first
                 last = record.log_time_ns
-                record.decode(size=sizes[topics.index(record.topic)],
-                              passthrough=config.passthrough_encodings[topics.index(record.topic)])
+                size, passthrough = settings[record.topic]
+                record.decode(size=size, passthrough=passthrough)
                 decoded += 1
             recording_s += (last - first) / 1e9 if first is not None else 0.0
     cpu = time.process_time() - cpu0

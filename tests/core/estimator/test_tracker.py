@@ -186,8 +186,7 @@ def _with_plateau(name: str = "lamp_replacement", level: float = 0.8, ticks: int
 
 
 def test_plateau_is_off_by_default() -> None:
-    data = {k: v for k, v in builtin_task("blind_cube_search").to_dict().items() if not k.startswith("plateau_")}
-    tracker = SkillTracker(task_from_dict(data))
+    tracker = SkillTracker(replace(builtin_task("blind_cube_search"), plateau_level=None))
     assert [tracker.plateau(0.9) for _ in range(50)] == [False] * 50
 
 
