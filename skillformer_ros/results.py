@@ -3,7 +3,9 @@
 Evaluates each checkpoint under ``--checkpoints`` (directories named ``cpu_<task>[_<variant>][_seed<N>]``
 and ``rewind_<task>[_seed<N>]``, as ``scripts/train_and_ship.sh`` writes them; no suffix = seed 0) on the
 held-out split of ``--data/<task>`` with the causal, online-style protocol of ``skillformer-bag eval``:
-every skill queried on every tick, the event memory filled only by the model's own events. Each window
+every skill queried on every tick, the event memory filled only by the model's own events, on the default
+inference engine (``--engine``, onnxruntime: the same progress as torch to float rounding, 2.2x faster per
+tick; docs/performance.md). Each window
 model is evaluated twice: with the annotated active skill (the paper's protocol, ``--active-source
 oracle``) and with the node's own tracker (as deployed). ReWiND has no active skill and no memory: one
 evaluation.
@@ -39,6 +41,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from skillformer_core.engine import DEFAULT_ENGINE, ENGINES
 from skillformer_core.recordings.dataset import open_dataset
 from skillformer_core.errors import SkillformerError
 from skillformer_core.evaluation.combined import safe_name, write_combined
@@ -134,13 +137,14 @@ def _jobs(found: Sequence[Entry]) -> list[tuple[Entry, str]]:
     return [(entry, mode) for entry in found for mode in (("oracle", "tracker") if entry.windowed else ("oracle",))]
 
 
-def _evaluate_one(job: tuple[str, str, str, str, str, str]) -> EvalReport:
+def _evaluate_one(job: tuple[str, str, str, str, str, str, str]) -> EvalReport:
     """One evaluation on ``data/task``'s split, in a worker process (one torch thread)."""
     import torch
 
     torch.set_num_threads(1)
-    task, label, checkpoint, data, split, mode = job
-    return evaluate(checkpoint, open_dataset(Path(data) / task, split=split), task, active_source=mode, label=label)
+    task, label, checkpoint, data, split, mode, engine = job
+    return evaluate(checkpoint, open_dataset(Path(data) / task, split=split), task, active_source=mode, label=label,
+                    engine=engine)
 
 
 CELL_FILE = "cell.json"
@@ -206,7 +210,7 @@ def _reusable(directory: Path, cell: dict[str, Any]) -> bool:
 
 
 def _evaluate_all(found: Sequence[Entry], data: Path, split: str, workers: int, out: Path,
-                  resume: bool) -> tuple[list[EvalReport], list[bool]]:
+                  resume: bool, engine: str = DEFAULT_ENGINE) -> tuple[list[EvalReport], list[bool]]:
     """Every evaluation of :func:`_jobs`, in order, and whether each was read back (``resume``)."""
     jobs = _jobs(found)
     episodes = {task: open_dataset(data / task, split=split) for task in {e.task for e in found}}
@@ -219,7 +223,8 @@ def _evaluate_all(found: Sequence[Entry], data: Path, split: str, workers: int, 
             if _reusable(directory, cell):
                 reports[i], reused[i] = read_report(directory, episodes[entry.task], label=entry.label), True
     todo = [i for i, report in enumerate(reports) if report is None]
-    args = [(jobs[i][0].task, jobs[i][0].label, str(jobs[i][0].path), str(data), split, jobs[i][1]) for i in todo]
+    args = [(jobs[i][0].task, jobs[i][0].label, str(jobs[i][0].path), str(data), split, jobs[i][1], engine)
+            for i in todo]
     if workers <= 1:
         fresh = [_evaluate_one(a) for a in args]
     else:
@@ -397,6 +402,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="evaluate in N processes of one torch thread each (default 1: in this process)")
     parser.add_argument("--resume", action="store_true",
                         help="reuse the evaluations under --out whose checkpoint, episodes and active source match")
+    parser.add_argument("--engine", choices=ENGINES, default=DEFAULT_ENGINE,
+                        help=f"inference engine of the window models (default {DEFAULT_ENGINE}; both give the same "
+                             "progress to float rounding, so --resume reuses either's evaluations)")
     args = parser.parse_args(argv)
     try:
         found = discover(args.checkpoints)
@@ -409,7 +417,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             cost = entry.path / "train_cost.json"
             if cost.is_file():
                 costs[str(entry.path)] = json.loads(cost.read_text())
-        reports, reused = _evaluate_all(found, args.data, args.split, args.workers, args.out, args.resume)
+        reports, reused = _evaluate_all(found, args.data, args.split, args.workers, args.out, args.resume,
+                                         args.engine)
         episodes_of = {task: open_dataset(args.data / task, split=args.split) for task in {e.task for e in found}}
         for (entry, mode), report, old in zip(_jobs(found), reports, reused):
             directory = _report_dir(args.out, entry, mode)

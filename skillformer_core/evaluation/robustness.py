@@ -97,6 +97,7 @@ def run_suite(
     resume: bool = False,
     on_episode: Callable[[str, str, EpisodeEval | None], None] | None = None,
     on_cell: Callable[[SuiteCell, bool], None] | None = None,
+    engine: str = "torch",
 ) -> RobustnessResult:
     """Evaluate every model clean and under every perturbation on the same ``episodes``.
 
@@ -104,7 +105,9 @@ def run_suite(
     suite. ``cache_dir``: store each finished cell there; with ``resume``, reuse the stored cells whose
     key matches (checkpoint directories only: an in-memory model has no digest). ``on_episode(model,
     perturbation, episode_eval)`` follows every scored episode (``None`` for each episode of a reused
-    cell); ``on_cell(cell, reused)`` every finished cell.
+    cell); ``on_cell(cell, reused)`` every finished cell. ``engine`` computes the ticks (see
+    :func:`~skillformer_core.evaluation.run.evaluate`; "onnxruntime" needs checkpoint directories). Both
+    engines give the same progress to float rounding, so a stored cell is reused whichever engine made it.
     """
     if not models:
         raise ConfigError("run_suite() needs at least one model")
@@ -147,7 +150,7 @@ def run_suite(
             cell_started = time.perf_counter()
             report = evaluate(
                 resolved, episodes, task, active_source, perturbation, device=device, dtype=dtype,
-                memory_capacity=model.memory_capacity, label=model.label,
+                memory_capacity=model.memory_capacity, label=model.label, engine=engine,
                 on_episode=None if on_episode is None else (
                     lambda result, _m=model.label, _p=label: on_episode(_m, _p, result)),
             )

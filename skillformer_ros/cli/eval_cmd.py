@@ -230,8 +230,8 @@ def check_episode_rates(episodes: list[Any], trained_hz: float, what: str, toler
             f"does), export them with --tick-rate-hz {trained_hz:g}, or pass --rate-adaptation off")
 
 
-def engine_for(device: str, dtype: Any, encoder_dtype: Any) -> str:
-    """The engine ``eval`` runs when none is named: the default engine, or torch where only torch runs
+def engine_for(device: str, dtype: Any, encoder_dtype: Any, command: str = "eval") -> str:
+    """The engine ``command`` (eval, robustness) runs when none is named: the default engine, or torch where only torch runs
     what was asked for (a GPU device, bf16), with a note on stderr saying so."""
     import torch
 
@@ -241,7 +241,7 @@ def engine_for(device: str, dtype: Any, encoder_dtype: Any) -> str:
                                             ("bf16", any(t not in (None, torch.float32) for t in (dtype, encoder_dtype))))
                    if asked]
     if DEFAULT_ENGINE != "torch" and needs_torch:
-        print(f"skillformer-bag eval: {' and '.join(needs_torch)} run with engine torch", file=sys.stderr)
+        print(f"skillformer-bag {command}: {' and '.join(needs_torch)} run with engine torch", file=sys.stderr)
         return "torch"
     return DEFAULT_ENGINE
 

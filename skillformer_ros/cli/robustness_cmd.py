@@ -26,6 +26,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from .eval_cmd import ENGINE_CHOICES
+
 __all__ = ["add_parser", "run", "default_label"]
 
 
@@ -57,6 +59,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--dtype", choices=("float32", "bfloat16"), default=None,
                    help="compute precision (default: the checkpoint's stored precision)")
     p.add_argument("--threads", type=int, default=None, metavar="N", help="torch intra-op threads")
+    p.add_argument("--engine", choices=ENGINE_CHOICES, default=None,
+                   help="inference engine, as skillformer-bag eval's (default onnxruntime, or torch where only "
+                        "torch runs what was asked: a GPU --device, bfloat16)")
     p.add_argument("--resume", action="store_true",
                    help="reuse the finished cells of an earlier run in --out/cells (same checkpoints and episodes)")
     p.add_argument("--no-radar", action="store_true", help="do not draw the radar plot")
@@ -123,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
     from skillformer_core.model.resolve import resolve_model
     from skillformer_core.evaluation.robustness import resolve_perturbations, run_suite
 
-    from .eval_cmd import _resolve_task, load_episodes
+    from .eval_cmd import _resolve_task, engine_for, load_episodes
 
     if args.max_episodes is not None and args.max_episodes < 1:
         raise ConfigError(f"--max-episodes must be >= 1, got {args.max_episodes}")
@@ -150,6 +155,7 @@ def run(args: argparse.Namespace) -> int:
         if not episodes:
             raise DatasetError(f"{args.data}: no episodes to score (split {args.split or 'default'!r})")
         total = len(models) * (1 + len(perturbations)) * len(episodes)
+        dtype = None if args.dtype is None else getattr(torch, args.dtype)
         bar = tqdm(total=total, unit="episode", desc="robustness", disable=args.quiet, file=sys.stderr)
 
         def on_episode(model: str, perturbation: str, _result: Any) -> None:
@@ -158,8 +164,9 @@ def run(args: argparse.Namespace) -> int:
 
         result = run_suite(
             models, episodes, task, perturbations, args.active_source, device=args.device,
-            dtype=None if args.dtype is None else getattr(torch, args.dtype), cache_dir=out / "cells",
+            dtype=dtype, cache_dir=out / "cells",
             resume=args.resume, on_episode=on_episode,
+            engine=args.engine or engine_for(args.device, dtype, None, "robustness"),
         )
         bar.close()
     written = result.write(out, radar=not args.no_radar)

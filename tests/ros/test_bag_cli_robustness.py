@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from skillformer_core.engine import DEFAULT_ENGINE
 from skillformer_core.recordings.dataset import open_dataset
 from skillformer_core.evaluation.run import evaluate
 from skillformer_core.model import EncoderConfig, SkillEmbeddings, save_checkpoint
@@ -63,7 +64,9 @@ def test_suite_subset_of_discovered_checkpoints(checkpoints_dir, export_root, tm
     assert rewind["blur:7"]["mse"] != rewind["clean"]["mse"]
     assert data["episodes"] == ["lamp_0", "lamp_1"]
     episodes = open_dataset(export_root, "test")[:2]
-    plain = evaluate(str(checkpoints_dir / "cpu_lamp_replacement"), episodes).aggregate.overall["mse"]
+    # The suite runs the default engine, as skillformer-bag eval does: its cells are that engine's evaluations.
+    plain = evaluate(str(checkpoints_dir / "cpu_lamp_replacement"), episodes,
+                     engine=DEFAULT_ENGINE).aggregate.overall["mse"]
     assert data["cells"]["SkillFormer"]["clean"]["overall"]["mse"] == plain.to_dict()
     # Vision only never sees touch: blacking it out changes nothing.
     vision = data["cells"]["Vision Only"]

@@ -9,6 +9,7 @@ from dataclasses import replace
 
 import pytest
 
+from skillformer_core.engine import DEFAULT_ENGINE
 from skillformer_core.recordings.dataset import open_dataset
 from skillformer_core.evaluation.run import evaluate
 from skillformer_ros import results
@@ -48,7 +49,7 @@ def test_results_table_covers_k1_rewind_and_seeds(tmp_path) -> None:
 
     # The summary: the mean over both seeds of SkillFormer, each seed being the plain evaluation's figure.
     episodes = open_dataset(data / "blind_cube_search", split="test")
-    per_seed = [evaluate(ckpts / name, episodes, active_source=mode).aggregate.overall["mse"].mean
+    per_seed = [evaluate(ckpts / name, episodes, active_source=mode, engine=DEFAULT_ENGINE).aggregate.overall["mse"].mean
                 for name in ("cpu_blind_cube_search", "cpu_blind_cube_search_seed1") for mode in ("oracle", "tracker")]
     summary = json.loads((out / "summary.json").read_text())
     full = summary["tasks"]["blind_cube_search"]["SkillFormer"]
@@ -74,7 +75,7 @@ def test_results_table_covers_k1_rewind_and_seeds(tmp_path) -> None:
     assert "## Claims" in text and "| blind cube search | Delay@0.9 (annot.) |" in text
 
     # The K=1 checkpoint ran with one slot (min(task K, model slots)); the figures are the plain evaluation's.
-    k1 = evaluate(ckpts / "cpu_blind_cube_search_k1", episodes, active_source="oracle")
+    k1 = evaluate(ckpts / "cpu_blind_cube_search_k1", episodes, active_source="oracle", engine=DEFAULT_ENGINE)
     assert k1.memory_capacity == 1
     mse = rows["SkillFormer (K=1)"]["aggregate"]["overall"]["mse"]["mean"]
     assert abs(mse - k1.aggregate.overall["mse"].mean) < 1e-9
@@ -152,3 +153,22 @@ def test_resume_reuses_matching_evaluations_and_redoes_changed_ones(tmp_path, ca
     again = json.loads((out / "summary.json").read_text())["tasks"]["lamp_replacement"]
     assert again["SkillFormer"] == first["tasks"]["lamp_replacement"]["SkillFormer"]
     assert again["w/o Events"]["annotated"] != first["tasks"]["lamp_replacement"]["w/o Events"]["annotated"]
+
+
+def test_engine_choice_is_recorded_and_both_engines_agree(tmp_path) -> None:
+    data = tmp_path / "export"
+    tiny_export(data / "lamp_replacement", "lamp_replacement", episodes=1, ticks=30)
+    ckpts = tmp_path / "checkpoints"
+    tiny_checkpoint(ckpts / "cpu_lamp_replacement", seed=1)
+    figures = {}
+    for engine in ("torch", "onnxruntime"):
+        out = tmp_path / engine
+        assert results.main(["--checkpoints", str(ckpts), "--data", str(data), "--out", str(out), "--plots", "0",
+                             "--engine", engine]) == 0
+        for mode in ("", "tracker/"):
+            report = json.loads((out / "lamp_replacement" / "SkillFormer" / mode / "report.json").read_text())
+            assert report["environment"]["engine"] == engine
+        figures[engine] = json.loads((out / "summary.json").read_text())["tasks"]["lamp_replacement"]["SkillFormer"]
+    assert DEFAULT_ENGINE == "onnxruntime"  # what `make results` runs unless told otherwise
+    for mode in ("annotated", "tracker"):
+        assert figures["onnxruntime"][mode]["mse"] == pytest.approx(figures["torch"][mode]["mse"], rel=1e-5, abs=1e-9)
