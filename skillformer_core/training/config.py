@@ -183,6 +183,14 @@ class TrainConfig:
     #: the ticks of a blind search, so its outcome is rarely seen in training; > 1 shows it more often
     #: (the loss is then weighted toward those ticks by the same factor).
     terminal_weight: float = 1.0
+    #: Sampling weight of the ticks where a continuous skill's target is at or above its event threshold
+    #: (0.95: the last ~5% of the skill, one to three ticks per instance) relative to every other tick.
+    #: 1 (the paper): uniform. The paper's event rule needs a continuous skill's prediction to reach its
+    #: threshold before the skill ends; where the skill's last ticks look alike (a reach slowing to a
+    #: stop), the squared error pulls the prediction there toward their mean target, below the
+    #: threshold, so the event never fires and the memory never holds the skill. > 1 weights those
+    #: ticks more (the loss then by the same factor).
+    continuous_terminal_weight: float = 1.0
     #: Where the stage-2 memory comes from. "selected" (the paper): the windows the current predictor
     #: itself retains with the annotated active skill (the paper's protocol), re-selected every R epochs.
     #: "tracker": the same, with the active skill followed by the skill tracker from these events, as the
@@ -282,6 +290,8 @@ class TrainConfig:
         _check_number(owner, "alpha", self.alpha, 0.0, 1.0)
         _check_int(owner, "queries_per_tick", self.queries_per_tick, 1)
         _check_number(owner, "terminal_weight", self.terminal_weight, 0.0, 1000.0, low_open=True)
+        _check_number(owner, "continuous_terminal_weight", self.continuous_terminal_weight, 0.0, 1000.0,
+                      low_open=True)
         _check_number(owner, "event_dropout", self.event_dropout, 0.0, 0.9)
         if self.event_max_lead is not None:
             _check_int(owner, "event_max_lead", self.event_max_lead, 0)

@@ -7,7 +7,8 @@ recording length. Ticks are drawn uniformly over all training ticks (so longer e
 proportionally more often), unless per-tick sampling weights are given: :func:`terminal_tick_weights`
 makes the terminal ticks of discrete and conditional skills (where their target leaves 0, one to a few
 ticks per instance) ``terminal_weight`` times as likely as any other tick (``TrainConfig.terminal_weight``;
-1, uniform, is the paper's).
+1, uniform, is the paper's); :func:`threshold_tick_weights` does the same for the ticks where a continuous
+skill's target has reached its event threshold (``TrainConfig.continuous_terminal_weight``).
 
 Skill query rule: with probability ``alpha`` the annotated active skill at the tick is queried (when
 no skill is active at that tick, a skill is drawn uniformly from the whole vocabulary); otherwise a
@@ -29,7 +30,8 @@ import numpy as np
 
 from ..errors import ConfigError
 
-__all__ = ["TickSamples", "TickSampler", "epoch_rng", "shard_indices", "terminal_tick_weights"]
+__all__ = ["TickSamples", "TickSampler", "epoch_rng", "shard_indices", "terminal_tick_weights",
+           "threshold_tick_weights"]
 
 
 def epoch_rng(seed: int, epoch: int, stream: int = 0) -> np.random.Generator:
@@ -81,6 +83,38 @@ def shard_indices(num: int, rank: int, world_size: int) -> np.ndarray:
     return padded[rank::world_size]
 
 
+def _check_weight(weight: object) -> float:
+    if not (isinstance(weight, (int, float)) and not isinstance(weight, bool) and math.isfinite(weight)
+            and weight > 0):
+        raise ConfigError(f"terminal weight must be a finite number > 0, got {weight!r}")
+    return float(weight)
+
+
+def _active_rows(active: np.ndarray, targets: np.ndarray,
+                 skills: Sequence[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``active`` and ``targets`` as arrays, checked, and the ticks whose active skill is one of ``skills``."""
+    active = np.asarray(active, dtype=np.int64)
+    targets = np.asarray(targets)
+    if targets.ndim != 2 or targets.shape[0] != active.shape[0]:
+        raise ConfigError(f"targets must be (T={active.shape[0]}, S), got shape {targets.shape}")
+    return active, targets, np.nonzero(np.isin(active, np.asarray(list(skills), dtype=np.int64)))[0]
+
+
+def threshold_tick_weights(active: np.ndarray, targets: np.ndarray, skills: Sequence[int],
+                           thresholds: Sequence[float], weight: float) -> np.ndarray:
+    """Sampling weight ``(T,)`` float64 of each tick of one episode: ``weight`` where the active skill is
+    one of ``skills`` (the task's continuous skills) and its target is at or above its event threshold
+    (``thresholds`` per skill of the task), 1 elsewhere: the ticks where the paper's rule must fire."""
+    weight = _check_weight(weight)
+    active, targets, rows = _active_rows(active, targets, skills)
+    levels = np.asarray(thresholds, dtype=np.float64)
+    if levels.shape != (targets.shape[1],):
+        raise ConfigError(f"thresholds must be one per skill ({targets.shape[1]}), got shape {levels.shape}")
+    out = np.ones(active.shape[0], dtype=np.float64)
+    out[rows[targets[rows, active[rows]] >= levels[active[rows]]]] = weight
+    return out
+
+
 def terminal_tick_weights(active: np.ndarray, targets: np.ndarray, terminal_skills: Sequence[int],
                           weight: float) -> np.ndarray:
     """Sampling weight ``(T,)`` float64 of each tick of one episode: ``weight`` where the active skill is
@@ -91,17 +125,10 @@ def terminal_tick_weights(active: np.ndarray, targets: np.ndarray, terminal_skil
     targets. The terminal ticks are where a discrete / conditional skill's event is decided, and there
     are only one to a few per instance among hundreds of ticks.
     """
-    if not (isinstance(weight, (int, float)) and not isinstance(weight, bool) and math.isfinite(weight)
-            and weight > 0):
-        raise ConfigError(f"terminal weight must be a finite number > 0, got {weight!r}")
-    active = np.asarray(active, dtype=np.int64)
-    targets = np.asarray(targets)
-    if targets.ndim != 2 or targets.shape[0] != active.shape[0]:
-        raise ConfigError(f"targets must be (T={active.shape[0]}, S), got shape {targets.shape}")
+    weight = _check_weight(weight)
+    active, targets, rows = _active_rows(active, targets, terminal_skills)
     out = np.ones(active.shape[0], dtype=np.float64)
-    rows = np.nonzero(np.isin(active, np.asarray(list(terminal_skills), dtype=np.int64)))[0]
-    terminal = rows[targets[rows, active[rows]] != 0]
-    out[terminal] = float(weight)
+    out[rows[targets[rows, active[rows]] != 0]] = weight
     return out
 
 

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from skillformer_core.errors import ConfigError
-from skillformer_core.training.sampler import TickSampler, epoch_rng, shard_indices, terminal_tick_weights
+from skillformer_core.training.sampler import (TickSampler, epoch_rng, shard_indices, terminal_tick_weights,
+                                               threshold_tick_weights)
 
 S = 5
 
@@ -125,6 +126,27 @@ def test_terminal_tick_weights_mark_discrete_ramps_and_conditional_outcomes() ->
             terminal_tick_weights(active, targets, [1, 2], bad)
     with pytest.raises(ConfigError, match="targets must be"):
         terminal_tick_weights(active, targets[:5], [1, 2], 2.0)
+
+
+def test_threshold_tick_weights_mark_where_a_continuous_target_reaches_its_threshold() -> None:
+    # Ticks 0-4 skill 0 (continuous, threshold 0.95), 5-9 skill 1 (continuous, threshold 0.7), 10-11
+    # skill 2 (discrete), 12 none; targets stay at 1 after each skill.
+    active = np.array([0] * 5 + [1] * 5 + [2] * 2 + [-1])
+    targets = np.zeros((13, 3), dtype=np.float32)
+    targets[:5, 0] = [0.2, 0.4, 0.6, 0.8, 0.96]
+    targets[5:, 0] = 1.0
+    targets[5:10, 1] = [0.2, 0.4, 0.6, 0.8, 1.0]
+    targets[10:, 1] = 1.0
+    targets[11:, 2] = 1.0
+    weights = threshold_tick_weights(active, targets, [0, 1], [0.95, 0.7, 0.25], 6.0)
+    expected = np.ones(13)
+    expected[[4, 8, 9]] = 6.0  # skill 0's last tick, skill 1's last two; never the discrete skill's or tick 12
+    assert np.array_equal(weights, expected)
+    assert np.array_equal(threshold_tick_weights(active, targets, [0, 1], [0.95, 0.7, 0.25], 1.0), np.ones(13))
+    with pytest.raises(ConfigError, match="terminal weight"):
+        threshold_tick_weights(active, targets, [0, 1], [0.95, 0.7, 0.25], 0.0)
+    with pytest.raises(ConfigError, match="thresholds must be one per skill"):
+        threshold_tick_weights(active, targets, [0, 1], [0.95, 0.7], 2.0)
 
 
 def test_weighted_ticks_are_drawn_in_proportion_to_their_weights() -> None:

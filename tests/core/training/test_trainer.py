@@ -291,6 +291,29 @@ def test_terminal_weight_draws_the_terminal_ticks_more_often(lamp_export: Path, 
         train_config_from_dict(tiny_train_dict(lamp_export, tmp_path / "x", terminal_weight=0))
 
 
+def test_continuous_terminal_weight_draws_the_ticks_past_the_threshold_more_often(lamp_export: Path, lamp_embeddings,
+                                                                                   tmp_path: Path) -> None:
+    from skillformer_core.tasks import ProgressType
+
+    def past_threshold(trainer: SkillFormerTrainer) -> float:
+        samples = trainer.epoch_samples(0)
+        continuous = {i for i, s in enumerate(trainer.task.skills) if s.progress_type is ProgressType.CONTINUOUS}
+        levels = trainer.task.thresholds()
+        hits = [int(a) in continuous and trainer.episodes[e].targets[t, int(a)] >= levels[int(a)]
+                for e, t in zip(samples.episode, samples.tick)
+                for a in [trainer.episodes[e].active[t]]]
+        return float(np.mean(hits))
+
+    uniform = _trainer(lamp_export, tmp_path / "u", lamp_embeddings, samples_per_epoch=4096)
+    boosted = _trainer(lamp_export, tmp_path / "b", lamp_embeddings, samples_per_epoch=4096,
+                       continuous_terminal_weight=20)
+    base, boost = past_threshold(uniform), past_threshold(boosted)
+    assert 0.0 < base < 0.2
+    assert boost == pytest.approx(20 * base / (1 - base + 20 * base), rel=0.25)
+    with pytest.raises(ConfigError, match="continuous_terminal_weight must be a number in"):
+        train_config_from_dict(tiny_train_dict(lamp_export, tmp_path / "x", continuous_terminal_weight=0))
+
+
 def test_evaluation_during_training_is_logged_every_n_epochs(lamp_export: Path, lamp_embeddings,
                                                              tmp_path: Path) -> None:
     # 3 epochs, every 2: after epoch 1 and after the last one (epoch 2), on the one held-out episode.
