@@ -6,8 +6,9 @@ memory_slots: 1
 # (a continuous successor's progress >= 0.3, a discrete one past its own threshold), or once a continuous
 # active skill's progress has stood still for 6 ticks at >= 0.75 (within 0.04): the continuous skills'
 # predictions reach 0.95 late or plateau under it when their event is not yet in memory. Both chosen on
-# 20 training episodes of the previous lamp scene (docs/journal.md, 2026-12-23), not yet re-chosen on the
-# current one (the pause after every stroke, since scene version 3); training's event selection is unaffected.
+# 20 training episodes of the previous lamp scene (docs/journal.md, 2026-12-23) and checked again on the
+# current one (scene version 3, 60-epoch models): the alternatives move agreement by at most 0.01
+# (docs/deployment.md). Training's event selection is unaffected.
 successor_evidence: 0.3
 successor_ticks: 5
 plateau_level: 0.75

@@ -5,9 +5,11 @@
 base: _base_cpu.yaml
 task: lamp_replacement
 init_from: artifacts/runs/cpu_lamp_replacement_rgb/model
-# 40 stage-2 epochs (the CPU base has 20): lamp's held-out error keeps falling past 20 epochs for every
-# method, bottle's does not (docs/journal.md, 2026-12-18). The lamp ablations inherit it.
-stage2_epochs: 40
+# 60 stage-2 epochs (the CPU base has 20): lamp's held-out error keeps falling past 20 epochs for every
+# method, bottle's does not (docs/journal.md, 2026-12-18); from 40 to 60 the full model's two seeds went
+# from 10.1 / 15.3 to 10.0 / 10.8 annotated, twist bulb 38.0 / 60.8 to 38.9 / 39.6, its event within a few
+# ticks of the end and held after it (docs/journal.md, 2026-12-24 morning). ~25 min. The ablations inherit it.
+stage2_epochs: 60
 # The end of the twist is a force trend over the last stroke's final 0.3-0.6 s, and its discrete target
 # leaves 0 on the last 5 ticks only (~1% of a lamp episode): drawn uniformly, the model never learns to
 # read it and fires only at the release, after the pause that follows the last stroke, where its event
