@@ -14,6 +14,7 @@ YAML schema::
     plateau_level: 0.8              # optional (default: off): a continuous skill that stalls this high ends
     plateau_ticks: 10               # optional (default 10): ... after this many ticks ...
     plateau_tolerance: 0.02         # optional (default 0.02): ... within this band of its progress
+    entry_guard_ticks: 10           # optional (default: off): a discrete/conditional event must cross
     skills:
       - name: reach bulb            # language description, also the query text
         progress_type: continuous   # continuous | discrete | conditional
@@ -37,6 +38,13 @@ rising high up: on ``plateau_ticks`` consecutive ticks at or above ``plateau_lev
 ``plateau_tolerance`` of each other (a skill under way keeps rising; one that has ended but is not yet
 believed ended sits still just under its threshold). Its event fires with trigger ``plateau``. See
 :meth:`skillformer_core.estimator.tracker.SkillTracker.plateau`.
+
+``entry_guard_ticks`` (also beyond the paper) makes a discrete or conditional skill's event a crossing:
+when the tracker enters such a skill while its |progress| already stands at or above its threshold (the
+prediction of a skill that starts where another ends can spike at the boundary), the event waits until
+|progress| has been below the threshold on a tick of this run, or until the skill has been active for
+more than ``entry_guard_ticks`` ticks, whichever comes first. See
+:meth:`skillformer_core.estimator.tracker.SkillTracker.threshold_allowed`.
 """
 
 from __future__ import annotations
@@ -67,7 +75,8 @@ __all__ = [
 
 #: Task fields that only set how the deployed tracker recovers a missed event (not what a model is trained
 #: on, nor how training selects its events): a shipped task file may change them after its models were trained.
-TRACKER_FIELDS = ("successor_evidence", "successor_ticks", "plateau_level", "plateau_ticks", "plateau_tolerance")
+TRACKER_FIELDS = ("successor_evidence", "successor_ticks", "plateau_level", "plateau_ticks", "plateau_tolerance",
+                  "entry_guard_ticks")
 
 #: Directory holding the shipped task definitions.
 TASKS_DIR = Path(__file__).resolve().parent.parent / "config" / "tasks"
@@ -146,6 +155,9 @@ class TaskSpec:
     plateau_ticks: int = 10
     #: ... and within this band (max - min over those ticks).
     plateau_tolerance: float = 0.02
+    #: Ticks after entering a discrete or conditional skill during which its event needs a crossing from
+    #: below its threshold (``None``: off, the paper's rule). See the module docstring.
+    entry_guard_ticks: int | None = None
     _index: dict[str, int] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -163,6 +175,9 @@ class TaskSpec:
             ticks = getattr(self, name)
             if isinstance(ticks, bool) or not isinstance(ticks, int) or ticks < least:
                 raise TaskError(f"task {self.name!r}: {name} must be an integer >= {least}, got {ticks!r}")
+        guard = self.entry_guard_ticks
+        if guard is not None and (isinstance(guard, bool) or not isinstance(guard, int) or guard < 1):
+            raise TaskError(f"task {self.name!r}: entry_guard_ticks must be an integer >= 1 or null, got {guard!r}")
         band = self.plateau_tolerance
         if not (_is_number(band) and 0.0 <= float(band) < 1.0):
             raise TaskError(f"task {self.name!r}: plateau_tolerance must be a number in [0, 1), got {band!r}")
@@ -234,6 +249,7 @@ class TaskSpec:
             **({} if self.plateau_level is None else {"plateau_level": self.plateau_level,
                                                       "plateau_ticks": self.plateau_ticks,
                                                       "plateau_tolerance": self.plateau_tolerance}),
+            **({} if self.entry_guard_ticks is None else {"entry_guard_ticks": self.entry_guard_ticks}),
         }
 
 
@@ -242,7 +258,7 @@ def task_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> TaskSpec:
     if not isinstance(data, Mapping):
         raise TaskError(f"{source}: a task must be a mapping, got {type(data).__name__}")
     allowed = {"name", "description", "memory_slots", "start", "skills", "successor_evidence",
-               "successor_ticks", "plateau_level", "plateau_ticks", "plateau_tolerance"}
+               "successor_ticks", "plateau_level", "plateau_ticks", "plateau_tolerance", "entry_guard_ticks"}
     unknown = set(data) - allowed
     if unknown:
         raise TaskError(f"{source}: unknown task field(s) {sorted(unknown)}; allowed {sorted(allowed)}")
@@ -294,6 +310,7 @@ def task_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> TaskSpec:
         plateau_level=data.get("plateau_level"),
         plateau_ticks=data.get("plateau_ticks", 10),
         plateau_tolerance=data.get("plateau_tolerance", 0.02),
+        entry_guard_ticks=data.get("entry_guard_ticks"),
     )
 
 

@@ -265,7 +265,7 @@ def _tracker_events(model: torch.nn.Module, task: TaskSpec, episode: Any, embedd
         full = np.zeros(task.num_skills, dtype=np.float64)
         for i in range(len(ticks)):
             value = float(values[0, i])
-            if is_event(value, threshold):
+            if tracker.threshold_allowed(value) and is_event(value, threshold):
                 fired = (i, -1 if (conditional[skill] and value < 0) else 1, "threshold")
                 break
             full[queried] = values[:, i]

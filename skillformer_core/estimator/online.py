@@ -470,7 +470,8 @@ class OnlineEstimator:
         value = float(progress[active])
         threshold = float(self.thresholds[active])
         trigger: EventTrigger = "threshold"
-        if is_event(value, threshold):
+        allowed = self.active_source != "tracker" or self.tracker.threshold_allowed(value)
+        if allowed and is_event(value, threshold):
             outcome = -1 if (self._conditional[active] and value < 0) else 1
         elif self.active_source == "tracker" and (found := self.tracker.successor_evidence(progress)) is not None:
             outcome, trigger = found[0], "successor"  # a missed event, recovered (off unless the task sets it)

@@ -46,11 +46,15 @@ class SkillTracker:
         self._streak: tuple[int, int, int] | None = None  # (outcome, successor, consecutive ticks) of the evidence
         # the active skill's last progress values at or above the plateau level (plateau rule)
         self._recent: deque[float] = deque(maxlen=task.plateau_ticks)
+        # entry guard: ticks the active skill has been active, and whether its |progress| has been below
+        # its threshold on one of them
+        self._entry: tuple[int, bool] = (0, False)
 
     def _forget_evidence(self) -> None:
         """The active skill changed: the recoveries' evidence about the previous one no longer counts."""
         self._streak = None
         self._recent.clear()
+        self._entry = (0, False)
 
     @property
     def task(self) -> TaskSpec:
@@ -162,6 +166,28 @@ class SkillTracker:
             return False
         recent.append(value)  # the deque keeps the last plateau_ticks
         return len(recent) == recent.maxlen and max(recent) - min(recent) <= self._task.plateau_tolerance
+
+    def threshold_allowed(self, value: float) -> bool:
+        """Call once per tick with the active skill's progress: may its own threshold end it on this tick?
+
+        Always True for a continuous skill, or when the task sets no ``entry_guard_ticks``. For a discrete
+        or conditional active skill the event must be a crossing: True once |progress| has been below the
+        skill's threshold on a tick since the tracker entered it, or once the skill has been active for more
+        than ``task.entry_guard_ticks`` ticks (so a prediction that never falls back cannot stall the tracker).
+        A value at or above the threshold on the skill's first ticks is then the spike of a skill that
+        starts where another ends, not its end.
+        """
+        guard = self._task.entry_guard_ticks
+        if guard is None or self._active is None:
+            return True
+        spec = self._task.skills[self._active]
+        if spec.progress_type is ProgressType.CONTINUOUS:
+            return True
+        ticks, crossed = self._entry
+        crossed = crossed or abs(float(value)) < spec.event_threshold
+        ticks += 1
+        self._entry = (ticks, crossed)
+        return crossed or ticks > guard
 
     def set_active(self, skill_name: str | None) -> None:
         """Take the planner's word for the active skill (``None``: no skill is being executed); TaskError

@@ -104,6 +104,18 @@ def test_plateau_rule_round_trips_and_defaults_off() -> None:
     assert (defaults.plateau_ticks, defaults.plateau_tolerance) == (10, 0.02)
 
 
+def test_entry_guard_round_trips_validates_and_defaults_off() -> None:
+    lamp = builtin_task("lamp_replacement")
+    assert lamp.entry_guard_ticks is None and "entry_guard_ticks" not in lamp.to_dict()
+    task = task_from_dict(lamp.to_dict() | {"entry_guard_ticks": 8})
+    assert task.entry_guard_ticks == 8 and task.to_dict()["entry_guard_ticks"] == 8
+    assert task_from_dict(task.to_dict()) == task
+    assert task.graph_dict() == lamp.graph_dict()  # a tracker setting: models trained on lamp still fit
+    for bad in (0, -1, 2.5, True, "8"):
+        with pytest.raises(TaskError, match="entry_guard_ticks must be an integer >= 1 or null"):
+            task_from_dict(lamp.to_dict() | {"entry_guard_ticks": bad})
+
+
 def test_a_task_is_a_builtin_name_or_a_yaml_path(tmp_path, monkeypatch) -> None:
     from skillformer_core.tasks import resolve_task
 

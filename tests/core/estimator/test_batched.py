@@ -74,7 +74,7 @@ def test_batched_selection_equals_online_oracle(setup) -> None:
     assert 0 < total < runs
 
 
-@pytest.mark.parametrize("evidence", [None, "successor", "plateau"])
+@pytest.mark.parametrize("evidence", [None, "successor", "plateau", "entry_guard"])
 def test_batched_tracker_selection_equals_online_tracker(setup, evidence) -> None:
     task, episodes, model, embeddings = setup
     if evidence == "successor":  # the tracker may also end a skill on its successors' evidence
@@ -85,6 +85,13 @@ def test_batched_tracker_selection_equals_online_tracker(setup, evidence) -> Non
             if skill["progress_type"] == "continuous":
                 skill["event_threshold"] = 1.0
         task = task_from_dict({**data, "plateau_level": 1e-3, "plateau_ticks": 3, "plateau_tolerance": 0.5})
+    elif evidence == "entry_guard":  # ... or hold a discrete / conditional event back until it crosses
+        data = task.to_dict()
+        for skill in data["skills"]:
+            if skill["progress_type"] != "continuous":
+                skill["event_threshold"] = 0.01  # above it from the first tick of nearly every run
+        task = task_from_dict({**data, "entry_guard_ticks": 5})
+        plain = task_from_dict(data)
     estimator = OnlineEstimator(model, task, embeddings, active_source="tracker")
     total, triggers = 0, set()
     for episode in episodes:
@@ -97,8 +104,12 @@ def test_batched_tracker_selection_equals_online_tracker(setup, evidence) -> Non
         total += len(batched)
         triggers |= {e.trigger for e in online}
     assert total > 0
-    if evidence is not None:
+    if evidence in ("successor", "plateau"):
         assert evidence in triggers  # the recovery path was exercised
+    if evidence == "entry_guard":  # the guard held at least one event back
+        unguarded = OnlineEstimator(model, plain, embeddings, active_source="tracker")
+        assert any([e.retained_tick for e in run_episode(unguarded, episode).events] !=
+                   [e.retained_tick for e in run_episode(estimator, episode).events] for episode in episodes)
     with pytest.raises(ModelError, match="active_source"):
         select_episode_events(model.eval(), task, episodes[0], embeddings, capacity=1, active_source="planner")
 

@@ -471,3 +471,30 @@ def test_successor_evidence_recovers_a_stalled_tracker_and_marks_the_event() -> 
     oracle = OnlineEstimator(ScriptedModel(tiny_config(), 10), task, torch.eye(10), active_source="oracle")
     oracle_events = [r.event for r in run(oracle, schedule, 8, num_skills=10, oracle=[0] * 8) if r.event]
     assert oracle_events == []
+
+
+def test_entry_guard_waits_for_a_discrete_skill_to_cross_its_threshold() -> None:
+    """Align bulb's prediction spikes to 0.5 as the tracker enters it (tick 3): the paper's rule ends it at
+    once; with the entry guard its event waits for the real crossing (down to 0.1, up to 0.4 at tick 7),
+    and a prediction that never falls back fires once the guard's ticks have passed."""
+    def schedule(align: dict[int, float]) -> dict[int, dict[int, float]]:
+        steps = {0: {0: 0.96}, 1: {1: 0.96}, 2: {2: 0.96}}  # reach bulb, grasp bulb, reach lamp socket end
+        return steps | {t: {3: v} for t, v in align.items()}
+
+    spike = schedule({3: 0.5, 4: 0.5, 5: 0.1, 6: 0.1, 7: 0.4, 8: 0.4})
+    flat = schedule({t: 0.5 for t in range(3, 9)})
+
+    def align_event(task, sched):
+        estimator, _ = scripted(task)
+        events = [r.event for r in run(estimator, sched, 9) if r.event is not None]
+        return [(e.tick, e.trigger) for e in events if e.skill == "align bulb"]
+
+    plain = dataclasses.replace(LAMP, successor_evidence=None, plateau_level=None)
+    assert align_event(plain, spike) == [(3, "threshold")]
+    guarded = dataclasses.replace(plain, entry_guard_ticks=10)
+    assert align_event(guarded, spike) == [(7, "threshold")]
+    assert align_event(dataclasses.replace(plain, entry_guard_ticks=2), flat) == [(5, "threshold")]
+    # oracle mode is the paper's protocol: the guard is a tracker setting only
+    oracle = OnlineEstimator(ScriptedModel(tiny_config(), 5), guarded, torch.eye(5), active_source="oracle")
+    events = [r.event for r in run(oracle, spike, 9, oracle=[0, 1, 2] + [3] * 6) if r.event is not None]
+    assert [(e.tick, e.skill) for e in events][-1] == (3, "align bulb")

@@ -223,3 +223,50 @@ def test_shipped_tasks_plateau_rule() -> None:
         assert (task.plateau_level, task.plateau_ticks, task.plateau_tolerance) == (0.75, 6, 0.04)
         tracker = SkillTracker(task)  # the first skill is continuous
         assert [tracker.plateau(v) for v in (0.80, 0.81, 0.82, 0.83, 0.84, 0.84)] == [False] * 5 + [True]
+
+
+# ----------------------------------------------------------------------- entry guard (a spike on entering a skill)
+
+
+def _with_guard(name: str = "lamp_replacement", ticks: int | None = 3):
+    return replace(builtin_task(name), entry_guard_ticks=ticks)
+
+
+def test_entry_guard_is_off_by_default() -> None:
+    task = builtin_task("lamp_replacement")
+    assert task.entry_guard_ticks is None
+    tracker = SkillTracker(task)
+    tracker.set_active("align bulb")  # discrete, tau 0.25
+    assert all(tracker.threshold_allowed(0.9) for _ in range(5))
+
+
+def test_a_discrete_event_entered_above_its_threshold_waits_for_a_crossing() -> None:
+    tracker = SkillTracker(_with_guard(ticks=10))
+    tracker.set_active("align bulb")
+    # above 0.25 from the first tick: the spike of a skill entered at a boundary, not its end
+    assert [tracker.threshold_allowed(v) for v in (0.6, 0.4, 0.3)] == [False, False, False]
+    assert tracker.threshold_allowed(0.1)  # below: from now on the paper's rule applies
+    assert all(tracker.threshold_allowed(v) for v in (0.3, 0.9))
+    # a new skill starts a new guard
+    tracker.on_event(tracker.active_index, 1)  # -> twist bulb (discrete)
+    assert not tracker.threshold_allowed(0.5)
+    assert tracker.threshold_allowed(-0.1)  # |progress| counts
+
+
+def test_a_prediction_that_never_falls_back_cannot_stall_the_tracker() -> None:
+    tracker = SkillTracker(_with_guard(ticks=3))
+    tracker.set_active("twist bulb")
+    assert [tracker.threshold_allowed(0.5) for _ in range(5)] == [False, False, False, True, True]
+    tracker.set_active("twist bulb")  # the planner's word restarts the count
+    assert not tracker.threshold_allowed(0.5)
+
+
+def test_the_entry_guard_leaves_continuous_skills_and_no_skill_alone() -> None:
+    tracker = SkillTracker(_with_guard(ticks=5))  # starts at reach bulb (continuous)
+    assert tracker.threshold_allowed(0.99)
+    blind = SkillTracker(_with_guard("blind_cube_search", ticks=5))
+    blind.on_event(0, 1)  # -> inspect box 1 (conditional): guarded in either sign
+    assert [blind.threshold_allowed(v) for v in (-0.8, -0.8)] == [False, False]
+    assert blind.threshold_allowed(-0.1)
+    tracker.set_active(None)
+    assert tracker.threshold_allowed(0.9)
