@@ -210,16 +210,19 @@ def _reusable(directory: Path, cell: dict[str, Any]) -> bool:
 
 
 def _evaluate_all(found: Sequence[Entry], data: Path, split: str, workers: int, out: Path,
-                  resume: bool, engine: str = DEFAULT_ENGINE) -> tuple[list[EvalReport], list[bool]]:
-    """Every evaluation of :func:`_jobs`, in order, and whether each was read back (``resume``)."""
+                  resume: bool, engine: str = DEFAULT_ENGINE
+                  ) -> tuple[list[EvalReport], list[bool], list[dict[str, Any]]]:
+    """Every evaluation of :func:`_jobs`, in order, whether each was read back (``resume``), and each one's
+    cell as it stood *before* it was evaluated (a checkpoint replaced during the run then no longer matches
+    its cell, see :func:`_save_cell`)."""
     jobs = _jobs(found)
     episodes = {task: open_dataset(data / task, split=split) for task in {e.task for e in found}}
     reports: list[EvalReport | None] = [None] * len(jobs)
     reused = [False] * len(jobs)
+    cells = [_cell(entry, mode, episodes[entry.task]) for entry, mode in jobs]
     if resume:
-        for i, (entry, mode) in enumerate(jobs):
+        for i, ((entry, mode), cell) in enumerate(zip(jobs, cells)):
             directory = _report_dir(out, entry, mode)
-            cell = _cell(entry, mode, episodes[entry.task])
             if _reusable(directory, cell):
                 reports[i], reused[i] = read_report(directory, episodes[entry.task], label=entry.label), True
     todo = [i for i, report in enumerate(reports) if report is None]
@@ -235,7 +238,18 @@ def _evaluate_all(found: Sequence[Entry], data: Path, split: str, workers: int, 
             fresh = list(pool.map(_evaluate_one, args))
     for i, report in zip(todo, fresh):
         reports[i] = report
-    return [r for r in reports if r is not None], reused
+    return [r for r in reports if r is not None], reused, cells
+
+
+def _save_cell(directory: Path, entry: Entry, cell: dict[str, Any]) -> bool:
+    """Write ``cell`` (taken before the evaluation) next to a fresh report, unless the checkpoint's content
+    changed since (a training shipped it mid-run): then which weights were evaluated is unknown, the cell is
+    left out so that ``--resume`` evaluates it again, and False is returned."""
+    if checkpoint_digest(entry.path) != cell["checkpoint_sha256"]:
+        (directory / CELL_FILE).unlink(missing_ok=True)
+        return False
+    atomic_write_text(directory / CELL_FILE, json.dumps(cell, indent=1) + "\n")
+    return True
 
 
 def _mean(values: Sequence[float]) -> float | None:
@@ -417,15 +431,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             cost = entry.path / "train_cost.json"
             if cost.is_file():
                 costs[str(entry.path)] = json.loads(cost.read_text())
-        reports, reused = _evaluate_all(found, args.data, args.split, args.workers, args.out, args.resume,
-                                         args.engine)
-        episodes_of = {task: open_dataset(args.data / task, split=args.split) for task in {e.task for e in found}}
-        for (entry, mode), report, old in zip(_jobs(found), reports, reused):
+        reports, reused, cells = _evaluate_all(found, args.data, args.split, args.workers, args.out, args.resume,
+                                                args.engine)
+        for (entry, mode), report, old, cell in zip(_jobs(found), reports, reused, cells):
             directory = _report_dir(args.out, entry, mode)
             if not old:
                 report.write(directory, plots=args.plots if not entry.seed else 0)
-                cell = _cell(entry, mode, episodes_of[entry.task])
-                atomic_write_text(directory / CELL_FILE, json.dumps(cell, indent=1) + "\n")
+                if not _save_cell(directory, entry, cell):
+                    print(f"warning: {entry.path} changed while it was evaluated; its figures below may be of "
+                          f"either version, and --resume evaluates it again", file=sys.stderr, flush=True)
             print(f"{'reused' if old else 'evaluated'} {entry.label} (seed {entry.seed}, {mode}) on {entry.task}",
                   flush=True)
         jobs = _jobs(found)

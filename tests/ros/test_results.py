@@ -172,3 +172,38 @@ def test_engine_choice_is_recorded_and_both_engines_agree(tmp_path) -> None:
     assert DEFAULT_ENGINE == "onnxruntime"  # what `make results` runs unless told otherwise
     for mode in ("annotated", "tracker"):
         assert figures["onnxruntime"][mode]["mse"] == pytest.approx(figures["torch"][mode]["mse"], rel=1e-5, abs=1e-9)
+
+
+def test_a_checkpoint_replaced_during_the_run_is_evaluated_again(tmp_path, capsys, monkeypatch) -> None:
+    """A training that ships a checkpoint while the results run evaluates the old one must not leave a cell
+    that names the new content: --resume would then reuse the old weights' figures for the new ones."""
+    data = tmp_path / "export"
+    tiny_export(data / "lamp_replacement", "lamp_replacement", episodes=1, ticks=30)
+    ckpts = tmp_path / "checkpoints"
+    tiny_checkpoint(ckpts / "cpu_lamp_replacement", seed=1)
+    out = tmp_path / "results"
+    argv = ["--checkpoints", str(ckpts), "--data", str(data), "--out", str(out), "--plots", "0", "--resume"]
+    real = results._evaluate_one
+    shipped = []
+
+    def evaluate_then_ship(job):
+        report = real(job)
+        if not shipped:  # the first evaluation ran on seed 1's weights; now seed 3's are shipped
+            tiny_checkpoint(ckpts / "cpu_lamp_replacement", seed=3)
+            shipped.append(True)
+        return report
+
+    monkeypatch.setattr(results, "_evaluate_one", evaluate_then_ship)
+    assert results.main(argv) == 0
+    captured = capsys.readouterr()
+    assert "changed while it was evaluated" in captured.err
+    # neither cell is kept: both were taken before the run, when the checkpoint held seed 1's weights
+    assert not list(out.rglob(results.CELL_FILE))
+    monkeypatch.setattr(results, "_evaluate_one", real)
+    assert results.main(argv) == 0
+    assert capsys.readouterr().out.count("evaluated SkillFormer ") == 2
+    fresh = json.loads((out / "summary.json").read_text())
+    reference = tmp_path / "reference"
+    assert results.main(["--checkpoints", str(ckpts), "--data", str(data), "--out", str(reference),
+                         "--plots", "0"]) == 0
+    assert fresh == json.loads((reference / "summary.json").read_text())
