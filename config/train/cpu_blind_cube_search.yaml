@@ -12,3 +12,7 @@ init_from: artifacts/runs/cpu_blind_cube_search_rgb/model
 # 71.7 / 84.1 (docs/journal.md, 2026-12-18). The tracker here is the task file's, with its plateau rule,
 # so the model trains on the memories the node builds (docs/journal.md, 2026-12-24).
 stage2_events: mixed
+# 30 stage-2 epochs (the CPU base has 20): from 20 to 30 the full model's seeds 0 / 1 went from 60.9 /
+# 41.1 to 51.4 / 39.4 annotated, Delay@0.9 25.2 / 18.1 to 19.3 / 13.1, tracker 62.4 / 49.1 to 64.8 / 39.0
+# (held-out; docs/journal.md, 2026-12-24); 13-15 min per model on the 2-core machine.
+stage2_epochs: 30
