@@ -12,7 +12,13 @@ init_from: artifacts/runs/cpu_blind_cube_search_rgb/model
 # 71.7 / 84.1 (docs/journal.md, 2026-12-18). The tracker here is the task file's, with its plateau rule,
 # so the model trains on the memories the node builds (docs/journal.md, 2026-12-24).
 stage2_events: mixed
-# 30 stage-2 epochs (the CPU base has 20): from 20 to 30 the full model's seeds 0 / 1 went from 60.9 /
+# RGB window 4 frames 8 ticks apart (t, t-8, t-16, t-24; the CPU base: 2 frames 4 apart). Blind search's
+# skills are told apart by where the gripper is going, which one frame 4 ticks back barely shows. Seeds 0 / 1
+# at 30 epochs: annotated 51.4 / 39.4 -> 8.5 / 10.6, tracker 64.8 / 39.0 -> 12.8 / 13.1, Delay@0.9
+# 19.3 / 13.1 -> 9.0 / 8.2 (held-out; docs/journal.md, 2026-12-24). Two frames 24 apart gave 9.2 / 10.4
+# (seed 0) with a later Delay (13.6). The RGB stage is unchanged: it trains the per-frame encoder.
+model: {rgb_horizon: 4, rgb_stride: 8}
+# 30 stage-2 epochs (the CPU base has 20): from 20 to 30 (4-tick RGB window) seeds 0 / 1 went from 60.9 /
 # 41.1 to 51.4 / 39.4 annotated, Delay@0.9 25.2 / 18.1 to 19.3 / 13.1, tracker 62.4 / 49.1 to 64.8 / 39.0
 # (held-out; docs/journal.md, 2026-12-24); 13-15 min per model on the 2-core machine.
 stage2_epochs: 30

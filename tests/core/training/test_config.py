@@ -129,11 +129,20 @@ def test_every_shipped_config_loads(name: str) -> None:
     assert config.data == Path("data/export") / config.load_task().name
 
 
+#: (rgb_horizon, rgb_stride, tactile_horizon, tactile_stride) of each task's shipped CPU model: the paper's
+#: horizons (H_rgb = 2, H_tac = 6) on lamp and bottle; blind search's RGB window reaches 24 ticks back.
+SHIPPED_WINDOWS = {"lamp_replacement": (2, 4, 6, 2), "bottle_capping": (2, 4, 6, 2),
+                   "blind_cube_search": (4, 8, 6, 2)}
+
+
+def _window(model) -> tuple[int, int, int, int]:
+    return (model.rgb_horizon, model.rgb_stride, model.tactile_horizon, model.tactile_stride)
+
+
 def test_shipped_cpu_configs_match_the_paper_ablations() -> None:
     for task in TASKS:
         full = load_train_config(TRAIN_DIR / f"cpu_{task}.yaml").model
-        assert (full.d_model, full.rgb_horizon, full.rgb_stride, full.tactile_horizon, full.tactile_stride) == \
-            (128, 2, 4, 6, 2)
+        assert full.d_model == 128 and _window(full) == SHIPPED_WINDOWS[task], task
         assert full.rgb_encoder.kind == full.tactile_encoder.kind == "conv"
         assert full.rgb_encoder.image_size == (64, 48) and full.use_tactile and full.has_memory
         variants = {a: load_train_config(TRAIN_DIR / f"cpu_{task}_{a}.yaml").model for a in ABLATIONS}
@@ -147,6 +156,9 @@ def test_shipped_cpu_configs_match_the_paper_ablations() -> None:
         # Everything else is the full model's.
         for name, model in variants.items():
             assert model.d_model == full.d_model and model.rgb_encoder == full.rgb_encoder, name
+            assert model.rgb_stride == full.rgb_stride and model.tactile_stride == full.tactile_stride, name
+            if name != "h2":
+                assert _window(model) == _window(full), name
     from skillformer_core.tasks import builtin_task
 
     blind = builtin_task("blind_cube_search")
