@@ -6,7 +6,7 @@ memory_slots: 3
 # The deployed tracker also ends an active continuous skill whose progress has stood still for 6 ticks at
 # >= 0.75 (within 0.04): "withdraw box k" and "reach box k" plateau under the 0.95 threshold after their
 # end, and without this rule the tracker held them into the next skill on half the ticks. The setting is
-# lamp's and bottle's; stage 2's tracker-mode memories (`stage2_events: mixed`) use it too, so the model
+# lamp's; stage 2's tracker-mode memories (`stage2_events: mixed`) use it too, so the model
 # trains on the memories this tracker builds (docs/journal.md, 2026-12-24).
 plateau_level: 0.75
 plateau_ticks: 6

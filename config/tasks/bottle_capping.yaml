@@ -2,16 +2,12 @@
 name: bottle_capping
 description: pick up the cap and put it on the bottle
 memory_slots: 1
-# The deployed tracker also ends the active skill once its successor has been under way for 5 ticks
-# (a continuous successor's progress >= 0.3, a discrete one past its own threshold), or once a continuous
-# active skill's progress has stood still for 6 ticks at >= 0.75 (within 0.04): the continuous skills'
-# predictions reach 0.95 late or plateau under it when their event is not yet in memory. Both chosen on
-# 20 training episodes (docs/journal.md, 2026-12-23); training's event selection is unaffected.
-successor_evidence: 0.3
-successor_ticks: 5
-plateau_level: 0.75
-plateau_ticks: 6
-plateau_tolerance: 0.04
+# The tracker follows the paper's rule only: a skill ends when its own progress reaches its threshold.
+# The successor-evidence and plateau recoveries (lamp's settings) were chosen for bottle's earlier models
+# (4-tick RGB window), whose continuous skills plateaued under 0.95; with the 24-tick window they do not
+# help: on 20 training episodes, seeds 0 / 1, agreement 0.9253 / 0.9363 with the paper's rule against
+# 0.9256 / 0.9328 with both (successor evidence never fired); held-out 0.892 / 0.908 against 0.883 / 0.899
+# (docs/journal.md, 2026-12-24).
 start: reach bottle cap
 skills:
   - {name: reach bottle cap, progress_type: continuous, next: grasp cap}

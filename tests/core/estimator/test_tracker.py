@@ -106,10 +106,10 @@ def test_successor_evidence_is_off_by_default() -> None:
 
 
 def test_shipped_tasks_successor_evidence() -> None:
-    """Lamp and bottle ship the recovery at (0.3, 5 ticks); blind search keeps the paper's rule only."""
-    for name in ("lamp_replacement", "bottle_capping"):
-        task = builtin_task(name)
-        assert (task.successor_evidence, task.successor_ticks) == (0.3, 5)
+    """Lamp ships the recovery at (0.3, 5 ticks); bottle and blind search keep the paper's rule only."""
+    task = builtin_task("lamp_replacement")
+    assert (task.successor_evidence, task.successor_ticks) == (0.3, 5)
+    assert builtin_task("bottle_capping").successor_evidence is None
     assert builtin_task("blind_cube_search").successor_evidence is None
     task = builtin_task("lamp_replacement")
     tracker = SkillTracker(task)
@@ -217,8 +217,10 @@ def test_only_continuous_skills_plateau() -> None:
 
 
 def test_shipped_tasks_plateau_rule() -> None:
-    """Every shipped task has the plateau rule at (0.75, 6 ticks, 0.04)."""
-    for name in ("lamp_replacement", "bottle_capping", "blind_cube_search"):
+    """Lamp and blind search have the plateau rule at (0.75, 6 ticks, 0.04); bottle has none."""
+    assert builtin_task("bottle_capping").plateau_level is None
+    assert SkillTracker(builtin_task("bottle_capping")).plateau(0.9) is False
+    for name in ("lamp_replacement", "blind_cube_search"):
         task = builtin_task(name)
         assert (task.plateau_level, task.plateau_ticks, task.plateau_tolerance) == (0.75, 6, 0.04)
         tracker = SkillTracker(task)  # the first skill is continuous
