@@ -111,7 +111,6 @@ def test_shipped_tasks_successor_evidence() -> None:
     assert (task.successor_evidence, task.successor_ticks) == (0.3, 5)
     assert builtin_task("bottle_capping").successor_evidence is None
     assert builtin_task("blind_cube_search").successor_evidence is None
-    task = builtin_task("lamp_replacement")
     tracker = SkillTracker(task)
     assert tracker.successor_evidence(_progress(task, reach_bulb=0.9, grasp_bulb=0.29)) is None
     assert [tracker.successor_evidence(_progress(task, reach_bulb=0.9, grasp_bulb=0.3)) for _ in range(5)] == [
