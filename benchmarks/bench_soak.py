@@ -213,7 +213,7 @@ class MessageValidator:
                 p.append(f"outcome {msg.outcome} for a {self.task.skills[idx].progress_type.value} skill")
             if abs(float(msg.threshold) - self.thresholds[idx]) > 1e-6:
                 p.append(f"threshold {msg.threshold} != {self.thresholds[idx]}")
-            triggers = (msg.TRIGGER_THRESHOLD, msg.TRIGGER_SUCCESSOR, msg.TRIGGER_PLATEAU)
+            triggers = (msg.TRIGGER_THRESHOLD, msg.TRIGGER_SUCCESSOR, msg.TRIGGER_PLATEAU, msg.TRIGGER_REVISION)
             if msg.trigger not in triggers:
                 p.append(f"trigger {msg.trigger!r} not one of {triggers}")
             elif not _finite(msg.progress):

@@ -15,6 +15,8 @@ YAML schema::
     plateau_ticks: 10               # optional (default 10): ... after this many ticks ...
     plateau_tolerance: 0.02         # optional (default 0.02): ... within this band of its progress
     entry_guard_ticks: 10           # optional (default: off): a discrete/conditional event must cross
+    revision_level: 0.9             # optional (default: off): a conditional outcome the skill's own
+    revision_ticks: 5               # optional (default 5): progress later reverses is revised
     skills:
       - name: reach bulb            # language description, also the query text
         progress_type: continuous   # continuous | discrete | conditional
@@ -45,6 +47,14 @@ prediction of a skill that starts where another ends can spike at the boundary),
 |progress| has been below the threshold on a tick of this run, or until the skill has been active for
 more than ``entry_guard_ticks`` ticks, whichever comes first. See
 :meth:`skillformer_core.estimator.tracker.SkillTracker.threshold_allowed`.
+
+``revision_level`` (also beyond the paper) lets the tracker revise a conditional skill's outcome: while
+the tracker is in the skill that followed a conditional skill's event, the conditional skill's own progress
+is still read on every tick, and when it stands at ``revision_level`` or beyond *with the other sign* on
+``revision_ticks`` consecutive ticks (the model now reads the opposite outcome plainly), the tracker
+moves to the other branch's skill. The event fires again for the conditional skill with the revised
+outcome and trigger ``revision``, and its window replaces the first one in the memory. See
+:meth:`skillformer_core.estimator.tracker.SkillTracker.revision`.
 """
 
 from __future__ import annotations
@@ -76,7 +86,7 @@ __all__ = [
 #: Task fields that only set how the deployed tracker recovers a missed event (not what a model is trained
 #: on, nor how training selects its events): a shipped task file may change them after its models were trained.
 TRACKER_FIELDS = ("successor_evidence", "successor_ticks", "plateau_level", "plateau_ticks", "plateau_tolerance",
-                  "entry_guard_ticks")
+                  "entry_guard_ticks", "revision_level", "revision_ticks")
 
 #: Directory holding the shipped task definitions.
 TASKS_DIR = Path(__file__).resolve().parent.parent / "config" / "tasks"
@@ -158,6 +168,11 @@ class TaskSpec:
     #: Ticks after entering a discrete or conditional skill during which its event needs a crossing from
     #: below its threshold (``None``: off, the paper's rule). See the module docstring.
     entry_guard_ticks: int | None = None
+    #: |progress| of the opposite sign at or beyond which a conditional skill's outcome is revised while
+    #: the tracker is in the skill that followed it (``None``: off). See the module docstring.
+    revision_level: float | None = None
+    #: Consecutive ticks that contrary evidence must last.
+    revision_ticks: int = 5
     _index: dict[str, int] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -167,11 +182,11 @@ class TaskSpec:
             raise TaskError(f"task {self.name!r}: needs at least one skill")
         if self.memory_slots < 0:
             raise TaskError(f"task {self.name!r}: memory_slots must be >= 0, got {self.memory_slots}")
-        for name in ("successor_evidence", "plateau_level"):
+        for name in ("successor_evidence", "plateau_level", "revision_level"):
             level = getattr(self, name)
             if level is not None and not (_is_number(level) and 0.0 < float(level) <= 1.0):
                 raise TaskError(f"task {self.name!r}: {name} must be a number in (0, 1] or null, got {level!r}")
-        for name, least in (("successor_ticks", 1), ("plateau_ticks", 2)):
+        for name, least in (("successor_ticks", 1), ("plateau_ticks", 2), ("revision_ticks", 1)):
             ticks = getattr(self, name)
             if isinstance(ticks, bool) or not isinstance(ticks, int) or ticks < least:
                 raise TaskError(f"task {self.name!r}: {name} must be an integer >= {least}, got {ticks!r}")
@@ -250,6 +265,8 @@ class TaskSpec:
                                                       "plateau_ticks": self.plateau_ticks,
                                                       "plateau_tolerance": self.plateau_tolerance}),
             **({} if self.entry_guard_ticks is None else {"entry_guard_ticks": self.entry_guard_ticks}),
+            **({} if self.revision_level is None else {"revision_level": self.revision_level,
+                                                       "revision_ticks": self.revision_ticks}),
         }
 
 
@@ -258,7 +275,8 @@ def task_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> TaskSpec:
     if not isinstance(data, Mapping):
         raise TaskError(f"{source}: a task must be a mapping, got {type(data).__name__}")
     allowed = {"name", "description", "memory_slots", "start", "skills", "successor_evidence",
-               "successor_ticks", "plateau_level", "plateau_ticks", "plateau_tolerance", "entry_guard_ticks"}
+               "successor_ticks", "plateau_level", "plateau_ticks", "plateau_tolerance", "entry_guard_ticks",
+               "revision_level", "revision_ticks"}
     unknown = set(data) - allowed
     if unknown:
         raise TaskError(f"{source}: unknown task field(s) {sorted(unknown)}; allowed {sorted(allowed)}")
@@ -311,6 +329,8 @@ def task_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> TaskSpec:
         plateau_ticks=data.get("plateau_ticks", 10),
         plateau_tolerance=data.get("plateau_tolerance", 0.02),
         entry_guard_ticks=data.get("entry_guard_ticks"),
+        revision_level=data.get("revision_level"),
+        revision_ticks=data.get("revision_ticks", 5),
     )
 
 

@@ -106,7 +106,8 @@ def format_event(d: dict[str, Any]) -> str:
     nxt = d["next_skill"] or "(task complete)"
     trigger = d.get("trigger", "threshold")
     why = {"threshold": f"(|p| >= {d['threshold']:.2f})", "successor": f"(recovered: {nxt} under way)",
-           "plateau": "(recovered: progress stalled)"}.get(trigger, f"(trigger {trigger})")
+           "plateau": "(recovered: progress stalled)",
+           "revision": "(revised: the outcome read the other way)"}.get(trigger, f"(trigger {trigger})")
     return (f"EVENT tick {d['tick']}: {d['skill']} {d['outcome']}  p={d['progress']:+.2f} "
             f"{why} -> {nxt}  (memory {d['memory_size']})")
 

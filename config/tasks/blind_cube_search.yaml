@@ -11,6 +11,14 @@ memory_slots: 3
 plateau_level: 0.75
 plateau_ticks: 6
 plateau_tolerance: 0.04
+# And it revises an inspection's outcome that the skill's own progress, read on in the skill that followed,
+# contradicts at |p| >= 0.9 for 5 ticks: "inspect box 2" sits at -0.2..-0.4 before the box opens, so its
+# event can fire on entry with the failure outcome and the tracker withdraws from the box that holds the
+# cube, while the same prediction goes to +1 moments later. On 20 training episodes per seed the rule
+# fires 3 / 0 / 0 times and raises agreement 0.812 -> 0.869 (seed 0; seeds 1 / 2 unchanged, 0.878 / 0.918)
+# (docs/journal.md, 2026-12-24 afternoon).
+revision_level: 0.9
+revision_ticks: 5
 start: reach box 1
 skills:
   - {name: reach box 1, progress_type: continuous, next: inspect box 1}

@@ -5,6 +5,10 @@
 base: _base_cpu.yaml
 task: lamp_replacement
 init_from: artifacts/runs/cpu_lamp_replacement_rgb/model
+# RGB window 4 frames 8 ticks apart (t, t-8, t-16, t-24; the CPU base: 2 frames 4 apart), as blind search
+# and bottle. Seeds 0 / 1 at 60 epochs: annotated 10.0 / 10.8 -> 10.2 / 6.3, Delay@0.9 9.6 (mean) -> 6.10 /
+# 8.05, tracker 10.4 / 6.5 (held-out; docs/journal.md, 2026-12-24). The RGB stage is unchanged.
+model: {rgb_horizon: 4, rgb_stride: 8}
 # 60 stage-2 epochs (the CPU base has 20): lamp's held-out error keeps falling past 20 epochs for every
 # method, bottle's does not (docs/journal.md, 2026-12-18); from 40 to 60 the full model's two seeds went
 # from 10.1 / 15.3 to 10.0 / 10.8 annotated, twist bulb 38.0 / 60.8 to 38.9 / 39.6, its event within a few

@@ -1,7 +1,9 @@
 # A skill-completion event retained in the event memory (paper, Sec. 3.4).
 # Published on /skill_events when |predicted progress| of the active skill reaches its threshold, or --
 # when the task enables it (successor_evidence) -- when a successor of the active skill is plainly under
-# way although the active skill's own progress never reached its threshold (a recovered, missed event).
+# way although the active skill's own progress never reached its threshold (a recovered, missed event),
+# or (revision_level) when a conditional skill's own progress, read on after its event, plainly shows the
+# other outcome: the event is published again with the revised outcome and its window replaces the first.
 
 # Stamp of the terminal observation (the newest frame of the retained window).
 std_msgs/Header header
@@ -11,8 +13,8 @@ string skill
 int32 skill_index
 # +1 success; -1 failure (only conditional skills can fail).
 int8 outcome
-# The active skill's predicted progress at the event, and its threshold (crossed unless trigger is
-# TRIGGER_SUCCESSOR or TRIGGER_PLATEAU).
+# The ended skill's predicted progress at the event, and its threshold (crossed unless trigger is
+# TRIGGER_SUCCESSOR or TRIGGER_PLATEAU; under TRIGGER_REVISION at least revision_level, of the revised sign).
 float32 progress
 float32 threshold
 # Tick index of the terminal observation since the episode started.
@@ -25,9 +27,11 @@ uint32 memory_slot
 uint32 memory_size
 # The skill the tracker moves to after this event ("" when the task is complete).
 string next_skill
-# What fired the event: the paper's rule (the skill's own progress reached its threshold) or the
-# evidence of a successor skill (the tracker recovered from a missed event).
+# What fired the event: the paper's rule (the skill's own progress reached its threshold), the
+# evidence of a successor skill or a stalled continuous skill (the tracker recovered from a missed
+# event), or a conditional skill's outcome revised by its own later progress.
 string TRIGGER_THRESHOLD = "threshold"
 string TRIGGER_SUCCESSOR = "successor"
 string TRIGGER_PLATEAU = "plateau"
+string TRIGGER_REVISION = "revision"
 string trigger

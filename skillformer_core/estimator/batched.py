@@ -63,8 +63,9 @@ class SelectedEvent:
     skill_index: int
     outcome: int  # +1, or -1 for a failed conditional skill
     progress: float  # the active skill's progress that triggered it
-    #: "threshold" (the paper's rule), "successor" (the tracker's successor evidence) or "plateau" (a stalled
-    #: continuous skill; both tracker mode only)
+    #: "threshold" (the paper's rule), "successor" (the tracker's successor evidence), "plateau" (a stalled
+    #: continuous skill) or "revision" (a conditional skill's revised outcome, whose window replaces its
+    #: first event's: that one is not listed); all but the first tracker mode only
     trigger: str = "threshold"
 
     def to_dict(self) -> dict[str, Any]:
@@ -250,6 +251,9 @@ def _tracker_events(model: torch.nn.Module, task: TaskSpec, episode: Any, embedd
                 name = spec.successor(outcome)
                 if name is not None and task.index(name) not in queried:
                     queried.append(task.index(name))
+        revisable = tracker.revisable  # a conditional skill whose outcome this stretch may revise
+        if revisable is not None and revisable not in queried:
+            queried.append(revisable)
         ticks = np.arange(t, min(t + stretch, num_ticks), dtype=np.int64)
         current = window_tokens(tokens, ticks, config)
         memory_tokens = memory.tokens(like=window_tokens(tokens, ticks[:1], config)) if capacity > 0 else None
@@ -265,10 +269,14 @@ def _tracker_events(model: torch.nn.Module, task: TaskSpec, episode: Any, embedd
         full = np.zeros(task.num_skills, dtype=np.float64)
         for i in range(len(ticks)):
             value = float(values[0, i])
+            full[queried] = values[:, i]
+            revised = tracker.revision(full)
+            if revised is not None:
+                fired = (i, revised[1], "revision")
+                break
             if tracker.threshold_allowed(value) and is_event(value, threshold):
                 fired = (i, -1 if (conditional[skill] and value < 0) else 1, "threshold")
                 break
-            full[queried] = values[:, i]
             found = tracker.successor_evidence(full)
             if found is not None:
                 fired = (i, found[0], "successor")
@@ -283,10 +291,18 @@ def _tracker_events(model: torch.nn.Module, task: TaskSpec, episode: Any, embedd
         i, outcome, trigger = fired
         tick = int(ticks[i])
         value = float(values[0, i])
+        if trigger == "revision":  # the conditional skill's event again; its first window given up
+            skill = int(revisable)
+            value = float(full[skill])
+            memory.discard_newest(skill)
+            if events and events[-1].skill_index == skill:
+                events.pop()  # the selection lists retained windows: the revised one replaces it
+            tracker.on_revision()
+        else:
+            tracker.on_event(skill, outcome)
         memory.add(window_tokens(tokens, ticks[i : i + 1], config), tick=tick, stamp_ns=0, skill_index=skill,
                    outcome=outcome, progress=value)
         events.append(SelectedEvent(tick, skill, outcome, value, trigger))
-        tracker.on_event(skill, outcome)
         t = tick + 1
         stretch = min(32, chunk)
     return events

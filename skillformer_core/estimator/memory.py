@@ -180,6 +180,15 @@ class EventMemory:
         self._cache = None
         return len(self._entries) - 1
 
+    def discard_newest(self, skill_index: int) -> bool:
+        """Drop the newest retained window if skill ``skill_index``'s event retained it (a revised event's
+        window gives way to the revision's); return whether one was dropped."""
+        if not self._entries or self._entries[-1].skill_index != int(skill_index):
+            return False
+        del self._windows[-1], self._entries[-1]
+        self._cache = None
+        return True
+
     def tokens(self, like: Any) -> Any:
         """Memory tokens ``(1, K, H_m, d)`` shaped like the current window ``like``; ``None`` if K = 0."""
         if self._capacity == 0:

@@ -84,7 +84,9 @@ class EventRecord:
     memory_size: int  # memory size after insertion (now, or at detection when deferred)
     #: "threshold": the paper's rule; "successor": a successor showed the skill had ended (then
     #: ``progress`` is still the ended skill's own, below ``threshold``; see SkillTracker.successor_evidence);
-    #: "plateau": the skill's own progress stalled high up (SkillTracker.plateau)
+    #: "plateau": the skill's own progress stalled high up (SkillTracker.plateau); "revision": a conditional
+    #: skill's outcome revised by its own later progress (SkillTracker.revision; its window replaces the
+    #: one the first event retained)
     trigger: EventTrigger = "threshold"
 
     def to_dict(self) -> dict[str, Any]:
@@ -437,6 +439,8 @@ class OnlineEstimator:
 
         memory_size = len(self.memory)
         event = self._detect(tick, stamp_ns, progress, active, source)
+        if event is not None and event.trigger == "revision":
+            self._forget_window(event.skill_index)
         # Deferred (jitter > 0) insertions due now, then this tick's own event: all after the outputs.
         due = [e for d, e in self._pending if d == tick]
         self._pending = [(d, e) for d, e in self._pending if d != tick]
@@ -457,6 +461,14 @@ class OnlineEstimator:
             memory_size=memory_size, latency_ms=latency_ms,
         )
 
+    def _forget_window(self, skill_index: int) -> None:
+        """Drop the window the revised event of ``skill_index`` retained (still pending, or the newest)."""
+        pending = [i for i, (_, e) in enumerate(self._pending) if e.skill_index == skill_index]
+        if pending:
+            del self._pending[pending[-1]]
+        else:
+            self.memory.discard_newest(skill_index)
+
     def _detect(
         self, tick: int, stamp_ns: int, progress: np.ndarray, active: int, source: ActiveSource
     ) -> EventRecord | None:
@@ -465,6 +477,8 @@ class OnlineEstimator:
                 self._oracle_run = (active, False)
             if self._oracle_run[1]:
                 return None  # this annotated run already produced its event
+        if self.active_source == "tracker" and (revised := self.tracker.revision(progress)) is not None:
+            return self._revised(tick, stamp_ns, progress, source, *revised)
         if active < 0:
             return None
         value = float(progress[active])
@@ -491,6 +505,19 @@ class OnlineEstimator:
             tick=tick, stamp_ns=stamp_ns, source=source, next_skill=next_skill, retained_tick=tick,
             window_start_ns=None, window_end_ns=None, memory_slot=None, memory_size=len(self.memory),
             trigger=trigger,
+        )
+
+
+    def _revised(self, tick: int, stamp_ns: int, progress: np.ndarray, source: ActiveSource, skill: int,
+                 outcome: int) -> EventRecord:
+        """The event of a conditional skill whose outcome the tracker revised (SkillTracker.revision)."""
+        next_index = self.tracker.on_revision()
+        return EventRecord(
+            skill=self.task.skill_names[skill], skill_index=skill, outcome=outcome, progress=float(progress[skill]),
+            threshold=float(self.thresholds[skill]), tick=tick, stamp_ns=stamp_ns, source=source,
+            next_skill=None if next_index is None else self.task.skill_names[next_index], retained_tick=tick,
+            window_start_ns=None, window_end_ns=None, memory_slot=None, memory_size=len(self.memory),
+            trigger="revision",
         )
 
 

@@ -10,8 +10,11 @@ A missed event would otherwise stall the tracker for the rest of the episode (a 
 skill whose prediction plateaus just under 0.95 never fires). With the task's ``successor_evidence``
 set, :meth:`SkillTracker.successor_evidence` also ends the active skill when one of its successors is
 plainly under way; the estimator fires that event with trigger ``"successor"``; with ``plateau_level`` set, :meth:`SkillTracker.plateau`
-ends an active continuous skill whose progress sits still high up (trigger ``"plateau"``). Both are off
-by default (the paper's rule only).
+ends an active continuous skill whose progress sits still high up (trigger ``"plateau"``). A wrong
+branch is as bad as a missed event: with ``revision_level`` set, :meth:`SkillTracker.revision` takes the
+other branch of a conditional skill whose own progress, read on while the tracker is in the skill that
+followed it, plainly shows the other outcome (trigger ``"revision"``). All are off by default (the
+paper's rule only).
 
 A planner may know better (it chose the next skill, or a human intervened): :meth:`SkillTracker.set_active`
 takes its word. The source then reads ``"planner"`` until the next event, after which the tracker
@@ -33,7 +36,8 @@ ActiveSource = Literal["tracker", "planner", "oracle"]
 #: What fired an event: the active skill's own progress reaching its threshold (the paper's rule), or
 #: a successor's progress showing the active skill had ended (:meth:`SkillTracker.successor_evidence`).
 #: ``"plateau"``: the active continuous skill's own progress stopped rising high up (:meth:`SkillTracker.plateau`).
-EventTrigger = Literal["threshold", "successor", "plateau"]
+#: ``"revision"``: a conditional skill's outcome, revised by its own later progress (:meth:`SkillTracker.revision`).
+EventTrigger = Literal["threshold", "successor", "plateau", "revision"]
 
 
 class SkillTracker:
@@ -49,12 +53,16 @@ class SkillTracker:
         # entry guard: ticks the active skill has been active, and whether its |progress| has been below
         # its threshold on one of them
         self._entry: tuple[int, bool] = (0, False)
+        # outcome revision: (conditional skill, outcome taken, consecutive ticks of contrary evidence) while
+        # the tracker is in the skill that followed that conditional skill's event
+        self._revisable: tuple[int, int, int] | None = None
 
     def _forget_evidence(self) -> None:
         """The active skill changed: the recoveries' evidence about the previous one no longer counts."""
         self._streak = None
         self._recent.clear()
         self._entry = (0, False)
+        self._revisable = None
 
     @property
     def task(self) -> TaskSpec:
@@ -97,6 +105,44 @@ class SkillTracker:
         self._active = None if successor is None else self._task.index(successor)
         self._source = "tracker"
         self._forget_evidence()
+        if (self._task.revision_level is not None and self._active is not None
+                and spec.progress_type is ProgressType.CONDITIONAL and spec.successor(-outcome) is not None):
+            self._revisable = (int(skill_index), outcome, 0)
+        return self._active
+
+    @property
+    def revisable(self) -> int | None:
+        """The conditional skill whose outcome :meth:`revision` is watching (``None``: none)."""
+        return None if self._revisable is None else self._revisable[0]
+
+    def revision(self, progress: Sequence[float]) -> tuple[int, int] | None:
+        """Call once per tick with every skill's progress: ``(conditional skill, revised outcome)`` once the
+        outcome the tracker took at that skill's event is plainly contradicted, else ``None``.
+
+        Armed by :meth:`on_event` for a conditional skill whose other outcome leads somewhere, when the task
+        sets ``revision_level``, and only while the tracker is in the skill that followed it (any other
+        event, :meth:`set_active` or :meth:`reset` disarms it). Contradicted: the conditional skill's own
+        progress at ``revision_level`` or beyond with the sign of the other outcome on
+        ``task.revision_ticks`` consecutive calls. The caller then calls :meth:`on_revision`.
+        """
+        if self._revisable is None:
+            return None
+        index, outcome, count = self._revisable
+        value = float(progress[index])
+        count = count + 1 if -outcome * value >= float(self._task.revision_level) else 0
+        self._revisable = (index, outcome, count)
+        return (index, -outcome) if count >= self._task.revision_ticks else None
+
+    def on_revision(self) -> int | None:
+        """Take the other branch of the watched conditional skill (after :meth:`revision` returned it) and
+        return the skill moved to. TaskError when nothing is being watched."""
+        if self._revisable is None:
+            raise TaskError(f"task {self._task.name!r}: no conditional outcome is open to revision")
+        index, outcome, _ = self._revisable
+        successor = self._task.skills[index].successor(-outcome)
+        self._active = None if successor is None else self._task.index(successor)
+        self._source = "tracker"
+        self._forget_evidence()  # a revised outcome is not revised again
         return self._active
 
     def successor_evidence(self, progress: Sequence[float]) -> tuple[int, int] | None:

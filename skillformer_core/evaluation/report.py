@@ -365,7 +365,9 @@ def _detection_table(report: EvalReport) -> list[str]:
                  + f" | {rate(tracking['agreement'])} |")
     recoveries = {"successor": "were recovered from a successor's progress (the task's `successor_evidence`)",
                   "plateau": "ended a continuous skill whose progress had stalled high up (the task's "
-                             "`plateau_level`)"}
+                             "`plateau_level`)",
+                  "revision": "revised a conditional skill's outcome that its own later progress contradicted "
+                              "(the task's `revision_level`)"}
     for trigger, what in recoveries.items():
         count = tracking["events_by_trigger"].get(trigger, 0)
         if count:

@@ -76,7 +76,8 @@ class RuntimeCounters:
     clock_jumps_forward: int = 0  # stamps ran ahead of the receive clock by more than the tolerance
     resets: int = 0  # episodes restarted on request
     events: int = 0  # events retained since start
-    events_recovered: int = 0  # of which not fired by the skill's own threshold (a successor's evidence, a plateau)
+    events_recovered: int = 0  # of which not fired by the skill's own threshold (a successor's evidence, a plateau,
+    #                            a revised conditional outcome)
     stale_skipped: int = 0  # observations not estimated because an input was stale
     rate_skipped: int = 0  # sets that became no tick: the input is faster than the trained rate
     rate_repeated: int = 0  # ticks that repeat a held set: the input is slower than the trained rate

@@ -42,7 +42,7 @@ def test_sample_recording_through_the_nodes_reaches_the_planner(tmp_path) -> Non
     assert all(e["outcome"] == "success" for e in events)
     assert [e["next_skill"] for e in events] == list(task.skill_names[1:]) + [""]
     # The shipped task's tracker: the paper's rule, and its recoveries (a successor under way, a plateau)
-    assert {e["trigger"] for e in events} <= {"threshold", "successor", "plateau"}
+    assert {e["trigger"] for e in events} <= {"threshold", "successor", "plateau", "revision"}
     assert any(e["trigger"] == "threshold" for e in events)
     annotation = load_annotation(BAG, task)
     for event, inst in zip(events, annotation.skills):

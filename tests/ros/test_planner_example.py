@@ -61,6 +61,9 @@ def test_message_dicts_and_lines() -> None:
     assert r["trigger"] == "successor" and "(recovered: grasp bulb under way)" in format_event(r)
     recovered.trigger = SkillEvent.TRIGGER_PLATEAU
     assert "(recovered: progress stalled)" in format_event(event_to_dict(recovered))
+    recovered.trigger, recovered.outcome = SkillEvent.TRIGGER_REVISION, -1
+    revised = event_to_dict(recovered)
+    assert revised["outcome"] == "failure" and "(revised: the outcome read the other way)" in format_event(revised)
     assert progress_bar(0.0, 4) == "    " and progress_bar(1.0, 4) == "████"
     assert progress_bar(-0.5, 4) == "██  "  # the bar shows |progress|
     assert progress_bar(0.5 + 1 / 16, 2) == "█▏"  # eighth-cell resolution

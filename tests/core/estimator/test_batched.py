@@ -74,7 +74,18 @@ def test_batched_selection_equals_online_oracle(setup) -> None:
     assert 0 < total < runs
 
 
-@pytest.mark.parametrize("evidence", [None, "successor", "plateau", "entry_guard"])
+def _retained(events):
+    """Online events less those a later revision superseded (the selection lists retained windows)."""
+    kept = []
+    for event in events:
+        if event.trigger == "revision":
+            assert kept and kept[-1].skill_index == event.skill_index and kept[-1].outcome == -event.outcome
+            kept.pop()
+        kept.append(event)
+    return kept
+
+
+@pytest.mark.parametrize("evidence", [None, "successor", "plateau", "entry_guard", "revision"])
 def test_batched_tracker_selection_equals_online_tracker(setup, evidence) -> None:
     task, episodes, model, embeddings = setup
     if evidence == "successor":  # the tracker may also end a skill on its successors' evidence
@@ -92,19 +103,38 @@ def test_batched_tracker_selection_equals_online_tracker(setup, evidence) -> Non
                 skill["event_threshold"] = 0.01  # above it from the first tick of nearly every run
         task = task_from_dict({**data, "entry_guard_ticks": 5})
         plain = task_from_dict(data)
+    elif evidence == "revision":  # ... or take the other branch of a conditional skill read the other way
+        # A tiny model whose memory enters through a gate (so retained windows do not swamp its output) and
+        # whose progress, recentred and scaled to about -0.15..0.15, changes sign within a run; reach box
+        # ends at once, inspect box soon after, and nothing after it ends: the tracker stays in the branch
+        # it took for the rest of the episode, and the revision rule alone can move it.
+        torch.manual_seed(0)
+        model = build_model(ModelConfig.from_dict(tiny_model_dict(dropout=0.0, memory_gate=True)))
+        with torch.no_grad():
+            model.head[2].bias.sub_(0.08)
+            model.head[2].weight.mul_(10.0)
+            model.head[2].bias.mul_(10.0)
+        data = task.to_dict()
+        for skill in data["skills"]:
+            skill["event_threshold"] = {"reach box": 0.1, "inspect box": 0.05}.get(skill["name"], 1.0)
+        task = task_from_dict({**data, "revision_level": 0.01, "revision_ticks": 2})
     estimator = OnlineEstimator(model, task, embeddings, active_source="tracker")
     total, triggers = 0, set()
     for episode in episodes:
-        online = run_episode(estimator, episode).events
+        published = run_episode(estimator, episode).events
+        online = _retained(published)
         batched = select_episode_events(model.eval(), task, episode, embeddings, capacity=task.memory_slots,
                                         active_source="tracker", chunk=7)
         assert [(e.retained_tick, e.skill_index, e.outcome) for e in online] == \
             [(e.tick, e.skill_index, e.outcome) for e in batched]
         np.testing.assert_allclose([e.progress for e in batched], [e.progress for e in online], atol=1e-5)
+        # The memory the node ends with holds the windows the selection lists (a revised window replaced).
+        assert [(m.tick, m.outcome) for m in estimator.memory.events] == \
+            [(e.tick, e.outcome) for e in batched][-task.memory_slots:]
         total += len(batched)
-        triggers |= {e.trigger for e in online}
+        triggers |= {e.trigger for e in published}
     assert total > 0
-    if evidence in ("successor", "plateau"):
+    if evidence in ("successor", "plateau", "revision"):
         assert evidence in triggers  # the recovery path was exercised
     if evidence == "entry_guard":  # the guard held at least one event back
         unguarded = OnlineEstimator(model, plain, embeddings, active_source="tracker")

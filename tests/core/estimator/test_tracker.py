@@ -271,3 +271,93 @@ def test_the_entry_guard_leaves_continuous_skills_and_no_skill_alone() -> None:
     assert blind.threshold_allowed(-0.1)
     tracker.set_active(None)
     assert tracker.threshold_allowed(0.9)
+
+
+# ----------------------------------------------------------------------- outcome revision (a wrong branch)
+
+
+def _blind(level: float | None = 0.9, ticks: int = 3):
+    return replace(builtin_task("blind_cube_search"), revision_level=level, revision_ticks=ticks)
+
+
+def _progress(task, **values: float) -> list[float]:
+    row = [0.0] * task.num_skills
+    for name, value in values.items():
+        row[task.index(name.replace("_", " "))] = value
+    return row
+
+
+def test_revision_is_off_by_default() -> None:
+    task = _blind(level=None)
+    tracker = SkillTracker(task)
+    tracker.set_active("inspect box 2")
+    tracker.on_event(task.index("inspect box 2"), -1)
+    assert tracker.revisable is None
+    assert all(tracker.revision(_progress(task, inspect_box_2=1.0)) is None for _ in range(20))
+
+
+def test_a_contradicted_failure_takes_the_success_branch() -> None:
+    task = _blind(level=0.9, ticks=3)
+    tracker = SkillTracker(task)
+    tracker.set_active("inspect box 2")
+    assert tracker.on_event(task.index("inspect box 2"), -1) == task.index("withdraw box 2")
+    assert tracker.revisable == task.index("inspect box 2")
+    # The failure it took, or a weak contrary reading, never revises; a dip restarts the count.
+    for value in (-1.0, -0.3, 0.5, 0.89, 0.95, 0.95, 0.2, 0.95, 0.95):
+        assert tracker.revision(_progress(task, inspect_box_2=value)) is None
+    assert tracker.revision(_progress(task, inspect_box_2=0.97)) == (task.index("inspect box 2"), 1)
+    assert tracker.on_revision() == task.index("reach puzzle box")
+    assert tracker.active_name == "reach puzzle box" and tracker.revisable is None  # not revised twice
+    assert tracker.revision(_progress(task, inspect_box_2=-1.0)) is None
+
+
+def test_a_contradicted_success_takes_the_failure_branch() -> None:
+    task = _blind(level=0.8, ticks=2)
+    tracker = SkillTracker(task)
+    tracker.set_active("inspect box 1")
+    tracker.on_event(task.index("inspect box 1"), 1)  # -> reach puzzle box
+    assert [tracker.revision(_progress(task, inspect_box_1=-0.85)) for _ in range(2)] == \
+        [None, (task.index("inspect box 1"), -1)]
+    assert tracker.on_revision() == task.index("withdraw box 1")
+
+
+def test_revision_watches_only_the_skill_after_the_event() -> None:
+    task = _blind(level=0.9, ticks=2)
+    tracker = SkillTracker(task)
+    tracker.set_active("inspect box 1")
+    tracker.on_event(task.index("inspect box 1"), -1)  # -> withdraw box 1
+    tracker.on_event(task.index("withdraw box 1"), 1)  # the next event closes the window
+    assert tracker.revisable is None
+    assert all(tracker.revision(_progress(task, inspect_box_1=1.0)) is None for _ in range(5))
+    # A planner's word, a reset, or a non-conditional event never arm it; neither does a conditional
+    # skill whose other outcome leads nowhere (inspect box 3 has no failure branch).
+    tracker.set_active("inspect box 3")
+    tracker.on_event(task.index("inspect box 3"), 1)
+    assert tracker.active_name == "reach puzzle box" and tracker.revisable is None
+    tracker.set_active("inspect box 2")
+    tracker.on_event(task.index("inspect box 2"), 1)
+    assert tracker.revisable is not None
+    tracker.set_active("reach box 3")
+    assert tracker.revisable is None
+    with pytest.raises(TaskError, match="no conditional outcome is open to revision"):
+        tracker.on_revision()
+
+
+def test_revision_settings_are_validated_and_round_trip() -> None:
+    data = builtin_task("blind_cube_search").to_dict()
+    for bad in ({"revision_level": 0.0}, {"revision_level": 1.5}, {"revision_level": "high"},
+                {"revision_level": 0.9, "revision_ticks": 0}, {"revision_level": 0.9, "revision_ticks": True}):
+        with pytest.raises(TaskError, match="revision_"):
+            task_from_dict({**data, **bad})
+    task = task_from_dict({**data, "revision_level": 0.8, "revision_ticks": 4})
+    assert task_from_dict(task.to_dict()) == task
+    assert (task.revision_level, task.revision_ticks) == (0.8, 4)
+    assert task.graph_dict() == builtin_task("blind_cube_search").graph_dict()  # a tracker setting only
+
+
+def test_shipped_tasks_revision_rule() -> None:
+    """Blind search revises an inspection's outcome at (0.9, 5 ticks); lamp and bottle have no conditional skill."""
+    blind = builtin_task("blind_cube_search")
+    assert (blind.revision_level, blind.revision_ticks) == (0.9, 5)
+    for name in ("lamp_replacement", "bottle_capping"):
+        assert builtin_task(name).revision_level is None

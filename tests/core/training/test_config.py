@@ -129,9 +129,9 @@ def test_every_shipped_config_loads(name: str) -> None:
     assert config.data == Path("data/export") / config.load_task().name
 
 
-#: (rgb_horizon, rgb_stride, tactile_horizon, tactile_stride) of each task's shipped CPU model: the paper's
-#: horizons (H_rgb = 2, H_tac = 6) on lamp; bottle's and blind search's RGB window reaches 24 ticks back.
-SHIPPED_WINDOWS = {"lamp_replacement": (2, 4, 6, 2), "bottle_capping": (4, 8, 6, 2),
+#: (rgb_horizon, rgb_stride, tactile_horizon, tactile_stride) of each task's shipped CPU model: every task's
+#: RGB window reaches 24 ticks back (4 frames 8 apart); touch keeps the paper's H_tac = 6.
+SHIPPED_WINDOWS = {"lamp_replacement": (4, 8, 6, 2), "bottle_capping": (4, 8, 6, 2),
                    "blind_cube_search": (4, 8, 6, 2)}
 
 
