@@ -2,18 +2,18 @@
 name: lamp_replacement
 description: pick up the bulb and screw it into the lamp socket
 memory_slots: 1
-# The deployed tracker also ends the active skill once its successor has been under way for 5 ticks
-# (a continuous successor's progress >= 0.3, a discrete one past its own threshold), or once a continuous
-# active skill's progress has stood still for 6 ticks at >= 0.75 (within 0.04): the continuous skills'
-# predictions reach 0.95 late or plateau under it when their event is not yet in memory. Both chosen on
-# 20 training episodes of the previous lamp scene (docs/journal.md, 2026-12-23) and checked again on the
-# current one (scene version 3, 60-epoch models): the alternatives move agreement by at most 0.01
-# (docs/deployment.md). Training's event selection is unaffected.
-successor_evidence: 0.3
-successor_ticks: 5
+# The deployed tracker also ends a continuous active skill whose progress has stood still for 10 ticks at
+# >= 0.75 (within 0.04): the continuous skills' predictions reach 0.95 late or plateau under it when their
+# event is not yet in memory; and a discrete skill entered with its prediction already past its threshold
+# must first fall below it (or stay active 10 ticks): "align bulb" can stand at 1 on the tick "reach lamp
+# socket" ends early. Chosen on 20 training episodes per seed with the 24-tick-window models: against
+# the previous settings (successor evidence 0.3 / 5 ticks, plateau 6 ticks, no guard) agreement 0.896 /
+# 0.746 -> 0.916 / 0.764 and tracker-mode MSE 9.43 / 9.48 -> 8.37 / 9.37 x 10^-3 (seeds 0 / 1;
+# docs/journal.md, 2026-12-24 afternoon). Training's event selection is unaffected.
 plateau_level: 0.75
-plateau_ticks: 6
+plateau_ticks: 10
 plateau_tolerance: 0.04
+entry_guard_ticks: 10
 start: reach bulb
 skills:
   - {name: reach bulb, progress_type: continuous, next: grasp bulb}

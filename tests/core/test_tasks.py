@@ -105,7 +105,7 @@ def test_plateau_rule_round_trips_and_defaults_off() -> None:
 
 
 def test_entry_guard_round_trips_validates_and_defaults_off() -> None:
-    lamp = builtin_task("lamp_replacement")
+    lamp = builtin_task("bottle_capping")
     assert lamp.entry_guard_ticks is None and "entry_guard_ticks" not in lamp.to_dict()
     task = task_from_dict(lamp.to_dict() | {"entry_guard_ticks": 8})
     assert task.entry_guard_ticks == 8 and task.to_dict()["entry_guard_ticks"] == 8
@@ -143,7 +143,7 @@ def test_a_stored_builtin_graph_runs_with_the_shipped_tracker_settings() -> None
     from skillformer_core.tasks import TRACKER_FIELDS, checkpoint_task
 
     lamp = builtin_task("lamp_replacement")
-    assert lamp.successor_evidence is not None and lamp.plateau_level is not None
+    assert lamp.entry_guard_ticks is not None and lamp.plateau_level is not None
     old = {k: v for k, v in lamp.to_dict().items() if k not in TRACKER_FIELDS}  # as trained before them
     vocab = {lamp.name: lamp.skill_names}
     for requested in (None, "", "lamp_replacement"):
@@ -151,10 +151,10 @@ def test_a_stored_builtin_graph_runs_with_the_shipped_tracker_settings() -> None
     retuned = replace(lamp, plateau_level=0.9)
     assert checkpoint_task({"task_spec": retuned.to_dict()}, vocab) == lamp  # the shipped settings win
     changed = replace(lamp, skills=(replace(lamp.skills[0], event_threshold=0.9),) + lamp.skills[1:],
-                      successor_evidence=None, plateau_level=None)
+                      entry_guard_ticks=None, plateau_level=None)
     got = checkpoint_task({"task_spec": changed.to_dict()}, vocab)  # another graph: as stored
     assert got == task_from_dict(changed.to_dict()) and got.skills[0].event_threshold == 0.9
-    assert got.successor_evidence is None and got.plateau_level is None
+    assert got.entry_guard_ticks is None and got.plateau_level is None
     assert lamp.graph_dict() == task_from_dict(old).graph_dict() and "plateau_level" not in lamp.graph_dict()
 
 

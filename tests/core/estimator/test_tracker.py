@@ -106,11 +106,10 @@ def test_successor_evidence_is_off_by_default() -> None:
 
 
 def test_shipped_tasks_successor_evidence() -> None:
-    """Lamp ships the recovery at (0.3, 5 ticks); bottle and blind search keep the paper's rule only."""
-    task = builtin_task("lamp_replacement")
-    assert (task.successor_evidence, task.successor_ticks) == (0.3, 5)
-    assert builtin_task("bottle_capping").successor_evidence is None
-    assert builtin_task("blind_cube_search").successor_evidence is None
+    """No shipped task uses the successor recovery with the current models; it still works as set."""
+    for name in ("lamp_replacement", "bottle_capping", "blind_cube_search"):
+        assert builtin_task(name).successor_evidence is None
+    task = _with_evidence("lamp_replacement", level=0.3, ticks=5)
     tracker = SkillTracker(task)
     assert tracker.successor_evidence(_progress(task, reach_bulb=0.9, grasp_bulb=0.29)) is None
     assert [tracker.successor_evidence(_progress(task, reach_bulb=0.9, grasp_bulb=0.3)) for _ in range(5)] == [
@@ -216,14 +215,15 @@ def test_only_continuous_skills_plateau() -> None:
 
 
 def test_shipped_tasks_plateau_rule() -> None:
-    """Lamp and blind search have the plateau rule at (0.75, 6 ticks, 0.04); bottle has none."""
+    """Blind search has the plateau rule at (0.75, 6 ticks, 0.04), lamp at (0.75, 10 ticks, 0.04); bottle none."""
     assert builtin_task("bottle_capping").plateau_level is None
     assert SkillTracker(builtin_task("bottle_capping")).plateau(0.9) is False
-    for name in ("lamp_replacement", "blind_cube_search"):
+    for name, ticks in (("lamp_replacement", 10), ("blind_cube_search", 6)):
         task = builtin_task(name)
-        assert (task.plateau_level, task.plateau_ticks, task.plateau_tolerance) == (0.75, 6, 0.04)
+        assert (task.plateau_level, task.plateau_ticks, task.plateau_tolerance) == (0.75, ticks, 0.04)
         tracker = SkillTracker(task)  # the first skill is continuous
-        assert [tracker.plateau(v) for v in (0.80, 0.81, 0.82, 0.83, 0.84, 0.84)] == [False] * 5 + [True]
+        values = [0.80 + 0.01 * min(i, 3) for i in range(ticks)]
+        assert [tracker.plateau(v) for v in values] == [False] * (ticks - 1) + [True]
 
 
 # ----------------------------------------------------------------------- entry guard (a spike on entering a skill)
@@ -234,11 +234,13 @@ def _with_guard(name: str = "lamp_replacement", ticks: int | None = 3):
 
 
 def test_entry_guard_is_off_by_default() -> None:
-    task = builtin_task("lamp_replacement")
-    assert task.entry_guard_ticks is None
+    task = _with_guard(ticks=None)
     tracker = SkillTracker(task)
     tracker.set_active("align bulb")  # discrete, tau 0.25
     assert all(tracker.threshold_allowed(0.9) for _ in range(5))
+    assert builtin_task("lamp_replacement").entry_guard_ticks == 10  # lamp ships the guard
+    assert builtin_task("bottle_capping").entry_guard_ticks is None
+    assert builtin_task("blind_cube_search").entry_guard_ticks is None
 
 
 def test_a_discrete_event_entered_above_its_threshold_waits_for_a_crossing() -> None:
