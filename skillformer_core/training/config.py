@@ -239,6 +239,13 @@ class TrainConfig:
     #: hedge on every such window, the true ones included. Training only: at inference the memory is the
     #: model's own events. None (the paper): every selected event as selected.
     event_max_lead: int | None = None
+    #: Stage 2, selected memories: event thresholds for the training-time selection only, per skill name
+    #: (the others keep the task's). {} (the paper): the task's thresholds, as at inference. A discrete
+    #: skill repeated in strokes (twist the bulb) can cross the paper's 0.25 on an earlier stroke's end;
+    #: a stricter threshold keeps those windows out of the memories the model trains with (and a late
+    #: selection is replaced by nothing worse than the true end's window). Inference always uses the
+    #: task's thresholds; the checkpoint stores the task unchanged.
+    selection_thresholds: dict[str, float] = field(default_factory=dict)
     seed: int = 0
     #: torch intra-op threads. 1 on the shared 2-core machines (see config/train/README.md "Threads").
     num_threads: int = 1
@@ -295,6 +302,14 @@ class TrainConfig:
         _check_number(owner, "event_dropout", self.event_dropout, 0.0, 0.9)
         if self.event_max_lead is not None:
             _check_int(owner, "event_max_lead", self.event_max_lead, 0)
+        if not isinstance(self.selection_thresholds, Mapping):
+            raise ConfigError(f"{owner}.selection_thresholds must be a mapping of skill name to threshold, "
+                              f"got {self.selection_thresholds!r}")
+        for name, tau in self.selection_thresholds.items():
+            if not isinstance(name, str) or not name:
+                raise ConfigError(f"{owner}.selection_thresholds: a skill name must be a non-empty string, got {name!r}")
+            _check_number(owner, f"selection_thresholds[{name!r}]", tau, 0.0, 1.0, low_open=True)
+        object.__setattr__(self, "selection_thresholds", {str(k): float(v) for k, v in self.selection_thresholds.items()})
         if self.conditional_targets not in CONDITIONAL_TARGETS:
             raise ConfigError(f"{owner}.conditional_targets must be one of {', '.join(CONDITIONAL_TARGETS)}, "
                               f"got {self.conditional_targets!r}")

@@ -29,6 +29,7 @@ Models without event memory (``use_memory: false``, FiLM) train the same way wit
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from typing import Any, Sequence
@@ -41,7 +42,7 @@ from ..errors import CheckpointError, ConfigError
 from ..estimator.batched import SelectedEvent
 from ..estimator.memory import memory_capacity_for, memory_schedule
 from ..recordings.dataset import EpisodeData
-from ..tasks import ProgressType
+from ..tasks import ProgressType, TaskSpec
 from .base_trainer import TrainerBase, TrainResult
 from .batches import SkillFormerStep, WindowBatcher
 from .config import TrainConfig
@@ -53,6 +54,20 @@ from .sampler import TickSampler, TickSamples, epoch_rng, shard_indices, termina
 __all__ = ["SkillFormerTrainer", "train"]
 
 
+def selection_task(task: TaskSpec, thresholds: dict[str, float]) -> TaskSpec:
+    """``task`` with the stage-2 selection's own event thresholds (``TrainConfig.selection_thresholds``);
+    ConfigError naming a skill the task does not have."""
+    if not thresholds:
+        return task
+    unknown = sorted(set(thresholds) - set(task.skill_names))
+    if unknown:
+        raise ConfigError(f"selection_thresholds names skill(s) {unknown} that task {task.name!r} does not have; "
+                          f"its skills: {', '.join(task.skill_names)}")
+    skills = tuple(dataclasses.replace(s, event_threshold=thresholds.get(s.name, s.event_threshold))
+                   for s in task.skills)
+    return dataclasses.replace(task, skills=skills)
+
+
 class SkillFormerTrainer(TrainerBase):
     """SkillFormer and its ablations (vision only, no events, h=2, no FAF, K=1) and the FiLM baseline."""
 
@@ -62,6 +77,7 @@ class SkillFormerTrainer(TrainerBase):
         if config.model_kind != "skillformer":
             raise ConfigError(f"SkillFormerTrainer needs model.kind 'skillformer', got {config.model_kind!r}")
         super().__init__(config, **kwargs)
+        self.selection_task = selection_task(self.task, config.selection_thresholds)
         self.capacity = memory_capacity_for(self.model.config, self.task)
         if self.model.config.has_memory and self.task.memory_slots > self.model.config.memory_slots:
             self._log(f"note: task {self.task.name!r} has K={self.task.memory_slots} but the model has "
@@ -176,12 +192,13 @@ class SkillFormerTrainer(TrainerBase):
         started = time.perf_counter()
         mode = self.config.stage2_events
         if mode == "annotated":
-            events = [annotated_events(self.task, ep) for ep in self.episodes]
+            events = [annotated_events(self.selection_task, ep) for ep in self.episodes]
         else:
             features = [self._episode_features(e) for e in range(len(self.episodes))]
             sources = {"selected": ["oracle"], "tracker": ["tracker"], "mixed": ["oracle", "tracker"]}[mode]
-            by_source = [select_events(self.model, self.task, self.episodes, self.embedding_table, self.capacity,
-                                       features=features, active_source=source) for source in sources]
+            by_source = [select_events(self.model, self.selection_task, self.episodes, self.embedding_table,
+                                       self.capacity, features=features, active_source=source)
+                         for source in sources]
             if len(by_source) == 1:
                 events = by_source[0]
             else:  # each episode's memory from one of the two, drawn per refresh (a resumed run draws the same)
@@ -202,7 +219,8 @@ class SkillFormerTrainer(TrainerBase):
         early = ""
         self.events_replaced = 0
         if lead is not None:
-            corrected = [replace_early_events(self.task, ep, evs, lead) for ep, evs in zip(self.episodes, events)]
+            corrected = [replace_early_events(self.selection_task, ep, evs, lead)
+                         for ep, evs in zip(self.episodes, events)]
             events = [evs for evs, _ in corrected]
             self.events_replaced = sum(n for _, n in corrected)
             early = f"; {self.events_replaced} fired more than {lead} ticks early, replaced by the annotated event"

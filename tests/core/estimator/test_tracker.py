@@ -282,13 +282,6 @@ def _blind(level: float | None = 0.9, ticks: int = 3):
     return replace(builtin_task("blind_cube_search"), revision_level=level, revision_ticks=ticks)
 
 
-def _progress(task, **values: float) -> list[float]:
-    row = [0.0] * task.num_skills
-    for name, value in values.items():
-        row[task.index(name.replace("_", " "))] = value
-    return row
-
-
 def test_revision_is_off_by_default() -> None:
     task = _blind(level=None)
     tracker = SkillTracker(task)

@@ -227,3 +227,25 @@ def test_init_config_is_self_contained_and_fits_the_task(tmp_path: Path) -> None
         init_config_dict("nope", "d", "o")
     with pytest.raises(ConfigError, match=r"task file .*missing\.yaml does not exist"):
         init_config_dict(str(tmp_path / "missing.yaml"), "d", "o")
+
+
+def test_selection_thresholds_are_validated_and_change_only_the_selection() -> None:
+    from skillformer_core.tasks import builtin_task
+    from skillformer_core.training.trainer import selection_task
+
+    base = load_train_config(TRAIN_DIR / "cpu_lamp_replacement.yaml").to_dict()
+    config = train_config_from_dict({**base, "selection_thresholds": {"twist bulb": 0.45}})
+    assert config.selection_thresholds == {"twist bulb": 0.45}
+    assert train_config_from_dict(config.to_dict()) == config
+    for bad, match in (({"twist bulb": 0.0}, r"selection_thresholds\['twist bulb'\] must be a number in \(0"),
+                       ({"twist bulb": 1.5}, "must be a number in"), ({"twist bulb": "high"}, "must be a number"),
+                       ({"": 0.5}, "non-empty string"), ([0.5], "must be a mapping")):
+        with pytest.raises(ConfigError, match=match):
+            train_config_from_dict({**base, "selection_thresholds": bad})
+    lamp = builtin_task("lamp_replacement")
+    assert selection_task(lamp, {}) is lamp
+    strict = selection_task(lamp, {"twist bulb": 0.45})
+    assert strict.thresholds() == lamp.thresholds()[:-1] + (0.45,)
+    assert strict.to_dict() | {"skills": None} == lamp.to_dict() | {"skills": None}  # tracker settings kept
+    with pytest.raises(ConfigError, match=r"selection_thresholds names skill\(s\) \['twist cap'\]"):
+        selection_task(lamp, {"twist cap": 0.45})

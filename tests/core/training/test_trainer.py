@@ -269,6 +269,26 @@ def test_stage2_events_annotated_fill_memory_from_the_targets(lamp_export: Path,
     assert trainer._schedules[0][first, 0] == -1 and trainer._schedules[0][first + 1, 0] == first  # usable from t+1
 
 
+def test_selection_thresholds_move_the_selected_events_not_the_task(lamp_export: Path, lamp_embeddings,
+                                                                     tmp_path: Path) -> None:
+    """A stricter training-time threshold for the discrete "twist bulb" retains its window later on the
+    ramp to 1; the other skills' events, and the task the checkpoint stores, are unchanged."""
+    paper = _trainer(lamp_export, tmp_path / "p", lamp_embeddings, stage2_events="annotated")
+    strict = _trainer(lamp_export, tmp_path / "s", lamp_embeddings, stage2_events="annotated",
+                      selection_thresholds={"twist bulb": 0.9})
+    assert strict.task == paper.task and strict.selection_task.thresholds()[-1] == 0.9
+    twist = paper.task.index("twist bulb")
+    later = 0
+    for a, b in zip(paper.select_events(), strict.select_events()):
+        assert [(e.tick, e.skill_index) for e in a if e.skill_index != twist] == \
+            [(e.tick, e.skill_index) for e in b if e.skill_index != twist]
+        ticks_a = [e.tick for e in a if e.skill_index == twist]
+        ticks_b = [e.tick for e in b if e.skill_index == twist]
+        assert len(ticks_a) == len(ticks_b) and all(tb >= ta for ta, tb in zip(ticks_a, ticks_b))
+        later += sum(tb > ta for ta, tb in zip(ticks_a, ticks_b))
+    assert later > 0
+
+
 def test_terminal_weight_draws_the_terminal_ticks_more_often(lamp_export: Path, lamp_embeddings,
                                                              tmp_path: Path) -> None:
     from skillformer_core.tasks import ProgressType
