@@ -489,7 +489,7 @@ def test_entry_guard_waits_for_a_discrete_skill_to_cross_its_threshold() -> None
         events = [r.event for r in run(estimator, sched, 9) if r.event is not None]
         return [(e.tick, e.trigger) for e in events if e.skill == "align bulb"]
 
-    plain = dataclasses.replace(LAMP, successor_evidence=None, plateau_level=None)
+    plain = dataclasses.replace(LAMP, successor_evidence=None, plateau_level=None, entry_guard_ticks=None)
     assert align_event(plain, spike) == [(3, "threshold")]
     guarded = dataclasses.replace(plain, entry_guard_ticks=10)
     assert align_event(guarded, spike) == [(7, "threshold")]
