@@ -274,9 +274,7 @@ def task_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> TaskSpec:
     """Build and validate a :class:`TaskSpec` from parsed YAML/JSON; a TaskError names ``source``."""
     if not isinstance(data, Mapping):
         raise TaskError(f"{source}: a task must be a mapping, got {type(data).__name__}")
-    allowed = {"name", "description", "memory_slots", "start", "skills", "successor_evidence",
-               "successor_ticks", "plateau_level", "plateau_ticks", "plateau_tolerance", "entry_guard_ticks",
-               "revision_level", "revision_ticks"}
+    allowed = {"name", "description", "memory_slots", "start", "skills", *TRACKER_FIELDS}
     unknown = set(data) - allowed
     if unknown:
         raise TaskError(f"{source}: unknown task field(s) {sorted(unknown)}; allowed {sorted(allowed)}")
@@ -323,14 +321,7 @@ def task_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> TaskSpec:
         memory_slots=memory_slots,
         start=str(data.get("start", skills[0].name)),
         description=str(data.get("description", "")),
-        successor_evidence=data.get("successor_evidence"),
-        successor_ticks=data.get("successor_ticks", 5),
-        plateau_level=data.get("plateau_level"),
-        plateau_ticks=data.get("plateau_ticks", 10),
-        plateau_tolerance=data.get("plateau_tolerance", 0.02),
-        entry_guard_ticks=data.get("entry_guard_ticks"),
-        revision_level=data.get("revision_level"),
-        revision_ticks=data.get("revision_ticks", 5),
+        **{name: data[name] for name in TRACKER_FIELDS if name in data},  # the rest keep TaskSpec's defaults
     )
 
 

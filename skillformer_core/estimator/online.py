@@ -507,7 +507,6 @@ class OnlineEstimator:
             trigger=trigger,
         )
 
-
     def _revised(self, tick: int, stamp_ns: int, progress: np.ndarray, source: ActiveSource, skill: int,
                  outcome: int) -> EventRecord:
         """The event of a conditional skill whose outcome the tracker revised (SkillTracker.revision)."""
