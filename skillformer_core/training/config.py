@@ -191,6 +191,17 @@ class TrainConfig:
     #: threshold, so the event never fires and the memory never holds the skill. > 1 weights those
     #: ticks more (the loss then by the same factor).
     continuous_terminal_weight: float = 1.0
+    #: Sampling weight of the ``post_terminal_ticks`` ticks that follow the end of each discrete or
+    #: conditional skill instance (its target held at its outcome, the skill no longer active) relative to
+    #: every other tick. 1 (the paper): uniform. After such a skill ends, the present often looks as it did
+    #: while the skill was still under way (lamp: the pause after the last twist stroke is the pause between
+    #: strokes), so only the retained window of its event says it is done; these are the ticks where the
+    #: model learns to hold the outcome from the memory, a few dozen per episode. > 1 draws them more often
+    #: (the loss then weighted toward them by the same factor). Where they meet the ticks of the other two
+    #: weights, the weights multiply.
+    post_terminal_weight: float = 1.0
+    #: How many ticks after a discrete / conditional skill's end ``post_terminal_weight`` covers.
+    post_terminal_ticks: int = 25
     #: Where the stage-2 memory comes from. "selected" (the paper): the windows the current predictor
     #: itself retains with the annotated active skill (the paper's protocol), re-selected every R epochs.
     #: "tracker": the same, with the active skill followed by the skill tracker from these events, as the
@@ -299,6 +310,8 @@ class TrainConfig:
         _check_number(owner, "terminal_weight", self.terminal_weight, 0.0, 1000.0, low_open=True)
         _check_number(owner, "continuous_terminal_weight", self.continuous_terminal_weight, 0.0, 1000.0,
                       low_open=True)
+        _check_number(owner, "post_terminal_weight", self.post_terminal_weight, 0.0, 1000.0, low_open=True)
+        _check_int(owner, "post_terminal_ticks", self.post_terminal_ticks, 1)
         _check_number(owner, "event_dropout", self.event_dropout, 0.0, 0.9)
         if self.event_max_lead is not None:
             _check_int(owner, "event_max_lead", self.event_max_lead, 0)

@@ -8,7 +8,9 @@ proportionally more often), unless per-tick sampling weights are given: :func:`t
 makes the terminal ticks of discrete and conditional skills (where their target leaves 0, one to a few
 ticks per instance) ``terminal_weight`` times as likely as any other tick (``TrainConfig.terminal_weight``;
 1, uniform, is the paper's); :func:`threshold_tick_weights` does the same for the ticks where a continuous
-skill's target has reached its event threshold (``TrainConfig.continuous_terminal_weight``).
+skill's target has reached its event threshold (``TrainConfig.continuous_terminal_weight``), and
+:func:`post_terminal_tick_weights` for the ticks right after a discrete or conditional skill has ended
+(``TrainConfig.post_terminal_weight``).
 
 Skill query rule: with probability ``alpha`` the annotated active skill at the tick is queried (when
 no skill is active at that tick, a skill is drawn uniformly from the whole vocabulary); otherwise a
@@ -30,8 +32,8 @@ import numpy as np
 
 from ..errors import ConfigError
 
-__all__ = ["TickSamples", "TickSampler", "epoch_rng", "shard_indices", "terminal_tick_weights",
-           "threshold_tick_weights"]
+__all__ = ["TickSamples", "TickSampler", "epoch_rng", "post_terminal_tick_weights", "shard_indices",
+           "terminal_tick_weights", "threshold_tick_weights"]
 
 
 def epoch_rng(seed: int, epoch: int, stream: int = 0) -> np.random.Generator:
@@ -129,6 +131,30 @@ def terminal_tick_weights(active: np.ndarray, targets: np.ndarray, terminal_skil
     active, targets, rows = _active_rows(active, targets, terminal_skills)
     out = np.ones(active.shape[0], dtype=np.float64)
     out[rows[targets[rows, active[rows]] != 0]] = weight
+    return out
+
+
+def post_terminal_tick_weights(active: np.ndarray, terminal_skills: Sequence[int], weight: float,
+                               ticks: int) -> np.ndarray:
+    """Sampling weight ``(T,)`` float64 of each tick of one episode: ``weight`` on the ``ticks`` ticks that
+    follow the last tick of each instance of one of ``terminal_skills`` (the task's discrete and
+    conditional skills; an instance is a run of consecutive ticks with that active skill), 1 elsewhere.
+
+    Those are the ticks right after such a skill ended, where its target holds the outcome and the
+    present may look as it did while the skill was under way: only the memory of its event tells them
+    apart. The window stops at the episode's end; windows of two instances may overlap (weight once).
+    """
+    weight = _check_weight(weight)
+    if isinstance(ticks, bool) or not isinstance(ticks, (int, np.integer)) or ticks < 1:
+        raise ConfigError(f"post-terminal ticks must be an integer >= 1, got {ticks!r}")
+    active = np.asarray(active, dtype=np.int64)
+    out = np.ones(active.shape[0], dtype=np.float64)
+    if active.size < 2:
+        return out
+    skills = np.asarray(list(terminal_skills), dtype=np.int64)
+    ends = np.nonzero(np.isin(active[:-1], skills) & (active[1:] != active[:-1]))[0]
+    for end in ends:
+        out[end + 1:end + 1 + int(ticks)] = weight
     return out
 
 

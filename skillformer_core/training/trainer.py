@@ -49,7 +49,8 @@ from .config import TrainConfig
 from .events import annotated_events, replace_early_events, select_events
 from .feature_cache import FrozenFeatures
 from .run_dir import atomic_write_text
-from .sampler import TickSampler, TickSamples, epoch_rng, shard_indices, terminal_tick_weights, threshold_tick_weights
+from .sampler import (TickSampler, TickSamples, epoch_rng, post_terminal_tick_weights, shard_indices,
+                      terminal_tick_weights, threshold_tick_weights)
 
 __all__ = ["SkillFormerTrainer", "train"]
 
@@ -83,16 +84,20 @@ class SkillFormerTrainer(TrainerBase):
             self._log(f"note: task {self.task.name!r} has K={self.task.memory_slots} but the model has "
                       f"{self.model.config.memory_slots} event slots; training with K={self.capacity}")
         weights = None
-        if config.terminal_weight != 1.0 or config.continuous_terminal_weight != 1.0:
+        if config.terminal_weight != 1.0 or config.continuous_terminal_weight != 1.0 \
+                or config.post_terminal_weight != 1.0:
             terminal = [i for i, skill in enumerate(self.task.skills)
                         if skill.progress_type in (ProgressType.DISCRETE, ProgressType.CONDITIONAL)]
             continuous = [i for i, skill in enumerate(self.task.skills)
                           if skill.progress_type is ProgressType.CONTINUOUS]
-            # The two sets of ticks are disjoint (a tick has one active skill): their weights multiply.
+            # The first two sets of ticks are disjoint (a tick has one active skill); the post-terminal
+            # ticks follow a skill's end and may meet a continuous successor's: the weights multiply.
             weights = [terminal_tick_weights(np.asarray(ep.active), np.asarray(ep.targets), terminal,
                                              config.terminal_weight)
                        * threshold_tick_weights(np.asarray(ep.active), np.asarray(ep.targets), continuous,
                                                 self.task.thresholds(), config.continuous_terminal_weight)
+                       * post_terminal_tick_weights(np.asarray(ep.active), terminal, config.post_terminal_weight,
+                                                    config.post_terminal_ticks)
                        for ep in self.episodes]
         self.sampler = TickSampler([np.asarray(ep.active) for ep in self.episodes], self.task.num_skills,
                                    config.alpha, weights=weights)

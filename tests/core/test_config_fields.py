@@ -64,7 +64,7 @@ def _train() -> TrainConfig:
         data=Path("/data/x"), out=Path("/runs/y"), batch_size=7, stage1_epochs=2, stage2_epochs=3,
         samples_per_epoch=70, lr=3e-4, encoder_lr=2e-5, weight_decay=0.2, grad_clip=0.5, schedule="cosine",
         warmup_steps=5, min_lr_ratio=0.1, alpha=0.6, queries_per_tick=2, terminal_weight=4.0,
-        continuous_terminal_weight=3.0,
+        continuous_terminal_weight=3.0, post_terminal_weight=2.5, post_terminal_ticks=7,
         stage2_events="annotated", conditional_targets="ramp", init_from=Path("/runs/a/model"), encoder_epochs=2, event_refresh_every=4, memory_grad=True, event_dropout=0.25, event_max_lead=7,
         selection_thresholds={"align cap": 0.4},
         seed=3, num_threads=2,

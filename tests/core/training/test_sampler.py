@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from skillformer_core.errors import ConfigError
-from skillformer_core.training.sampler import (TickSampler, epoch_rng, shard_indices, terminal_tick_weights,
-                                               threshold_tick_weights)
+from skillformer_core.training.sampler import (TickSampler, epoch_rng, post_terminal_tick_weights, shard_indices,
+                                               terminal_tick_weights, threshold_tick_weights)
 
 S = 5
 
@@ -126,6 +126,30 @@ def test_terminal_tick_weights_mark_discrete_ramps_and_conditional_outcomes() ->
             terminal_tick_weights(active, targets, [1, 2], bad)
     with pytest.raises(ConfigError, match="targets must be"):
         terminal_tick_weights(active, targets[:5], [1, 2], 2.0)
+
+
+def test_post_terminal_tick_weights_mark_the_ticks_after_each_discrete_or_conditional_end() -> None:
+    # Ticks 0-2 skill 0 (continuous), 3-5 skill 1 (discrete), 6-7 none, 8-9 skill 1 again, 10-12 skill 2
+    # (conditional), which ends the episode.
+    active = np.array([0] * 3 + [1] * 3 + [-1] * 2 + [1] * 2 + [2] * 3)
+    weights = post_terminal_tick_weights(active, terminal_skills=[1, 2], weight=4.0, ticks=3)
+    expected = np.ones(13)
+    expected[[6, 7, 8]] = 4.0  # after the first instance of skill 1 (its second instance's first tick too)
+    expected[[10, 11, 12]] = 4.0  # after the second; skill 2 ends at the episode's end: nothing after it
+    assert np.array_equal(weights, expected)
+    # The continuous skill's end (tick 2) is not marked; one tick each.
+    expected = np.ones(13)
+    expected[[6, 10]] = 2.0
+    assert np.array_equal(post_terminal_tick_weights(active, [1, 2], 2.0, 1), expected)
+    assert np.array_equal(post_terminal_tick_weights(active, [1, 2], 1.0, 5), np.ones(13))
+    assert np.array_equal(post_terminal_tick_weights(active, [], 4.0, 5), np.ones(13))
+    assert np.array_equal(post_terminal_tick_weights(np.array([1]), [1], 4.0, 5), np.ones(1))
+    for bad in (0.0, -1.0, float("nan"), True):
+        with pytest.raises(ConfigError, match="terminal weight"):
+            post_terminal_tick_weights(active, [1, 2], bad, 3)
+    for bad in (0, -2, 1.5, True):
+        with pytest.raises(ConfigError, match="post-terminal ticks"):
+            post_terminal_tick_weights(active, [1, 2], 2.0, bad)
 
 
 def test_threshold_tick_weights_mark_where_a_continuous_target_reaches_its_threshold() -> None:

@@ -334,6 +334,36 @@ def test_continuous_terminal_weight_draws_the_ticks_past_the_threshold_more_ofte
         train_config_from_dict(tiny_train_dict(lamp_export, tmp_path / "x", continuous_terminal_weight=0))
 
 
+def test_post_terminal_weight_draws_the_ticks_after_a_discrete_end_more_often(lamp_export: Path, lamp_embeddings,
+                                                                               tmp_path: Path) -> None:
+    from skillformer_core.tasks import ProgressType
+
+    def post_fraction(trainer: SkillFormerTrainer, ticks: int) -> float:
+        samples = trainer.epoch_samples(0)
+        discrete = [i for i, s in enumerate(trainer.task.skills) if s.progress_type is not ProgressType.CONTINUOUS]
+        marked = []
+        for ep in trainer.episodes:
+            active = np.asarray(ep.active)
+            after = np.zeros(len(active), dtype=bool)
+            for end in np.nonzero(np.isin(active[:-1], discrete) & (active[1:] != active[:-1]))[0]:
+                after[end + 1:end + 1 + ticks] = True
+            marked.append(after)
+        return float(np.mean([marked[e][t] for e, t in zip(samples.episode, samples.tick)]))
+
+    uniform = _trainer(lamp_export, tmp_path / "u", lamp_embeddings, samples_per_epoch=4096)
+    boosted = _trainer(lamp_export, tmp_path / "b", lamp_embeddings, samples_per_epoch=4096,
+                       post_terminal_weight=8, post_terminal_ticks=6)
+    base, boost = post_fraction(uniform, 6), post_fraction(boosted, 6)
+    assert 0.0 < base < 0.3
+    assert boost == pytest.approx(8 * base / (1 - base + 8 * base), rel=0.25)
+    # The weight is off by default: the uniform trainer drew no tick more often than another.
+    assert uniform.config.post_terminal_weight == 1.0 and uniform.config.post_terminal_ticks == 25
+    with pytest.raises(ConfigError, match="post_terminal_weight must be a number in"):
+        train_config_from_dict(tiny_train_dict(lamp_export, tmp_path / "x", post_terminal_weight=0))
+    with pytest.raises(ConfigError, match="post_terminal_ticks must be an integer >= 1"):
+        train_config_from_dict(tiny_train_dict(lamp_export, tmp_path / "x", post_terminal_ticks=0))
+
+
 def test_evaluation_during_training_is_logged_every_n_epochs(lamp_export: Path, lamp_embeddings,
                                                              tmp_path: Path) -> None:
     # 3 epochs, every 2: after epoch 1 and after the last one (epoch 2), on the one held-out episode.
