@@ -202,6 +202,17 @@ class TrainConfig:
     post_terminal_weight: float = 1.0
     #: How many ticks after a discrete / conditional skill's end ``post_terminal_weight`` covers.
     post_terminal_ticks: int = 25
+    #: Stage 2: sampling weight of *hard negatives*, relative to every other tick: the ticks where the
+    #: annotated active skill is discrete or conditional, its target is still 0, and the current model
+    #: (with the memories stage 2 trains it with) already predicts ``|progress| >= hard_negative_level``
+    #: for it; found anew every ``event_refresh_every`` epochs from that many epochs into stage 2, with
+    #: the events. 1 (the paper): off. ``terminal_weight`` draws a discrete skill's terminal ticks more
+    #: often; the ticks that look like them but are not its end (lamp: the end of an earlier twist stroke)
+    #: keep their uniform weight, so the squared error settles at a false alarm there (0.3-0.5 on lamp's
+    #: earlier strokes). These are the ticks where it does; multiplies with the other weights.
+    hard_negative_weight: float = 1.0
+    #: The prediction at or beyond which a zero-target tick counts as a hard negative.
+    hard_negative_level: float = 0.2
     #: Where the stage-2 memory comes from. "selected" (the paper): the windows the current predictor
     #: itself retains with the annotated active skill (the paper's protocol), re-selected every R epochs.
     #: "tracker": the same, with the active skill followed by the skill tracker from these events, as the
@@ -312,6 +323,8 @@ class TrainConfig:
                       low_open=True)
         _check_number(owner, "post_terminal_weight", self.post_terminal_weight, 0.0, 1000.0, low_open=True)
         _check_int(owner, "post_terminal_ticks", self.post_terminal_ticks, 1)
+        _check_number(owner, "hard_negative_weight", self.hard_negative_weight, 0.0, 1000.0, low_open=True)
+        _check_number(owner, "hard_negative_level", self.hard_negative_level, 0.0, 1.0, low_open=True)
         _check_number(owner, "event_dropout", self.event_dropout, 0.0, 0.9)
         if self.event_max_lead is not None:
             _check_int(owner, "event_max_lead", self.event_max_lead, 0)

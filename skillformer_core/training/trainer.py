@@ -99,8 +99,13 @@ class SkillFormerTrainer(TrainerBase):
                        * post_terminal_tick_weights(np.asarray(ep.active), terminal, config.post_terminal_weight,
                                                     config.post_terminal_ticks)
                        for ep in self.episodes]
+        self._base_weights = weights
         self.sampler = TickSampler([np.asarray(ep.active) for ep in self.episodes], self.task.num_skills,
                                    config.alpha, weights=weights)
+        if config.hard_negative_weight != 1.0 and self.context.distributed:
+            raise ConfigError("hard_negative_weight is not supported under DDP; train on one process")
+        self.hard_negatives: list[np.ndarray] | None = None
+        self.hard_negatives_epoch = -1
         if config.encoder_epochs and self.context.distributed:
             raise ConfigError("encoder_epochs (freezing the encoders mid-run) is not supported under DDP; "
                               "train on one process or set encoder_epochs: 0")
@@ -246,6 +251,70 @@ class SkillFormerTrainer(TrainerBase):
                 self._log_record({"step": self.global_step, "epoch": epoch,
                                   "events": sum(len(x) for x in self.events or []),
                                   "events_replaced": self.events_replaced})
+        if self.hard_negatives_due(epoch) and self.hard_negatives_epoch != epoch:
+            self._set_hard_negatives(self.find_hard_negatives(), epoch)
+            self._log_record({"step": self.global_step, "epoch": epoch,
+                              "hard_negatives": int(sum(len(x) for x in self.hard_negatives or []))})
+
+    # ------------------------------------------------------------------------------ hard negatives
+    def hard_negatives_due(self, epoch: int) -> bool:
+        """With ``hard_negative_weight`` set: every R epochs from R epochs into stage 2 (after the events,
+        so with the memories the epoch trains with), with or without a memory. Not at stage 2's start:
+        the model there has not been trained with its memories yet, and a fresh or RGB-stage head is at
+        or beyond the level on most ticks (lamp: 18.6k of the 24.9k candidates), which would turn the
+        first R epochs into training on those ticks alone."""
+        first = self.config.stage1_epochs
+        every = self.config.event_refresh_every
+        return self.config.hard_negative_weight != 1.0 and epoch >= first + every and (epoch - first) % every == 0
+
+    def find_hard_negatives(self, chunk: int = 512) -> list[np.ndarray]:
+        """Per episode, the ticks (sorted int64) whose annotated active skill is discrete or conditional,
+        whose target for it is 0, and where the current model, fed exactly as a training step feeds it
+        (same windows, same memory schedule), predicts ``|progress| >= hard_negative_level`` for it."""
+        started = time.perf_counter()
+        terminal = np.array([s.progress_type in (ProgressType.DISCRETE, ProgressType.CONDITIONAL)
+                             for s in self.task.skills])
+        level = self.config.hard_negative_level
+        was_training = self.model.training
+        self.model.eval()
+        out: list[np.ndarray] = []
+        candidates = 0
+        try:
+            with torch.no_grad():
+                for e, ep in enumerate(self.episodes):
+                    active = np.asarray(ep.active, dtype=np.int64)
+                    targets = np.asarray(ep.targets)
+                    valid = active >= 0
+                    ticks = np.flatnonzero(valid & terminal[np.where(valid, active, 0)])
+                    ticks = ticks[targets[ticks, active[ticks]] == 0]
+                    candidates += ticks.size
+                    hard = []
+                    for lo in range(0, ticks.size, chunk):
+                        part = ticks[lo:lo + chunk]
+                        skills = active[part]
+                        samples = TickSamples(np.full(part.size, e, np.int64), part, skills, np.ones(part.size, bool))
+                        batch = self.batcher.build(samples, self._schedules)
+                        predicted = self.forward_module(batch, self.embedding_table[batch.skill]).float().cpu().numpy()
+                        hard.append(part[np.abs(predicted) >= level])
+                    out.append(np.concatenate(hard) if hard else np.zeros(0, np.int64))
+        finally:
+            self.model.train(was_training)
+        found = sum(x.size for x in out)
+        self._log(f"hard negatives: {found} of {candidates} zero-target ticks of discrete / conditional skills at "
+                  f"|p| >= {level:g} in {time.perf_counter() - started:.1f} s")
+        return out
+
+    def _set_hard_negatives(self, ticks: list[np.ndarray], epoch: int) -> None:
+        """Use ``ticks[e]`` as episode e's hard negatives from now on: rebuild the sampler's weights."""
+        self.hard_negatives = [np.asarray(t, dtype=np.int64) for t in ticks]
+        self.hard_negatives_epoch = epoch
+        weights = []
+        for e, ep in enumerate(self.episodes):
+            w = np.ones(ep.num_ticks) if self._base_weights is None else np.array(self._base_weights[e], copy=True)
+            w[self.hard_negatives[e]] *= self.config.hard_negative_weight
+            weights.append(w)
+        self.sampler = TickSampler([np.asarray(ep.active) for ep in self.episodes], self.task.num_skills,
+                                   self.config.alpha, weights=weights)
 
     def _events_json(self) -> dict[str, Any]:
         return {
@@ -256,13 +325,18 @@ class SkillFormerTrainer(TrainerBase):
         }
 
     def extra_state(self) -> dict[str, Any]:
-        return {"events": self._events_json() if self.events is not None else None}
+        hard = None if self.hard_negatives is None else {
+            "epoch": self.hard_negatives_epoch,
+            "episodes": {ep.episode: [int(t) for t in ticks] for ep, ticks in zip(self.episodes, self.hard_negatives)},
+        }
+        return {"events": self._events_json() if self.events is not None else None, "hard_negatives": hard}
 
     def load_extra_state(self, state: dict[str, Any]) -> None:
         saved = state.get("events")
         if saved is None:
             self.events, self.events_epoch = None, -1
             self._schedules = self._empty_schedules()
+            self._load_hard_negatives(state.get("hard_negatives"))
             return
         by_id = saved["episodes"]
         missing = [ep.episode for ep in self.episodes if ep.episode not in by_id]
@@ -270,6 +344,17 @@ class SkillFormerTrainer(TrainerBase):
             raise CheckpointError(f"checkpointed events do not cover the training episodes {missing[:5]}")
         events = [[SelectedEvent.from_dict(d) for d in by_id[ep.episode]] for ep in self.episodes]
         self._set_events(events, int(saved["epoch"]))
+        self._load_hard_negatives(state.get("hard_negatives"))
+
+    def _load_hard_negatives(self, saved: dict[str, Any] | None) -> None:
+        if saved is None:
+            return
+        by_id = saved["episodes"]
+        missing = [ep.episode for ep in self.episodes if ep.episode not in by_id]
+        if missing:
+            raise CheckpointError(f"checkpointed hard negatives do not cover the training episodes {missing[:5]}")
+        self._set_hard_negatives([np.asarray(by_id[ep.episode], dtype=np.int64) for ep in self.episodes],
+                                 int(saved["epoch"]))
 
     # ------------------------------------------------------------------------------ steps
     def epoch_samples(self, epoch: int) -> TickSamples:

@@ -10,6 +10,9 @@ lies in ``[start_ns, end_ns]``, the rule of :func:`~skillformer_core.recordings.
 * ``twist_end_matched`` (lamp, touch): the same positives vs the last ``0.5 s`` of every *earlier* stroke
   (stroke times from the generator's script, rebuilt from the bag's ``synth.json``). The camera motion
   of those ticks is the same, so a probe that passes ``twist_end`` by the stroke phase fails here.
+* ``twist_terminal_matched`` (lamp, touch): the last 2 ticks of the last stroke (the twist's discrete
+  target ramps there, and its event must fire there for the memory to hold it) vs the ticks of the same
+  ``0.1 s`` phase of every earlier stroke: what a detector can know at the event tick itself.
 * ``twist_done_matched`` (lamp, none: memory): after the last stroke the hand eases off, turns back and
   pauses as it does between strokes, then lets go. Ticks of that pause from ``TWIST_DONE_SKIP_S`` after
   the stroke's end until the fingers open = 1 (the twist is done), vs ticks of the pauses between strokes
@@ -80,6 +83,10 @@ def _twist_end_matched(episode: Any) -> CueLabels:
     return _matched(episode, "twist bulb", "twist_strokes", 0.5, end_s=0.5)
 
 
+def _twist_terminal_matched(episode: Any) -> CueLabels:
+    return _matched(episode, "twist bulb", "twist_strokes", 0.1, end_ticks=2)
+
+
 def _twist_done_matched(episode: Any) -> CueLabels:
     facts, t0_ns = generator_facts(episode)
     twist = skill_instances(_annotation(episode), "twist bulb")[-1]
@@ -133,6 +140,8 @@ CUES: dict[str, CueSpec] = {c.name: c for c in (
             "twist bulb: last 0.5 s (1) vs as many of the 1.5 s before (0)", _twist_end),
     CueSpec("twist_end_matched", "lamp_replacement", "tactile",
             "twist bulb: last 0.5 s (1) vs the last 0.5 s of earlier strokes (0)", _twist_end_matched),
+    CueSpec("twist_terminal_matched", "lamp_replacement", "tactile",
+            "twist bulb: its last 2 ticks (1) vs the same 0.1 s phase of earlier strokes (0)", _twist_terminal_matched),
     CueSpec("twist_done_matched", "lamp_replacement", "none (memory)",
             f"after the last twist: the pause before letting go, from {TWIST_DONE_SKIP_S} s after the stroke (1), "
             "vs the same part of the pauses between strokes (0)", _twist_done_matched),

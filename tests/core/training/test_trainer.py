@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -362,6 +363,76 @@ def test_post_terminal_weight_draws_the_ticks_after_a_discrete_end_more_often(la
         train_config_from_dict(tiny_train_dict(lamp_export, tmp_path / "x", post_terminal_weight=0))
     with pytest.raises(ConfigError, match="post_terminal_ticks must be an integer >= 1"):
         train_config_from_dict(tiny_train_dict(lamp_export, tmp_path / "x", post_terminal_ticks=0))
+
+
+def test_hard_negatives_are_the_zero_target_ticks_the_model_already_predicts_and_are_drawn_more_often(
+        lamp_export: Path, lamp_embeddings, tmp_path: Path) -> None:
+    from skillformer_core.tasks import ProgressType
+    from skillformer_core.training.sampler import TickSamples
+
+    level = 0.02  # below the tiny model's outputs on most of the test set's few candidates
+    trainer = _trainer(lamp_export, tmp_path / "run", lamp_embeddings, samples_per_epoch=4096,
+                       hard_negative_weight=8, hard_negative_level=level)
+    # Stage 2 is epochs 1-2, refreshed every epoch: not at its start, from one refresh into it.
+    assert [trainer.hard_negatives_due(e) for e in range(3)] == [False, False, True]
+    trainer.on_epoch_start(1)
+    assert trainer.hard_negatives is None
+    uniform_samples = trainer.epoch_samples(2)
+    trainer.on_epoch_start(2)  # events, then hard negatives with those memories
+    assert trainer.hard_negatives_epoch == 2 and trainer.hard_negatives is not None
+    terminal = {i for i, s in enumerate(trainer.task.skills) if s.progress_type is not ProgressType.CONTINUOUS}
+    trainer.model.eval()
+    found = checked = 0
+    values: list[float] = []
+    with torch.no_grad():
+        for e, (ep, hard) in enumerate(zip(trainer.episodes, trainer.hard_negatives)):
+            active, targets = np.asarray(ep.active), np.asarray(ep.targets)
+            candidates = [t for t in range(ep.num_ticks) if active[t] in terminal and targets[t, active[t]] == 0]
+            for t in candidates:  # one tick at a time, not in the search's chunks
+                batch = trainer.batcher.build(TickSamples(np.array([e]), np.array([t]), np.array([active[t]]),
+                                                          np.array([True])), trainer._schedules)
+                value = float(trainer.forward_module(batch, trainer.embedding_table[batch.skill])[0])
+                assert (t in set(hard.tolist())) == (abs(value) >= level), (e, t, value)
+                values.append(abs(value))
+                checked += 1
+            assert set(hard.tolist()) <= set(candidates)
+            found += hard.size
+    trainer.model.train()
+    assert checked >= 10 and found > 0
+    # A level between the candidates' values splits them the same way.
+    middle = float(np.median(values))
+    trainer.config = dataclasses.replace(trainer.config, hard_negative_level=middle)
+    split = trainer.find_hard_negatives()
+    assert sum(x.size for x in split) == sum(v >= middle for v in values)
+
+    def hard_fraction(samples) -> float:
+        marked = [set(h.tolist()) for h in trainer.hard_negatives]
+        return float(np.mean([t in marked[e] for e, t in zip(samples.episode, samples.tick)]))
+
+    base, boost = hard_fraction(uniform_samples), hard_fraction(trainer.epoch_samples(2))
+    assert 0.0 < base < 0.5
+    assert boost == pytest.approx(8 * base / (1 - base + 8 * base), rel=0.25)
+    with pytest.raises(ConfigError, match="hard_negative_level must be a number in"):
+        train_config_from_dict(tiny_train_dict(lamp_export, tmp_path / "x", hard_negative_level=0))
+    with pytest.raises(ConfigError, match="hard_negative_weight must be a number in"):
+        train_config_from_dict(tiny_train_dict(lamp_export, tmp_path / "x", hard_negative_weight=-1))
+
+
+@pytest.mark.parametrize("memory", [True, False])
+def test_resume_with_hard_negatives_is_bit_identical(lamp_export: Path, lamp_embeddings, tmp_path: Path,
+                                                     memory: bool) -> None:
+    changes = dict(hard_negative_weight=5, hard_negative_level=0.02)
+    if not memory:
+        changes["model"] = tiny_model_dict(use_memory=False)
+    full = _trainer(lamp_export, tmp_path / "full", lamp_embeddings, **changes)
+    full.fit()
+    first = _trainer(lamp_export, tmp_path / "split", lamp_embeddings, **changes)
+    first.fit(max_steps=7)  # mid epoch 2, after the search: the checkpoint holds the hard negatives
+    second = _trainer(lamp_export, tmp_path / "split", lamp_embeddings, **changes)
+    second.fit(resume=True)
+    assert second.hard_negatives_epoch == full.hard_negatives_epoch == 2
+    assert all(np.array_equal(a, b) for a, b in zip(full.hard_negatives, second.hard_negatives))
+    _assert_identical(_weights(full.model), _weights(second.model))
 
 
 def test_evaluation_during_training_is_logged_every_n_epochs(lamp_export: Path, lamp_embeddings,
