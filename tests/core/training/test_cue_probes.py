@@ -250,6 +250,30 @@ def test_twist_done_labels_the_pause_after_the_last_stroke_against_earlier_pause
     assert np.all((negatives >= twist.start_ns) & (negatives <= twist.end_ns))  # between strokes
 
 
+def test_twist_terminal_labels_the_last_ticks_against_the_same_phase_of_earlier_strokes(tmp_path: Path) -> None:
+    options = SynthOptions(rgb_size=(64, 48), tactile_size=(32, 24))
+    rendered = RenderedEpisode("lamp_replacement", 5, 77, options)
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    (bag / "synth.json").write_text(json.dumps({"task": "lamp_replacement", "index": 5, "seed": 77,
+                                                "options": options.to_dict()}))
+    stamps = rendered.t0_ns + np.arange(0, int(rendered.script.duration_s * 25)) * TICK_NS
+    episode = _Exported(tmp_path / "e", {"source_bag": str(bag), "annotation": rendered.annotation.to_dict()})
+    episode.tick_stamps_ns = stamps
+    labels = CUES["twist_terminal_matched"].labels_of(episode)
+    twist = next(s for s in rendered.annotation.skills if s.skill == "twist bulb")
+    inside = np.flatnonzero((stamps >= twist.start_ns) & (stamps <= twist.end_ns))
+    assert sorted(labels.ticks[labels.labels == 1].tolist()) == inside[-2:].tolist()  # the last 2 ticks
+    assert (labels.labels == 0).sum() >= 1
+    strokes = rendered.script.facts["twist_strokes"]
+    assert len(strokes) >= 2
+    # Negatives: within 0.1 s before the same phase of an earlier stroke (as far from its start as the end is
+    # from the last stroke's start).
+    offset = twist.end_ns - (rendered.t0_ns + strokes[-1][0] * 1e9)
+    for stamp in stamps[labels.ticks[labels.labels == 0]]:
+        assert any(0 <= rendered.t0_ns + start * 1e9 + offset - stamp < 0.1e9 + 1 for start, _ in strokes[:-1])
+
+
 def test_generator_facts_rebuild_the_script_and_refuse_another_annotation(tmp_path: Path) -> None:
     options = SynthOptions(rgb_size=(64, 48), tactile_size=(32, 24))  # small renderers: quick to rebuild
     rendered = RenderedEpisode("lamp_replacement", 3, 77, options)
