@@ -229,7 +229,8 @@ class _Exported:
         self.path, self.meta = path, meta
 
 
-def test_twist_done_labels_the_pause_after_the_last_stroke_against_earlier_pauses(tmp_path: Path) -> None:
+def _lamp_episode(tmp_path: Path) -> tuple[RenderedEpisode, _Exported, np.ndarray]:
+    """A small lamp episode as exported (its bag's synth.json and annotation) with 25 Hz tick stamps."""
     options = SynthOptions(rgb_size=(64, 48), tactile_size=(32, 24))
     rendered = RenderedEpisode("lamp_replacement", 5, 77, options)
     bag = tmp_path / "bag"
@@ -239,6 +240,11 @@ def test_twist_done_labels_the_pause_after_the_last_stroke_against_earlier_pause
     stamps = rendered.t0_ns + np.arange(0, int(rendered.script.duration_s * 25)) * TICK_NS
     episode = _Exported(tmp_path / "e", {"source_bag": str(bag), "annotation": rendered.annotation.to_dict()})
     episode.tick_stamps_ns = stamps
+    return rendered, episode, stamps
+
+
+def test_twist_done_labels_the_pause_after_the_last_stroke_against_earlier_pauses(tmp_path: Path) -> None:
+    rendered, episode, stamps = _lamp_episode(tmp_path)
     labels = CUES["twist_done_matched"].labels_of(episode)
     twist = next(s for s in rendered.annotation.skills if s.skill == "twist bulb")
     facts = rendered.script.facts
@@ -251,15 +257,7 @@ def test_twist_done_labels_the_pause_after_the_last_stroke_against_earlier_pause
 
 
 def test_twist_terminal_labels_the_last_ticks_against_the_same_phase_of_earlier_strokes(tmp_path: Path) -> None:
-    options = SynthOptions(rgb_size=(64, 48), tactile_size=(32, 24))
-    rendered = RenderedEpisode("lamp_replacement", 5, 77, options)
-    bag = tmp_path / "bag"
-    bag.mkdir()
-    (bag / "synth.json").write_text(json.dumps({"task": "lamp_replacement", "index": 5, "seed": 77,
-                                                "options": options.to_dict()}))
-    stamps = rendered.t0_ns + np.arange(0, int(rendered.script.duration_s * 25)) * TICK_NS
-    episode = _Exported(tmp_path / "e", {"source_bag": str(bag), "annotation": rendered.annotation.to_dict()})
-    episode.tick_stamps_ns = stamps
+    rendered, episode, stamps = _lamp_episode(tmp_path)
     labels = CUES["twist_terminal_matched"].labels_of(episode)
     twist = next(s for s in rendered.annotation.skills if s.skill == "twist bulb")
     inside = np.flatnonzero((stamps >= twist.start_ns) & (stamps <= twist.end_ns))
