@@ -19,8 +19,12 @@ The loop, top to bottom:
   event ticks strictly before t (:func:`~skillformer_core.estimator.memory.memory_schedule`, the layout of the
   online memory), encoded by the current encoders -- without gradients unless ``memory_grad`` (the
   encoders still learn from the current windows; this halves the CPU cost of a stage-2 step).
+- **Hard negatives** (``hard_negative_weight``, off by default): every R epochs from R epochs into stage 2,
+  the ticks where a discrete / conditional skill is active with target 0 and the model, fed as a training
+  step feeds it, already predicts at least ``hard_negative_level`` are drawn more often until the next search.
 - **Checkpoints** (the shared loop, :mod:`.base_trainer`): every ``checkpoint_every`` steps and at every
-  epoch end, atomically, with the optimizer state, RNG state and the selected events (:mod:`.run_dir`);
+  epoch end, atomically, with the optimizer state, RNG state, the selected events and the hard negatives
+  (:mod:`.run_dir`);
   ``resume`` continues bit-identically (tested). The final model goes to ``<out>/model``.
 
 Models without event memory (``use_memory: false``, FiLM) train the same way with no memory input;
