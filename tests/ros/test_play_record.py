@@ -239,8 +239,11 @@ def _lines(stream: Any) -> "queue.Queue[str]":
     lines: queue.Queue[str] = queue.Queue()
 
     def pump() -> None:
-        for line in stream:
-            lines.put(line)
+        try:
+            for line in stream:
+                lines.put(line)
+        except (ValueError, OSError):  # the test closed the pipe (its process ended) while this read it
+            return
 
     threading.Thread(target=pump, daemon=True).start()
     return lines
