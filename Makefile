@@ -14,7 +14,7 @@ MSG_SOURCES := $(wildcard msg_schemas/msg/*.msg msg_schemas/srv/*.srv) msg_schem
 # Keep every ROS run of this tree on this machine (see tests/conftest.py for per-run domain ids).
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
-.PHONY: setup test test-fast demo bags data testset rgb-stages checkpoints results robustness report benchmarks clean-venv
+.PHONY: setup test test-fast demo bags data testset valset rgb-stages checkpoints results robustness report benchmarks clean-venv
 
 setup: $(PKG_STAMP)
 
@@ -70,6 +70,17 @@ testset: setup
 	    --compressed-rgb --compressed-tactile --workers 2
 	for t in $(TASKS); do \
 	    $(PY) -m skillformer_ros.bag_cli export data/raw_test/$${t}_* --out data/export_test/$$t --workers 2 \
+	        --test-fraction 1.0 || exit 1; \
+	done
+
+# Validation episodes for recipe choices (24 per task from a third seed, the held-out test set's form):
+# a lever is judged here, so the test split only ever reports; ~2 min per task.
+VAL_EPISODES ?= 24
+valset: setup
+	$(PY) -m skillformer_ros.bag_cli synth --task all --episodes $(VAL_EPISODES) --seed 9000 --out data/raw_val \
+	    --compressed-rgb --compressed-tactile --workers 2
+	for t in $(TASKS); do \
+	    $(PY) -m skillformer_ros.bag_cli export data/raw_val/$${t}_* --out data/export_val/$$t --workers 2 \
 	        --test-fraction 1.0 || exit 1; \
 	done
 
