@@ -133,6 +133,8 @@ def test_every_shipped_config_loads(name: str) -> None:
 #: RGB window reaches 24 ticks back (4 frames 8 apart); touch keeps the paper's H_tac = 6.
 SHIPPED_WINDOWS = {"lamp_replacement": (4, 8, 6, 2), "bottle_capping": (4, 8, 6, 2),
                    "blind_cube_search": (4, 8, 6, 2)}
+#: Fusion layers of each task's shipped CPU model (lamp: the paper's 4, chosen on validation episodes).
+SHIPPED_LAYERS = {"lamp_replacement": 4, "bottle_capping": 2, "blind_cube_search": 2}
 
 
 def _window(model) -> tuple[int, int, int, int]:
@@ -143,6 +145,7 @@ def test_shipped_cpu_configs_match_the_paper_ablations() -> None:
     for task in TASKS:
         full = load_train_config(TRAIN_DIR / f"cpu_{task}.yaml").model
         assert full.d_model == 128 and _window(full) == SHIPPED_WINDOWS[task], task
+        assert full.n_layers == SHIPPED_LAYERS[task], task
         assert full.rgb_encoder.kind == full.tactile_encoder.kind == "conv"
         assert full.rgb_encoder.image_size == (64, 48) and full.use_tactile and full.has_memory
         variants = {a: load_train_config(TRAIN_DIR / f"cpu_{task}_{a}.yaml").model for a in ABLATIONS}
@@ -156,6 +159,7 @@ def test_shipped_cpu_configs_match_the_paper_ablations() -> None:
         # Everything else is the full model's.
         for name, model in variants.items():
             assert model.d_model == full.d_model and model.rgb_encoder == full.rgb_encoder, name
+            assert model.n_layers == full.n_layers and model.n_heads == full.n_heads, name
             assert model.rgb_stride == full.rgb_stride and model.tactile_stride == full.tactile_stride, name
             if name != "h2":
                 assert _window(model) == _window(full), name
