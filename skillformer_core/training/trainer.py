@@ -104,8 +104,7 @@ class SkillFormerTrainer(TrainerBase):
                                                     config.post_terminal_ticks)
                        for ep in self.episodes]
         self._base_weights = weights
-        self.sampler = TickSampler([np.asarray(ep.active) for ep in self.episodes], self.task.num_skills,
-                                   config.alpha, weights=weights)
+        self.sampler = self._tick_sampler(weights)
         if config.hard_negative_weight != 1.0 and self.context.distributed:
             raise ConfigError("hard_negative_weight is not supported under DDP; train on one process")
         self.hard_negatives: list[np.ndarray] | None = None
@@ -317,8 +316,12 @@ class SkillFormerTrainer(TrainerBase):
             w = np.ones(ep.num_ticks) if self._base_weights is None else np.array(self._base_weights[e], copy=True)
             w[self.hard_negatives[e]] *= self.config.hard_negative_weight
             weights.append(w)
-        self.sampler = TickSampler([np.asarray(ep.active) for ep in self.episodes], self.task.num_skills,
-                                   self.config.alpha, weights=weights)
+        self.sampler = self._tick_sampler(weights)
+
+    def _tick_sampler(self, weights: list[np.ndarray] | None) -> TickSampler:
+        """The sampler of the training ticks with per-episode tick ``weights`` (None: uniform)."""
+        return TickSampler([np.asarray(ep.active) for ep in self.episodes], self.task.num_skills,
+                           self.config.alpha, weights=weights)
 
     def _events_json(self) -> dict[str, Any]:
         return {
