@@ -17,6 +17,7 @@ YAML schema::
     entry_guard_ticks: 10           # optional (default: off): a discrete/conditional event must cross
     revision_level: 0.9             # optional (default: off): a conditional outcome the skill's own
     revision_ticks: 5               # optional (default 5): progress later reverses is revised
+    revision_window: 50             # optional (default: off): ... within this many ticks of its event
     skills:
       - name: reach bulb            # language description, also the query text
         progress_type: continuous   # continuous | discrete | conditional
@@ -53,7 +54,9 @@ the tracker is in the skill that followed a conditional skill's event, the condi
 is still read on every tick, and when it stands at ``revision_level`` or beyond *with the other sign* on
 ``revision_ticks`` consecutive ticks (the model now reads the opposite outcome plainly), the tracker
 moves to the other branch's skill. The event fires again for the conditional skill with the revised
-outcome and trigger ``revision``, and its window replaces the first one in the memory. See
+outcome and trigger ``revision``, and its window replaces the first one in the memory. With
+``revision_window`` set, only within that many ticks of the event: long after it, the skill's progress
+reads later scenes, not the inspection it scored. See
 :meth:`skillformer_core.estimator.tracker.SkillTracker.revision`.
 """
 
@@ -86,7 +89,7 @@ __all__ = [
 #: Task fields that only set how the deployed tracker recovers a missed event (not what a model is trained
 #: on, nor how training selects its events): a shipped task file may change them after its models were trained.
 TRACKER_FIELDS = ("successor_evidence", "successor_ticks", "plateau_level", "plateau_ticks", "plateau_tolerance",
-                  "entry_guard_ticks", "revision_level", "revision_ticks")
+                  "entry_guard_ticks", "revision_level", "revision_ticks", "revision_window")
 
 #: Directory holding the shipped task definitions.
 TASKS_DIR = Path(__file__).resolve().parent.parent / "config" / "tasks"
@@ -173,6 +176,9 @@ class TaskSpec:
     revision_level: float | None = None
     #: Consecutive ticks that contrary evidence must last.
     revision_ticks: int = 5
+    #: Ticks after the conditional skill's event during which a revision may happen (``None``: for as
+    #: long as the tracker is in the skill that followed it).
+    revision_window: int | None = None
     _index: dict[str, int] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -190,9 +196,10 @@ class TaskSpec:
             ticks = getattr(self, name)
             if isinstance(ticks, bool) or not isinstance(ticks, int) or ticks < least:
                 raise TaskError(f"task {self.name!r}: {name} must be an integer >= {least}, got {ticks!r}")
-        guard = self.entry_guard_ticks
-        if guard is not None and (isinstance(guard, bool) or not isinstance(guard, int) or guard < 1):
-            raise TaskError(f"task {self.name!r}: entry_guard_ticks must be an integer >= 1 or null, got {guard!r}")
+        for name in ("entry_guard_ticks", "revision_window"):
+            ticks = getattr(self, name)
+            if ticks is not None and (isinstance(ticks, bool) or not isinstance(ticks, int) or ticks < 1):
+                raise TaskError(f"task {self.name!r}: {name} must be an integer >= 1 or null, got {ticks!r}")
         band = self.plateau_tolerance
         if not (_is_number(band) and 0.0 <= float(band) < 1.0):
             raise TaskError(f"task {self.name!r}: plateau_tolerance must be a number in [0, 1), got {band!r}")
@@ -267,6 +274,7 @@ class TaskSpec:
             **({} if self.entry_guard_ticks is None else {"entry_guard_ticks": self.entry_guard_ticks}),
             **({} if self.revision_level is None else {"revision_level": self.revision_level,
                                                        "revision_ticks": self.revision_ticks}),
+            **({} if self.revision_window is None else {"revision_window": self.revision_window}),
         }
 
 

@@ -53,9 +53,9 @@ class SkillTracker:
         # entry guard: ticks the active skill has been active, and whether its |progress| has been below
         # its threshold on one of them
         self._entry: tuple[int, bool] = (0, False)
-        # outcome revision: (conditional skill, outcome taken, consecutive ticks of contrary evidence) while
-        # the tracker is in the skill that followed that conditional skill's event
-        self._revisable: tuple[int, int, int] | None = None
+        # outcome revision: (conditional skill, outcome taken, consecutive ticks of contrary evidence, ticks
+        # watched) while the tracker is in the skill that followed that conditional skill's event
+        self._revisable: tuple[int, int, int, int] | None = None
 
     def _forget_evidence(self) -> None:
         """The active skill changed: the recoveries' evidence about the previous one no longer counts."""
@@ -107,7 +107,7 @@ class SkillTracker:
         self._forget_evidence()
         if (self._task.revision_level is not None and self._active is not None
                 and spec.progress_type is ProgressType.CONDITIONAL and spec.successor(-outcome) is not None):
-            self._revisable = (int(skill_index), outcome, 0)
+            self._revisable = (int(skill_index), outcome, 0, 0)
         return self._active
 
     @property
@@ -123,14 +123,19 @@ class SkillTracker:
         sets ``revision_level``, and only while the tracker is in the skill that followed it (any other
         event, :meth:`set_active` or :meth:`reset` disarms it). Contradicted: the conditional skill's own
         progress at ``revision_level`` or beyond with the sign of the other outcome on
-        ``task.revision_ticks`` consecutive calls. The caller then calls :meth:`on_revision`.
+        ``task.revision_ticks`` consecutive calls. With ``task.revision_window`` set, the watch ends after
+        that many calls (ticks after the event). The caller then calls :meth:`on_revision`.
         """
         if self._revisable is None:
             return None
-        index, outcome, count = self._revisable
+        index, outcome, count, age = self._revisable
+        window = self._task.revision_window
+        if window is not None and age >= window:
+            self._revisable = None
+            return None
         value = float(progress[index])
         count = count + 1 if -outcome * value >= float(self._task.revision_level) else 0
-        self._revisable = (index, outcome, count)
+        self._revisable = (index, outcome, count, age + 1)
         return (index, -outcome) if count >= self._task.revision_ticks else None
 
     def on_revision(self) -> int | None:
@@ -138,7 +143,7 @@ class SkillTracker:
         return the skill moved to. TaskError when nothing is being watched."""
         if self._revisable is None:
             raise TaskError(f"task {self._task.name!r}: no conditional outcome is open to revision")
-        index, outcome, _ = self._revisable
+        index, outcome, _, _ = self._revisable
         successor = self._task.skills[index].successor(-outcome)
         self._active = None if successor is None else self._task.index(successor)
         self._source = "tracker"

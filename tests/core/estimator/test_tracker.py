@@ -338,15 +338,38 @@ def test_revision_watches_only_the_skill_after_the_event() -> None:
         tracker.on_revision()
 
 
+def test_revision_window_ends_the_watch_that_many_ticks_after_the_event() -> None:
+    task = replace(_blind(level=0.9, ticks=2), revision_window=4)
+    tracker = SkillTracker(task)
+    tracker.set_active("inspect box 2")
+    tracker.on_event(task.index("inspect box 2"), -1)  # -> withdraw box 2
+    # Contrary evidence on ticks 3 and 4 after the event: revised on the 4th, inside the window.
+    assert [tracker.revision(_progress(task, inspect_box_2=v)) for v in (0.0, 0.0, 0.95, 0.95)] == \
+        [None, None, None, (task.index("inspect box 2"), 1)]
+    tracker.set_active("inspect box 2")
+    tracker.on_event(task.index("inspect box 2"), -1)
+    # The same evidence from the 4th tick on: the watch has closed on the 5th call, never revised.
+    assert [tracker.revision(_progress(task, inspect_box_2=v)) for v in (0.0, 0.0, 0.0, 0.95, 0.95, 0.95)] == \
+        [None] * 6
+    assert tracker.revisable is None and tracker.active_name == "withdraw box 2"
+    # Without a window the same sequence revises (the rule as it was).
+    tracker = SkillTracker(_blind(level=0.9, ticks=2))
+    tracker.set_active("inspect box 2")
+    tracker.on_event(task.index("inspect box 2"), -1)
+    assert [tracker.revision(_progress(task, inspect_box_2=v)) for v in (0.0, 0.0, 0.0, 0.95, 0.95)][-1] == \
+        (task.index("inspect box 2"), 1)
+
+
 def test_revision_settings_are_validated_and_round_trip() -> None:
     data = builtin_task("blind_cube_search").to_dict()
     for bad in ({"revision_level": 0.0}, {"revision_level": 1.5}, {"revision_level": "high"},
-                {"revision_level": 0.9, "revision_ticks": 0}, {"revision_level": 0.9, "revision_ticks": True}):
+                {"revision_level": 0.9, "revision_ticks": 0}, {"revision_level": 0.9, "revision_ticks": True},
+                {"revision_window": 0}, {"revision_window": 2.5}, {"revision_window": False}):
         with pytest.raises(TaskError, match="revision_"):
             task_from_dict({**data, **bad})
-    task = task_from_dict({**data, "revision_level": 0.8, "revision_ticks": 4})
+    task = task_from_dict({**data, "revision_level": 0.8, "revision_ticks": 4, "revision_window": 30})
     assert task_from_dict(task.to_dict()) == task
-    assert (task.revision_level, task.revision_ticks) == (0.8, 4)
+    assert (task.revision_level, task.revision_ticks, task.revision_window) == (0.8, 4, 30)
     assert task.graph_dict() == builtin_task("blind_cube_search").graph_dict()  # a tracker setting only
 
 
