@@ -19,6 +19,15 @@ plateau_tolerance: 0.04
 # (docs/journal.md, 2026-12-24 afternoon).
 revision_level: 0.9
 revision_ticks: 5
+# A conditional skill entered with its prediction already past its threshold must first fall below it (or
+# stay active 10 ticks) before its own event may end it: "inspect box k" sits at -0.2..-0.4 on the tick
+# "reach box k" ends, so its event fired on entry with the failure outcome, 10-16 ticks before the box
+# opened, and the memory kept a window that shows no inspection. Chosen on the 24 validation episodes,
+# seeds 0 / 1 / 2: agreement 0.863 / 0.874 / 0.881 -> 0.874 / 0.876 / 0.886, tracker MSE 20.00 / 15.89 /
+# 9.54 -> 15.70 / 16.02 / 7.71 x 10^-3; 5 ticks less good on seed 0 (0.864), 15 the same within 0.002;
+# the inspections' threshold at 0.35 / 0.4 or insert cube's at 0.85 / 0.9 on top not better on every seed
+# (docs/journal.md, 2026-12-24 late).
+entry_guard_ticks: 10
 start: reach box 1
 skills:
   - {name: reach box 1, progress_type: continuous, next: inspect box 1}

@@ -20,4 +20,13 @@ skills:
   - {name: grasp bulb, progress_type: continuous, next: reach lamp socket}
   - {name: reach lamp socket, progress_type: continuous, next: align bulb}
   - {name: align bulb, progress_type: discrete, next: twist bulb}
-  - {name: twist bulb, progress_type: discrete}
+# "twist bulb" ends at |p| >= 0.4 instead of the paper's 0.25 for discrete skills: the models' twist
+# prediction rises to 0.3-0.5 at the end of every stroke, so at 0.25 the tracker ended the task a few ticks
+# early in most episodes and after an earlier stroke in some; stage 2 selected the twist's memory window at
+# 0.45 (config/train/cpu_lamp_replacement.yaml), so 0.25 was never what the models trained with. Chosen on
+# the 24 validation episodes, 4-layer models, seeds 0 / 1 / 2: agreement 0.877 / 0.887 / 0.824 -> 0.904 /
+# 0.912 / 0.849, tracker MSE 8.31 / 8.40 / 13.60 -> 7.89 / 7.70 / 13.13, annotated 8.10 / 8.93 / 13.74 ->
+# 7.38 / 8.26 / 13.14 x 10^-3, Delay@0.9 6.60 / 6.56 / 9.20 -> 6.37 / 6.28 / 7.76; 0.35 less good, 0.45 /
+# 0.5 worse on seed 0 (tracker 10.1 / 10.1: a twist that peaks under the threshold never ends)
+# (docs/journal.md, 2026-12-24 late).
+  - {name: twist bulb, progress_type: discrete, event_threshold: 0.4}

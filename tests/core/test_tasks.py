@@ -15,7 +15,7 @@ def test_shipped_tasks_match_the_paper() -> None:
     assert lamp.skill_names == ("reach bulb", "grasp bulb", "reach lamp socket", "align bulb", "twist bulb")
     assert [s.progress_type for s in lamp.skills][-2:] == [ProgressType.DISCRETE, ProgressType.DISCRETE]
     assert lamp.memory_slots == 1
-    assert lamp.thresholds() == (0.95, 0.95, 0.95, 0.25, 0.25)
+    assert lamp.thresholds() == (0.95, 0.95, 0.95, 0.25, 0.4)  # the paper's, but twist bulb (lamp's task file)
     bottle = builtin_task("bottle_capping")
     assert bottle.skill_names[-1] == "slide cap" and bottle.memory_slots == 1
     blind = builtin_task("blind_cube_search")
@@ -156,6 +156,29 @@ def test_a_stored_builtin_graph_runs_with_the_shipped_tracker_settings() -> None
     assert got == task_from_dict(changed.to_dict()) and got.skills[0].event_threshold == 0.9
     assert got.entry_guard_ticks is None and got.plateau_level is None
     assert lamp.graph_dict() == task_from_dict(old).graph_dict() and "plateau_level" not in lamp.graph_dict()
+
+
+def test_every_shipped_checkpoint_runs_with_its_shipped_task_file() -> None:
+    """A shipped checkpoint whose stored graph drifted from its task file (an event threshold changed in
+    the file only) would run with the stored graph and stored tracker settings, silently: the node, eval and
+    the results table would not use what the file says."""
+    import json
+    from pathlib import Path
+
+    from skillformer_core.tasks import checkpoint_task
+
+    root = Path(__file__).resolve().parents[2] / "checkpoints"
+    checked = 0
+    for config in sorted(root.glob("*/config.json")):
+        doc = json.loads(config.read_text())
+        metadata = doc.get("metadata", {})
+        name = metadata.get("task")
+        if name not in builtin_task_names():
+            continue
+        got = checkpoint_task(metadata, doc.get("skill_vocabularies", {}), source=str(config))
+        assert got == builtin_task(name), f"{config.parent.name}: its stored task graph is not {name}'s task file"
+        checked += 1
+    assert checked >= 20  # every shipped model of the three tasks
 
 
 def test_checkpoint_task_uses_the_stored_graph_and_checks_a_given_one(tmp_path) -> None:

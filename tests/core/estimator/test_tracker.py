@@ -240,7 +240,7 @@ def test_entry_guard_is_off_by_default() -> None:
     assert all(tracker.threshold_allowed(0.9) for _ in range(5))
     assert builtin_task("lamp_replacement").entry_guard_ticks == 10  # lamp ships the guard
     assert builtin_task("bottle_capping").entry_guard_ticks is None
-    assert builtin_task("blind_cube_search").entry_guard_ticks is None
+    assert builtin_task("blind_cube_search").entry_guard_ticks == 10  # and blind search (its inspections)
 
 
 def test_a_discrete_event_entered_above_its_threshold_waits_for_a_crossing() -> None:
