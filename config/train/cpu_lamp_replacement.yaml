@@ -25,8 +25,8 @@ stage2_epochs: 60
 # can no longer enter the memory. Drawing the discrete skills' terminal ticks 10x as often makes the
 # event fire within the skill in most episodes (docs/journal.md, 2026-12-23 night). The ablations inherit it.
 terminal_weight: 10
-# Stage 2 selects "twist bulb"'s memory window at 0.45 instead of the paper's 0.25 (training only; the
-# node and every evaluation keep 0.25). The models' twist prediction rises to 0.3-0.5 at the end of every
+# Stage 2 selects "twist bulb"'s memory window at 0.45 instead of the task's threshold (training only; the
+# node and every evaluation use the task file's, 0.4 since 2026-12-24, the paper's 0.25 before). The models' twist prediction rises to 0.3-0.5 at the end of every
 # stroke, so at 0.25 a quarter to half of the twist windows they trained with came from an earlier stroke;
 # at 0.45 they come from the last. On 20 training episodes per seed, deployed at 0.25: agreement 0.916 /
 # 0.764 -> 0.949 / 0.920, tracker MSE 8.37 / 9.37 -> 2.43 / 4.89 x 10^-3 (docs/journal.md, 2026-12-24
