@@ -45,6 +45,7 @@ __all__ = [
     "PHASES",
     "error_by_phase",
     "tracker_agrees",
+    "switch_lags",
     "DELAY_THRESHOLD",
     "METRIC_NAMES",
     "NEAR_CONSTANT_STD",
@@ -378,3 +379,24 @@ def tracker_agrees(active: np.ndarray, annotated_active: np.ndarray) -> np.ndarr
         upcoming[t] = following
     idle = annotated < 0
     return (estimated == annotated) | (idle & (estimated == upcoming))
+
+
+def switch_lags(event_ticks: Sequence[Sequence[int]], annotated_active: np.ndarray) -> list[list[int | None]]:
+    """Per skill and annotated instance, how many ticks after the instance's last annotated tick the
+    estimator's event for that skill came (``None``: no event for it): what agreement loses at each boundary.
+
+    ``event_ticks[s]`` are the ticks of skill ``s``'s events in order (a revision of an outcome is not a
+    second event of the skill: leave it out), ``annotated_active`` the ``(T,)`` annotated skill indices (-1
+    none). An instance is a maximal run of ``s`` in the annotation; the ``k``-th instance takes the ``k``-th
+    event. An event on the instance's last tick scores 0: the tracker holds the successor from the next tick,
+    as the annotation does; negative is early.
+    """
+    annotated = np.asarray(annotated_active)
+    if annotated.ndim != 1:
+        raise ConfigError(f"annotated_active must be (T,), got shape {annotated.shape}")
+    out: list[list[int | None]] = []
+    for s, ticks in enumerate(event_ticks):
+        on = (annotated == s).astype(np.int8)
+        ends = np.nonzero(np.diff(np.concatenate([on, [0]])) == -1)[0]  # last tick of each run
+        out.append([int(ticks[k]) - int(end) if k < len(ticks) else None for k, end in enumerate(ends)])
+    return out

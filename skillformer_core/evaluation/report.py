@@ -28,7 +28,7 @@ import torch
 
 from .. import __version__
 from ..fsutil import atomic_write_text as _atomic_write_text
-from .metrics import Aggregate, SkillMetrics, tracker_agrees
+from .metrics import Aggregate, SkillMetrics, switch_lags, tracker_agrees
 from ..estimator.online import EpisodeRun, EventRecord
 from ..tasks import TaskSpec
 
@@ -197,11 +197,14 @@ class EvalReport:
         (:func:`~skillformer_core.evaluation.metrics.tracker_agrees`: the executing skill; on a tick
         where none is executed, none or the next one to be executed); ``per_skill[s]``: of the ticks
         where ``s`` is annotated active, the fraction where the estimator also had ``s`` active;
-        ``events_by_trigger``: events fired by the paper's threshold rule vs recovered from a successor (:meth:`SkillTracker.successor_evidence`).
+        ``events_by_trigger``: events fired by the paper's threshold rule vs recovered from a successor (:meth:`SkillTracker.successor_evidence`);
+        ``switch_lag[s]``: when the estimator's event for ``s`` came against the end of each annotated
+        instance (:func:`~skillformer_core.evaluation.metrics.switch_lags`; ticks, negative early):
+        ``instances``, ``missed`` (no event), ``median`` and ``mean_abs`` over the others.
         A report without an estimator (``active_source == "none"``: ReWiND, precomputed curves) has none.
         """
         if not self.episodes or self.active_source == "none":
-            return {"agreement": float("nan"), "per_skill": {}, "events_by_trigger": {}}
+            return {"agreement": float("nan"), "per_skill": {}, "events_by_trigger": {}, "switch_lag": {}}
         active = np.concatenate([e.run.active for e in self.episodes])
         annotated = np.concatenate([np.asarray(e.annotated_active) for e in self.episodes])
         agrees = np.concatenate([tracker_agrees(e.run.active, e.annotated_active) for e in self.episodes])
@@ -213,8 +216,20 @@ class EvalReport:
         for e in self.episodes:
             for ev in e.events:
                 triggers[ev.trigger] = triggers.get(ev.trigger, 0) + 1
+        lags: list[list[int | None]] = [[] for _ in self.skill_names]
+        for e in self.episodes:
+            ticks = [[ev.tick for ev in e.events if ev.skill_index == i and ev.trigger != "revision"]
+                     for i in range(len(self.skill_names))]
+            for i, values in enumerate(switch_lags(ticks, e.annotated_active)):
+                lags[i] += values
+        switch_lag = {}
+        for name, values in zip(self.skill_names, lags):
+            got = np.asarray([v for v in values if v is not None], dtype=np.float64)
+            switch_lag[name] = {"instances": len(values), "missed": len(values) - int(got.size),
+                                "median": float(np.median(got)) if got.size else float("nan"),
+                                "mean_abs": float(np.mean(np.abs(got))) if got.size else float("nan")}
         return {"agreement": float(np.mean(agrees)), "per_skill": per_skill,
-                "events_by_trigger": triggers}
+                "events_by_trigger": triggers, "switch_lag": switch_lag}
 
     @property
     def latency(self) -> dict[str, float | None]:
@@ -363,6 +378,9 @@ def _detection_table(report: EvalReport) -> list[str]:
     lines.append(f"| active skill agrees with the annotation ({report.active_source}) | "
                  + " | ".join(rate(tracking["per_skill"][s]) for s in report.skill_names)
                  + f" | {rate(tracking['agreement'])} |")
+    lag = tracking["switch_lag"]
+    lines.append("| its event against the annotated end, ticks: median (mean abs.; missed) | "
+                 + " | ".join(_lag_cell(lag[s]) for s in report.skill_names) + " | |")
     recoveries = {"successor": "were recovered from a successor's progress (the task's `successor_evidence`)",
                   "plateau": "ended a continuous skill whose progress had stalled high up (the task's "
                              "`plateau_level`)",
@@ -373,6 +391,15 @@ def _detection_table(report: EvalReport) -> list[str]:
         if count:
             lines += ["", f"{count} of {sum(events)} events {what}, not fired by the skill's own threshold."]
     return lines
+
+
+def _lag_cell(lag: Mapping[str, Any]) -> str:
+    if not lag["instances"]:
+        return "–"
+    if lag["missed"] == lag["instances"]:
+        return f"missed {lag['missed']}"
+    cell = f"{lag['median']:+.1f} ({lag['mean_abs']:.1f}"
+    return cell + (f"; {lag['missed']} missed)" if lag["missed"] else ")")
 
 
 def run_environment() -> dict[str, Any]:

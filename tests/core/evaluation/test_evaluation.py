@@ -139,6 +139,14 @@ def test_perfect_model_scores_perfectly_and_tracks_the_annotated_skills(dataset)
     assert float(np.mean(active == annotated)) < tracking["agreement"] < 1.0
     assert tracking["per_skill"]["reach bulb"] == pytest.approx(1.0)  # the tracker starts there
     assert tracking["events_by_trigger"] == {"threshold": 10}
+    # Each event against its skill's annotated end: a perfect predictor fires a continuous skill where its
+    # ramp reaches 0.95 (a tick or two before the end) and a discrete one where its target reaches 0.25.
+    lag = tracking["switch_lag"]
+    assert set(lag) == set(LAMP.skill_names)
+    for name, entry in lag.items():
+        assert entry["instances"] == 2 and entry["missed"] == 0, name
+        assert -3 <= entry["median"] <= 0 and entry["mean_abs"] <= 3, (name, entry)
+    assert "| its event against the annotated end, ticks: median (mean abs.; missed) |" in report.to_markdown()
     assert [ep.to_dict()["active_agreement"] for ep in report.episodes] == pytest.approx(
         [float(np.mean(tracker_agrees(ep.run.active, ep.annotated_active))) for ep in report.episodes])
     assert "| active skill agrees with the annotation (tracker) |" in report.to_markdown()

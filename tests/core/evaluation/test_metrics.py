@@ -187,3 +187,17 @@ def test_tracker_agrees_counts_the_pending_skill_on_idle_ticks() -> None:
                                   [False, True, False, True, True, True, True, False, True, True])
     with pytest.raises(ConfigError, match="must be equal"):
         tracker_agrees(ideal[:-1], annotated)
+
+
+def test_switch_lags_pair_each_annotated_instance_with_its_event() -> None:
+    from skillformer_core.evaluation.metrics import switch_lags
+
+    # skill 0 on ticks 2-4 and again on 8-9 (a loop), skill 1 on 6-7, skill 2 never annotated
+    annotated = np.array([-1, -1, 0, 0, 0, -1, 1, 1, 0, 0])
+    # skill 0: on its last tick (0), then one early (-1 against tick 9); skill 1: two ticks late; skill 2 fired
+    got = switch_lags([[4, 8], [9], [5]], annotated)
+    assert got == [[0, -1], [2], []]
+    assert switch_lags([[], [7], []], annotated) == [[None, None], [0], []]  # no event: missed
+    assert switch_lags([[3]], np.array([0, 0, 0, 0])) == [[0]]  # an instance running to the last tick
+    with pytest.raises(ConfigError, match=r"\(T,\)"):
+        switch_lags([[1]], annotated.reshape(2, 5))

@@ -59,7 +59,7 @@ def test_progress_and_events_on_the_sensor_clock(tmp_path: Path) -> None:
         assert msg.tick == tick and msg.task == "lamp_replacement" and list(msg.skill_names) == list(LAMP.skill_names)
         assert np.array_equal(np.asarray(msg.progress, dtype=np.float32), run.progress[tick])
         assert list(msg.progress_types) == [0, 0, 0, 1, 1]
-        assert list(msg.event_thresholds) == pytest.approx([0.95, 0.95, 0.95, 0.25, 0.25])
+        assert list(msg.event_thresholds) == pytest.approx(list(LAMP.thresholds()))  # the task file's
         assert msg.active_skill_index == run.active[tick] and msg.active_skill == LAMP.skill_names[run.active[tick]]
         assert (msg.active_source, msg.memory_size, msg.memory_capacity) == (0, run.memory_size[tick], 1)
         assert msg.latency_ms == pytest.approx(2.5) and msg.sync_spread_ms == pytest.approx(5.0)
