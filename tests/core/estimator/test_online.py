@@ -23,8 +23,9 @@ from skillformer_core.tasks import builtin_task
 from skillformer_core.estimator.windows import window_indices
 
 LAMP = builtin_task("lamp_replacement")  # 5 skills, K = 1
-# 10 skills, K = 3, conditional inspections; the paper's event rule alone (the shipped file adds the plateau rule)
-BLIND = dataclasses.replace(builtin_task("blind_cube_search"), plateau_level=None)
+# 10 skills, K = 3, conditional inspections; the paper's event rule alone (the shipped file adds the plateau
+# rule and an entry guard)
+BLIND = dataclasses.replace(builtin_task("blind_cube_search"), plateau_level=None, entry_guard_ticks=None)
 W, H = 64, 48
 
 
@@ -250,7 +251,8 @@ def test_only_the_active_skill_triggers_events() -> None:
 def test_discrete_threshold_and_task_end() -> None:
     estimator, _ = scripted()
     estimator.set_active("twist bulb")
-    results = run(estimator, {1: {4: 0.3}}, 3)
+    assert LAMP.skill("twist bulb").event_threshold == 0.4  # lamp's task file (the paper: 0.25)
+    results = run(estimator, {1: {4: 0.45}}, 3)
     assert results[0].active_source == "planner"
     event = results[1].event
     assert event is not None and event.skill == "twist bulb" and event.next_skill is None
