@@ -70,6 +70,13 @@ class SoakConfig:
     infer_params: Path = ROOT / "config" / "nodes" / "infer.yaml"
     #: extra -p overrides of skillformer-infer (e.g. {"num_threads": 1})
     infer_overrides: dict[str, Any] = field(default_factory=dict)
+    #: extra -p overrides of skillformer-sync (e.g. {"sync_policy": "latest", "rgb_max_delay_ms": 5.0})
+    sync_overrides: dict[str, Any] = field(default_factory=dict)
+    #: the drivers in issue #16's form: each GelSight stamped at publish time, uniformly this many ms
+    #: (low, high) after its capture on its own phase, and this share of tactile frames lost; None: every
+    #: stream stamped at capture and published at once, nothing lost
+    tactile_publish_delay_ms: tuple[float, float] | None = None
+    tactile_drop: float = 0.0
     #: RSS / diagnostics sampling period, and the start-up time left out of the memory slope
     sample_period_s: float = 5.0
     warmup_s: float = 30.0
@@ -411,7 +418,8 @@ def run_soak(cfg: SoakConfig, workdir: Path, log: Callable[[str], None] = print)
     workdir.mkdir(parents=True, exist_ok=True)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 200))
-    sync_cfg = load_ros_params(cfg.sync_params, "skillformer_sync", SyncNodeConfig)
+    sync_cfg = dataclasses.replace(load_ros_params(cfg.sync_params, "skillformer_sync", SyncNodeConfig),
+                                   **cfg.sync_overrides)
     infer_cfg = load_ros_params(cfg.infer_params, "skillformer_infer", InferNodeConfig)
     infer_overrides = {"checkpoint": str(cfg.checkpoint), "task": cfg.task, **cfg.infer_overrides}
     task = builtin_task(cfg.task)
@@ -454,7 +462,7 @@ def run_soak(cfg: SoakConfig, workdir: Path, log: Callable[[str], None] = print)
     died: list[str] = []
     load_start = os.getloadavg()
     try:
-        procs["sync"] = subprocess.Popen(_node_cmd("skillformer_ros.sync_node", cfg.sync_params, {}),
+        procs["sync"] = subprocess.Popen(_node_cmd("skillformer_ros.sync_node", cfg.sync_params, cfg.sync_overrides),
                                          stdout=logs["sync"], stderr=subprocess.STDOUT, cwd=ROOT)
         procs["infer"] = subprocess.Popen(_node_cmd("skillformer_ros.infer_node", cfg.infer_params, infer_overrides),
                                           stdout=logs["infer"], stderr=subprocess.STDOUT, cwd=ROOT)
@@ -465,11 +473,13 @@ def run_soak(cfg: SoakConfig, workdir: Path, log: Callable[[str], None] = print)
             spin_for(0.2)
         log(f"nodes up; drivers for {cfg.seconds:.0f} s")
         topics = (sync_cfg.rgb_topic, sync_cfg.tactile_left_topic, sync_cfg.tactile_right_topic)
+        driver_form = [] if cfg.tactile_publish_delay_ms is None else [
+            "--tactile-publish-delay-ms", *map(str, cfg.tactile_publish_delay_ms), "--tactile-drop", str(cfg.tactile_drop)]
         procs["drivers"] = subprocess.Popen(
             [sys.executable, "-m", "skillformer_ros.fake_drivers", "--seconds", str(cfg.seconds),
              "--rgb-size", "x".join(map(str, cfg.rgb_size)), "--tactile-size", "x".join(map(str, cfg.tactile_size)),
              "--rates", *map(str, cfg.rates_hz), "--topics", *topics, "--stats", str(stats_path),
-             "--wait-for-subscribers", "30"],
+             "--wait-for-subscribers", "30", *driver_form],
             stdout=logs["drivers"], stderr=subprocess.STDOUT, cwd=ROOT)
         t0[0] = time.monotonic()
         next_sample = t0[0]
@@ -617,6 +627,25 @@ def _size(text: str) -> tuple[int, int]:
     return int(w), int(h)
 
 
+def parse_overrides(items: Sequence[str], config_type: type) -> dict[str, Any]:
+    """``KEY=VALUE`` node parameter overrides, typed by the node config's field: SystemExit naming a
+    malformed item or a parameter the node does not have."""
+    fields = {f.name: f for f in dataclasses.fields(config_type)}
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or key not in fields:
+            raise SystemExit(f"--sync-set {item!r}: expected KEY=VALUE with KEY one of {', '.join(sorted(fields))}")
+        default = fields[key].default
+        try:
+            value: Any = (text.lower() in ("1", "true", "yes")) if isinstance(default, bool) else \
+                type(default)(text) if isinstance(default, (int, float)) else text
+        except ValueError:
+            raise SystemExit(f"--sync-set {item!r}: {key} takes a {type(default).__name__}") from None
+        out[key] = value
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--minutes", type=float, default=10.0)
@@ -629,6 +658,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--sample-period-s", type=float, default=SoakConfig.sample_period_s)
     parser.add_argument("--warmup-s", type=float, default=SoakConfig.warmup_s)
     parser.add_argument("--infer-threads", type=int, default=None, help="override num_threads of skillformer-infer")
+    parser.add_argument("--sync-set", nargs="+", default=[], metavar="KEY=VALUE",
+                        help="override skillformer-sync parameters, e.g. sync_policy=latest rgb_max_delay_ms=5")
+    parser.add_argument("--driver-form", action="store_true",
+                        help="drivers in issue #16's form: GelSight stamped at publish 5-28 ms after capture, 2%% lost")
     parser.add_argument("--rescore", type=Path, default=None, metavar="JSON",
                         help="no run: recompute the memory summary and criteria of a stored result (its RSS "
                              "samples) with this version's criteria; written to --out (default: in place)")
@@ -638,6 +671,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     overrides = {} if args.infer_threads is None else {"num_threads": args.infer_threads}
     cfg = SoakConfig(seconds=args.minutes * 60.0, checkpoint=args.checkpoint.resolve(), task=args.task,
                      rgb_size=args.rgb_size, tactile_size=args.tactile_size, infer_overrides=overrides,
+                     sync_overrides=parse_overrides(args.sync_set, SyncNodeConfig),
+                     tactile_publish_delay_ms=(5.0, 28.0) if args.driver_form else None,
+                     tactile_drop=0.02 if args.driver_form else 0.0,
                      sample_period_s=args.sample_period_s, warmup_s=args.warmup_s)
     if args.workdir is not None:
         workdir = args.workdir

@@ -56,3 +56,16 @@ def test_short_soak(tmp_path: Path) -> None:
     for name in ("sync", "infer"):
         assert len(result["memory"][name]["samples"]) >= 10
     assert {row["t"] for row in result["queue"]["series"]} and result["nodes_died"] == []
+
+
+def test_sync_overrides_are_typed_by_the_node_config_and_unknown_keys_refused() -> None:
+    from skillformer_core.live.node_config import SyncNodeConfig
+
+    bench = _bench()
+    got = bench.parse_overrides(["sync_policy=latest", "rgb_max_delay_ms=12.5", "age_penalty=5"], SyncNodeConfig)
+    assert got == {"sync_policy": "latest", "rgb_max_delay_ms": 12.5, "age_penalty": 5.0}
+    assert isinstance(got["age_penalty"], float)
+    with pytest.raises(SystemExit, match="rgb_max_delay"):  # the message lists the parameters it knows
+        bench.parse_overrides(["no_such_parameter=1"], SyncNodeConfig)
+    with pytest.raises(SystemExit, match="takes a float"):
+        bench.parse_overrides(["slop_ms=fast"], SyncNodeConfig)
