@@ -535,7 +535,10 @@ def run_soak(cfg: SoakConfig, workdir: Path, log: Callable[[str], None] = print)
     return {
         "benchmark": "bench_soak",
         "config": {k: (str(v) if isinstance(v, Path) else v) for k, v in dataclasses.asdict(cfg).items()},
-        "machine": {"cpus": os.cpu_count(), "load_avg_start": load_start, "load_avg_end": os.getloadavg()},
+        "machine": {"cpus": os.cpu_count(), "load_avg_start": load_start, "load_avg_end": os.getloadavg(),
+                    # the middleware and its profile, which every process of the run inherits
+                    "rmw": os.environ.get("RMW_IMPLEMENTATION", "default (rmw_fastrtps_cpp on Jazzy)"),
+                    "dds_profile": os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE")},
         "run_s": run_s,
         "nodes_died": died,
         "drivers": {"published": drivers, "seconds": stats["seconds"],

@@ -128,10 +128,27 @@ def process_env(spec: LaunchSpec, proc: ProcessSpec, base: dict[str, str] | None
     return env
 
 
+#: Environment variables that name a DDS profile file: Fast DDS 2.x (Jazzy's rmw_fastrtps_cpp) and 3.x, and
+#: Cyclone DDS (a ``file://`` URI or inline XML, checked only when it is a ``file://`` URI).
+DDS_PROFILE_VARIABLES = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE", "CYCLONEDDS_URI")
+
+
 def check_launch_paths(spec: LaunchSpec, cwd: str | Path | None = None) -> None:
-    """ConfigError unless every params_file, bag and driver preset exists (relative paths are taken from
-    ``cwd``) and every preset is valid, before anything starts."""
+    """ConfigError unless every params_file, bag, driver preset and DDS profile file named in an ``env``
+    exists (relative paths are taken from ``cwd``) and every preset is valid, before anything starts.
+
+    A DDS profile that is not there would otherwise be skipped by the middleware with a log line, and the
+    session would run on its default transports (camera frames over UDP fragments) without saying so."""
     root = Path.cwd() if cwd is None else Path(cwd)
+    for where, env in (("env", spec.env), *((f"process {p.name!r}: env", p.env) for p in spec.processes)):
+        for name in DDS_PROFILE_VARIABLES:
+            value = env.get(name, "")
+            path = value[len("file://"):] if value.startswith("file://") else value
+            if name == "CYCLONEDDS_URI" and not value.startswith("file://"):
+                continue
+            if path and not (root / path).is_file():
+                raise ConfigError(f"{spec.source}: {where}: {name} {value} does not exist "
+                                  f"(relative paths are taken from {root})")
     for proc in spec.processes:
         for what, value in (("params_file", proc.params_file), ("bag_play.bag", proc.bag_play and proc.bag_play.bag),
                             *(("drivers", d) for d in proc.drivers)):

@@ -14,6 +14,7 @@ arguments:
 
 env:
   ROS_AUTOMATIC_DISCOVERY_RANGE: LOCALHOST   # keep this session's traffic on this machine
+  FASTRTPS_DEFAULT_PROFILES_FILE: config/dds/fastdds_large_frames.xml   # frames over shared memory (robot.yaml)
 
 sigint_timeout_s: 5.0
 sigterm_timeout_s: 5.0

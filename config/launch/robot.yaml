@@ -20,6 +20,11 @@ arguments:
 
 env:
   ROS_AUTOMATIC_DISCOVERY_RANGE: LOCALHOST   # remove to let other machines see /skill_progress
+  # Fast DDS (Jazzy's default middleware) carries a 921 KB camera frame in UDP fragments unless its
+  # shared-memory segment holds one (config/dds/fastdds_large_frames.xml; docs/performance.md). Start the
+  # drivers with the same variable: the publisher's segment is the one that counts. Your own profile:
+  # --set env.FASTRTPS_DEFAULT_PROFILES_FILE=/path/to/profile.xml
+  FASTRTPS_DEFAULT_PROFILES_FILE: config/dds/fastdds_large_frames.xml
 
 processes:
   - name: sync

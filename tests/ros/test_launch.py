@@ -293,3 +293,40 @@ def test_driver_presets_follow_the_params_file_and_are_checked_before_start(tmp_
         {"name": "sync", "command": "skillformer-sync", "drivers": str(bad)}]}, "t.yaml")
     with pytest.raises(ConfigError, match=r"a driver preset sets only sensor inputs; not \['checkpoint'\]"):
         check_launch_paths(spec, tmp_path)
+
+
+def test_a_dds_profile_named_in_env_must_exist_and_the_shipped_launch_files_name_theirs(tmp_path: Path) -> None:
+    root = Path(__file__).resolve().parents[2]
+    from skillformer_core.live.launch_spec import load_launch_spec
+
+    for name in ("robot.yaml", "record_synced.yaml"):
+        spec = load_launch_spec(root / "config/launch" / name)
+        assert spec.env["FASTRTPS_DEFAULT_PROFILES_FILE"] == "config/dds/fastdds_large_frames.xml"
+        check_launch_paths(spec, root)
+    spec = load_launch_spec(root / "config/launch/robot.yaml", ["env.FASTRTPS_DEFAULT_PROFILES_FILE=nope.xml"])
+    with pytest.raises(ConfigError, match=r"env: FASTRTPS_DEFAULT_PROFILES_FILE nope.xml does not exist"):
+        check_launch_paths(spec, root)
+    spec = launch_spec_from_dict({"name": "t", "processes": [
+        {"name": "p", "command": PY, "env": {"CYCLONEDDS_URI": "file://missing/cyclone.xml"}}]}, "t.yaml")
+    with pytest.raises(ConfigError, match=r"process 'p': env: CYCLONEDDS_URI file://missing/cyclone.xml does not"):
+        check_launch_paths(spec, tmp_path)
+    inline = launch_spec_from_dict({"name": "t", "processes": [
+        {"name": "p", "command": PY, "env": {"CYCLONEDDS_URI": "<CycloneDDS><Domain/></CycloneDDS>"}}]}, "t.yaml")
+    check_launch_paths(inline, tmp_path)  # inline XML is the middleware's to read
+
+
+def test_the_large_frame_profile_is_valid_fast_dds_xml() -> None:
+    import xml.etree.ElementTree as ET
+
+    root = Path(__file__).resolve().parents[2]
+    ns = {"f": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+    doc = ET.parse(root / "config/dds/fastdds_large_frames.xml").getroot()
+    shm = [t for t in doc.iterfind("f:transport_descriptors/f:transport_descriptor", ns) if t.findtext("f:type", None, ns) == "SHM"]
+    assert len(shm) == 1
+    # A D455 640x480 rgb8 frame and a synchronized set (that frame and two 320x240 GelSight frames) fit, several times.
+    assert int(shm[0].findtext("f:segment_size", None, ns)) >= 4 * (640 * 480 * 3 + 2 * 320 * 240 * 3)
+    participant = doc.find("f:participant", ns)
+    assert participant.get("is_default_profile") == "true"
+    used = [e.text for e in participant.iterfind("f:rtps/f:userTransports/f:transport_id", ns)]
+    assert shm[0].findtext("f:transport_id", None, ns) in used and len(used) == 2  # and UDPv4 for other hosts
+    assert participant.findtext("f:rtps/f:useBuiltinTransports", None, ns) == "false"
