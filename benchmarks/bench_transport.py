@@ -31,6 +31,9 @@ from typing import Any
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from skillformer_core.fsutil import atomic_write_text  # noqa: E402
 TOPIC = "/bench_transport/image"
 NS = 1_000_000_000
 
@@ -168,9 +171,7 @@ def main(argv: list[str] | None = None) -> int:
     print(text)
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = args.out.with_suffix(args.out.suffix + ".tmp")
-        tmp.write_text(text + "\n")
-        tmp.replace(args.out)
+        atomic_write_text(args.out, text + "\n")
     return 0
 
 
