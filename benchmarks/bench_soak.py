@@ -44,10 +44,12 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 import numpy as np
+import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from skillformer_core.errors import ConfigError  # noqa: E402
 from skillformer_core.estimator.messages import progress_type_codes  # noqa: E402
 from skillformer_core.live.node_config import InferNodeConfig, SyncNodeConfig, load_ros_params  # noqa: E402
 from skillformer_core.tasks import ProgressType, TaskSpec, builtin_task  # noqa: E402
@@ -631,21 +633,19 @@ def _size(text: str) -> tuple[int, int]:
 
 
 def parse_overrides(items: Sequence[str], config_type: type) -> dict[str, Any]:
-    """``KEY=VALUE`` node parameter overrides, typed by the node config's field: SystemExit naming a
-    malformed item or a parameter the node does not have."""
-    fields = {f.name: f for f in dataclasses.fields(config_type)}
+    """``KEY=VALUE`` node parameter overrides, each value read as YAML (as rcl reads ``-p KEY:=VALUE``) and
+    checked by the node config's own ``from_mapping``: SystemExit naming a malformed item or a parameter
+    the node does not have or a value it refuses."""
+    defaults = config_type().to_dict()
     out: dict[str, Any] = {}
     for item in items:
         key, sep, text = item.partition("=")
-        if not sep or key not in fields:
-            raise SystemExit(f"--sync-set {item!r}: expected KEY=VALUE with KEY one of {', '.join(sorted(fields))}")
-        default = fields[key].default
+        if not sep or key not in defaults:
+            raise SystemExit(f"--sync-set {item!r}: expected KEY=VALUE with KEY one of {', '.join(sorted(defaults))}")
         try:
-            value: Any = (text.lower() in ("1", "true", "yes")) if isinstance(default, bool) else \
-                type(default)(text) if isinstance(default, (int, float)) else text
-        except ValueError:
-            raise SystemExit(f"--sync-set {item!r}: {key} takes a {type(default).__name__}") from None
-        out[key] = value
+            out[key] = getattr(config_type.from_mapping({key: yaml.safe_load(text)}), key)
+        except (ConfigError, yaml.YAMLError) as exc:
+            raise SystemExit(f"--sync-set {item!r}: {key} takes a {type(defaults[key]).__name__}: {exc}") from None
     return out
 
 

@@ -34,6 +34,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from skillformer_core.fsutil import atomic_write_text  # noqa: E402
+
 TOPIC = "/bench_transport/image"
 NS = 1_000_000_000
 
@@ -87,7 +88,7 @@ def measure(profile: str, args: argparse.Namespace) -> dict[str, Any]:
     child = subprocess.Popen(
         [sys.executable, __file__, "--publish", "--seconds", str(args.seconds), "--size", args.size,
          "--rate", str(args.rate), "--reliability", args.reliability],
-        stdout=subprocess.PIPE, text=True, env=os.environ.copy())
+        stdout=subprocess.PIPE, text=True)
     while child.poll() is None:
         rclpy.spin_once(node, timeout_sec=0.05)
     for _ in range(10):
@@ -132,9 +133,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.profile_round is not None:  # a fresh process per round: the profile is read when rclpy starts
         print(json.dumps(measure(args.profile_round, args)), flush=True)
         return 0
+    files: dict[str, Path | None] = {}  # each profile's file, resolved once (None: the built-in transports)
     for profile in args.profiles:
-        if profile != "default" and not (ROOT / profile).is_file() and not Path(profile).is_file():
+        found = [p for p in (ROOT / profile, Path(profile).resolve()) if p.is_file()]
+        if profile != "default" and not found:
             raise SystemExit(f"--profiles: {profile} does not exist")
+        files[profile] = found[0] if profile != "default" else None
     samples: dict[str, list[float]] = {p: [] for p in args.profiles}
     sent = {p: 0 for p in args.profiles}
     load_before = os.getloadavg()
@@ -142,9 +146,8 @@ def main(argv: list[str] | None = None) -> int:
         for profile in args.profiles:
             env = {k: v for k, v in os.environ.items() if k != "FASTRTPS_DEFAULT_PROFILES_FILE"}
             env["ROS_DOMAIN_ID"] = str(100 + os.getpid() % 100)
-            if profile != "default":
-                env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str((ROOT / profile) if (ROOT / profile).is_file()
-                                                            else Path(profile).resolve())
+            if files[profile] is not None:
+                env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(files[profile])
             run = subprocess.run(
                 [sys.executable, __file__, "--profile-round", profile, "--seconds", str(args.seconds),
                  "--size", args.size, "--rate", str(args.rate), "--reliability", args.reliability],
