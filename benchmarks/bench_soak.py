@@ -72,8 +72,11 @@ class SoakConfig:
     infer_params: Path = ROOT / "config" / "nodes" / "infer.yaml"
     #: extra -p overrides of skillformer-infer (e.g. {"num_threads": 1})
     infer_overrides: dict[str, Any] = field(default_factory=dict)
-    #: extra -p overrides of skillformer-sync (e.g. {"sync_policy": "latest", "rgb_max_delay_ms": 5.0})
+    #: extra -p overrides of skillformer-sync (e.g. {"sync_policy": "latest", "rgb_max_delay_ms": 5.0});
+    #: with ``in_process`` they go to skillformer-infer, which then synchronizes
     sync_overrides: dict[str, Any] = field(default_factory=dict)
+    #: no skillformer-sync: skillformer-infer subscribes to the drivers itself (``input_mode: in_process``)
+    in_process: bool = False
     #: the drivers in issue #16's form: each GelSight stamped at publish time, uniformly this many ms
     #: (low, high) after its capture on its own phase, and this share of tactile frames lost; None: every
     #: stream stamped at capture and published at once, nothing lost
@@ -335,16 +338,22 @@ def lag_summary(arrivals: list[tuple[float, float]], warmup_s: float, window_s: 
 
 def tick_accounting(drivers: dict[str, int], sync: dict[str, str], infer: dict[str, str],
                     received: int) -> dict[str, Any]:
-    """Expected ticks vs progress received, every counted loss, and what is left, stage by stage."""
+    """Expected ticks vs progress received, every counted loss, and what is left, stage by stage.
+
+    ``sync`` is skillformer-sync's /diagnostics; with ``input_mode: in_process`` pass the inference
+    node's own for both (it counts the streams as skillformer-sync does, and every set it forms goes
+    straight into its queue: no hop between them)."""
     def num(values: dict[str, str], key: str) -> int:
         return int(float(values.get(key, 0)))
 
     limiting = min(("tactile_left", "tactile_right"), key=lambda s: drivers[s])
     expected = drivers[limiting]
-    sets_formed = num(sync, "sets_published") + num(sync, "output_queue_drops")
+    in_process = sync is infer
+    sets_formed = (num(infer, "observations_received") if in_process
+                   else num(sync, "sets_published") + num(sync, "output_queue_drops"))
     counted = {
         f"sync.{limiting}.sync_dropped": num(sync, f"{limiting}.sync_dropped"),
-        "sync.output_queue_drops": num(sync, "output_queue_drops"),
+        **({} if in_process else {"sync.output_queue_drops": num(sync, "output_queue_drops")}),
         "infer.queue_drops": num(infer, "queue_drops"),
         "infer.stale_skipped": num(infer, "stale_skipped"),
         "infer.bad_inputs": num(infer, "bad_inputs"),
@@ -377,8 +386,8 @@ def tick_accounting(drivers: dict[str, int], sync: dict[str, str], infer: dict[s
             "transport_lost_before_sync": transport_lost,
             "still_queued_in_sync": num(sync, f"{limiting}.received") - sets_formed
             - num(sync, f"{limiting}.sync_dropped"),
-            "lost_sync_to_infer_uncounted": num(sync, "sets_published") - num(infer, "observations_received")
-            - num(infer, "synced_missing"),
+            "lost_sync_to_infer_uncounted": 0 if in_process else num(sync, "sets_published")
+            - num(infer, "observations_received") - num(infer, "synced_missing"),
             "in_infer_queue_or_worker": num(infer, "observations_received") - num(infer, "published")
             - num(infer, "queue_drops") - num(infer, "stale_skipped") - num(infer, "bad_inputs"),
             "lost_infer_to_planner": num(infer, "published") - received,
@@ -420,15 +429,20 @@ def run_soak(cfg: SoakConfig, workdir: Path, log: Callable[[str], None] = print)
     workdir.mkdir(parents=True, exist_ok=True)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 200))
-    sync_cfg = dataclasses.replace(load_ros_params(cfg.sync_params, "skillformer_sync", SyncNodeConfig),
-                                   **cfg.sync_overrides)
     infer_cfg = load_ros_params(cfg.infer_params, "skillformer_infer", InferNodeConfig)
     infer_overrides = {"checkpoint": str(cfg.checkpoint), "task": cfg.task, **cfg.infer_overrides}
+    if cfg.in_process:
+        infer_overrides.update(input_mode="in_process", **cfg.sync_overrides)
+        sync_cfg = dataclasses.replace(infer_cfg, **cfg.sync_overrides).sync_config()
+    else:
+        sync_cfg = dataclasses.replace(load_ros_params(cfg.sync_params, "skillformer_sync", SyncNodeConfig),
+                                       **cfg.sync_overrides)
+    nodes = ("infer",) if cfg.in_process else ("sync", "infer")
     task = builtin_task(cfg.task)
     validator = MessageValidator(task, slop_ms=sync_cfg.slop_ms)
     arrivals: list[tuple[float, float]] = []  # (t since drivers start, lag ms)
     diag: dict[str, dict[str, str]] = {}  # latest values per status kind ("inference", "synchronizer")
-    diag_count = {"inference": 0, "synchronizer": 0}
+    diag_count = {"inference": 0} if cfg.in_process else {"inference": 0, "synchronizer": 0}
     t0 = [None]  # monotonic start of the drivers
 
     rclpy.init()
@@ -457,21 +471,23 @@ def run_soak(cfg: SoakConfig, workdir: Path, log: Callable[[str], None] = print)
             rclpy.spin_once(node, timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
 
     procs: dict[str, subprocess.Popen] = {}
-    logs = {name: open(workdir / f"{name}.log", "w") for name in ("sync", "infer", "drivers")}
+    logs = {name: open(workdir / f"{name}.log", "w") for name in (*nodes, "drivers")}
     stats_path = workdir / "drivers.json"
-    samples: dict[str, list[tuple[float, float]]] = {"sync": [], "infer": [], "drivers": []}
+    samples: dict[str, list[tuple[float, float]]] = {name: [] for name in (*nodes, "drivers")}
     series: list[dict[str, Any]] = []
     died: list[str] = []
     load_start = os.getloadavg()
     try:
-        procs["sync"] = subprocess.Popen(_node_cmd("skillformer_ros.sync_node", cfg.sync_params, cfg.sync_overrides),
-                                         stdout=logs["sync"], stderr=subprocess.STDOUT, cwd=ROOT)
+        if not cfg.in_process:
+            procs["sync"] = subprocess.Popen(
+                _node_cmd("skillformer_ros.sync_node", cfg.sync_params, cfg.sync_overrides),
+                stdout=logs["sync"], stderr=subprocess.STDOUT, cwd=ROOT)
         procs["infer"] = subprocess.Popen(_node_cmd("skillformer_ros.infer_node", cfg.infer_params, infer_overrides),
                                           stdout=logs["infer"], stderr=subprocess.STDOUT, cwd=ROOT)
         deadline = time.monotonic() + cfg.startup_timeout_s
         while min(diag_count.values()) == 0:
             if time.monotonic() > deadline or any(p.poll() is not None for p in procs.values()):
-                raise RuntimeError(f"nodes did not come up (see {workdir}/sync.log, infer.log)")
+                raise RuntimeError(f"nodes did not come up (see the logs in {workdir})")
             spin_for(0.2)
         log(f"nodes up; drivers for {cfg.seconds:.0f} s")
         topics = (sync_cfg.rgb_topic, sync_cfg.tactile_left_topic, sync_cfg.tactile_right_topic)
@@ -494,7 +510,7 @@ def run_soak(cfg: SoakConfig, workdir: Path, log: Callable[[str], None] = print)
                     mb = rss_mb(proc.pid)
                     if mb is not None and proc.poll() is None:
                         samples[name].append((t, mb))
-                for name in ("sync", "infer"):
+                for name in nodes:
                     if procs[name].poll() is not None and name not in died:
                         died.append(name)
                 inf, syn = diag.get("inference", {}), diag.get("synchronizer", {})
@@ -515,7 +531,7 @@ def run_soak(cfg: SoakConfig, workdir: Path, log: Callable[[str], None] = print)
         spin_for(cfg.drain_s)
         while min(diag_count[k] - counts_at_stop[k] for k in diag_count) < 2 and time.monotonic() - t0[0] < run_s + 20:
             spin_for(0.2)
-        for name in ("sync", "infer"):
+        for name in nodes:
             if procs[name].poll() is not None and name not in died:
                 died.append(name)
     finally:
@@ -530,9 +546,9 @@ def run_soak(cfg: SoakConfig, workdir: Path, log: Callable[[str], None] = print)
 
     stats = json.loads(stats_path.read_text())
     drivers = stats["published"]
-    ticks = tick_accounting(drivers, diag.get("synchronizer", {}), diag.get("inference", {}),
-                            validator.progress_count)
     inference = diag.get("inference", {})
+    ticks = tick_accounting(drivers, inference if cfg.in_process else diag.get("synchronizer", {}), inference,
+                            validator.progress_count)
     queue_lens = [int(s["queue_len"]) for s in series if s.get("queue_len") is not None]
     return {
         "benchmark": "bench_soak",
@@ -547,7 +563,7 @@ def run_soak(cfg: SoakConfig, workdir: Path, log: Callable[[str], None] = print)
                     "rates_hz": {k: v / stats["seconds"] for k, v in drivers.items()},
                     "nominal_rates_hz": dict(zip(("rgb", "tactile_left", "tactile_right"), cfg.rates_hz))},
         "ticks": ticks,
-        "memory": {name: memory_summary(samples[name], cfg.warmup_s, cfg.window_s) for name in ("sync", "infer")},
+        "memory": {name: memory_summary(samples[name], cfg.warmup_s, cfg.window_s) for name in nodes},
         "queue": {
             "queue_size": int(infer_cfg.queue_size if "queue_size" not in cfg.infer_overrides
                               else cfg.infer_overrides["queue_size"]),
@@ -588,8 +604,7 @@ def evaluate(result: dict[str, Any], limits: SoakLimits) -> dict[str, dict[str, 
                           "ok": queue["lag"].get("growth_ms") is not None
                           and queue["lag"]["growth_ms"] <= limits.max_lag_growth_ms},
     }
-    for name in ("sync", "infer"):
-        m = memory[name]
+    for name, m in memory.items():
         criteria[f"{name}.rss_slope_mb_per_min"] = {
             "value": None if m["slope_mb_per_min"] is None else round(m["slope_mb_per_min"], 3),
             "limit": limits.max_rss_slope_mb_per_min,
@@ -662,7 +677,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--warmup-s", type=float, default=SoakConfig.warmup_s)
     parser.add_argument("--infer-threads", type=int, default=None, help="override num_threads of skillformer-infer")
     parser.add_argument("--sync-set", nargs="+", default=[], metavar="KEY=VALUE",
-                        help="override skillformer-sync parameters, e.g. sync_policy=latest rgb_max_delay_ms=5")
+                        help="override skillformer-sync parameters, e.g. sync_policy=latest rgb_max_delay_ms=5 "
+                             "(with --in-process: skillformer-infer's synchronizer parameters)")
+    parser.add_argument("--in-process", action="store_true",
+                        help="no skillformer-sync: skillformer-infer synchronizes the drivers' topics itself")
     parser.add_argument("--driver-form", action="store_true",
                         help="drivers in issue #16's form: GelSight stamped at publish 5-28 ms after capture, 2%% lost")
     parser.add_argument("--rescore", type=Path, default=None, metavar="JSON",
@@ -674,7 +692,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     overrides = {} if args.infer_threads is None else {"num_threads": args.infer_threads}
     cfg = SoakConfig(seconds=args.minutes * 60.0, checkpoint=args.checkpoint.resolve(), task=args.task,
                      rgb_size=args.rgb_size, tactile_size=args.tactile_size, infer_overrides=overrides,
-                     sync_overrides=parse_overrides(args.sync_set, SyncNodeConfig),
+                     sync_overrides=parse_overrides(args.sync_set,
+                                                    InferNodeConfig if args.in_process else SyncNodeConfig),
+                     in_process=args.in_process,
                      tactile_publish_delay_ms=(5.0, 28.0) if args.driver_form else None,
                      tactile_drop=0.02 if args.driver_form else 0.0,
                      sample_period_s=args.sample_period_s, warmup_s=args.warmup_s)

@@ -398,9 +398,13 @@ class _InferShell:
                 values[f"{s.name}.judged_by"] = s.judged_by
         if self._sync is not None:  # in_process: this node sees every sensor frame
             for s in status.streams:
+                values[f"{s.name}.received"] = s.received
                 values[f"{s.name}.missing_estimated"] = s.missing_estimated
-            for name, dropped, stamps in zip(STREAMS, self._sync.dropped, self._sync.stamps):
+            for name, dropped, stamps, delay_ns in zip(STREAMS, self._sync.dropped, self._sync.stamps,
+                                                       self._sync.max_delay_seen_ns):
                 values[f"{name}.sync_dropped"] = dropped
+                # the longest receipt - stamp seen: what rgb_/tactile_max_delay_ms must cover
+                values[f"{name}.delay_max_ms"] = "" if delay_ns is None else f"{delay_ns / 1e6:.1f}"
                 values[f"{name}.stamps"] = stamps.using
                 values[f"{name}.stamp_fault"] = stamps.fault.value if stamps.fault else ""
         diag.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]

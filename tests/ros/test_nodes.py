@@ -269,6 +269,9 @@ def test_infer_in_process_synchronizes_the_driver_topics_itself(ros_node, tmp_pa
         values = diag_keys()
         for name in ("rgb", "tactile_left", "tactile_right"):
             assert f"{name}.sync_dropped" in values and f"{name}.missing_estimated" in values
+            # every frame counted as skillformer-sync counts it; each set took one frame of each sensor
+            assert int(values[f"{name}.received"]) >= int(values["observations_received"])
+            assert float(values[f"{name}.delay_max_ms"]) >= 0.0
         assert _unaccounted(values) <= 1, values
 
         # Stall the left sensor: no progress stamped after it, diagnostics stale; then it recovers.

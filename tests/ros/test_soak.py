@@ -1,6 +1,7 @@
 """The soak benchmark in its CI form: benchmarks/bench_soak.py's code for ~20 s, with loose limits.
 
-Real processes (fake drivers, skillformer-sync, skillformer-infer with the shipped lamp checkpoint),
+Real processes (fake drivers, skillformer-sync, skillformer-infer with the shipped lamp checkpoint; or
+skillformer-infer synchronizing the drivers itself, ``input_mode: in_process``),
 small frames so the run measures the pipeline rather than DDS fragmentation. The same criteria as the
 10-minute benchmark: nodes alive, every message well-formed, no tick lost inside the pipeline without
 being counted on /diagnostics, the planner gets every published tick, a bounded queue, no growing lag;
@@ -30,14 +31,16 @@ def _bench():
     return module
 
 
-def test_short_soak(tmp_path: Path) -> None:
+@pytest.mark.parametrize("in_process", [False, True], ids=["sync_node", "in_process"])
+def test_short_soak(tmp_path: Path, in_process: bool) -> None:
     bench = _bench()
     checkpoint = ROOT / "checkpoints" / "cpu_lamp_replacement"
     if not (checkpoint / "config.json").is_file():
         pytest.skip("the shipped checkpoint is not present")
     config = bench.SoakConfig(seconds=20.0, checkpoint=checkpoint, rgb_size=(128, 96), tactile_size=(64, 48),
                               sample_period_s=1.0, warmup_s=5.0, window_s=5.0, drain_s=2.0,
-                              infer_overrides={"num_threads": 1, "trained_tick_rate_hz": 25.0})
+                              infer_overrides={"num_threads": 1, "trained_tick_rate_hz": 25.0},
+                              in_process=in_process)
     result = bench.run_soak(config, tmp_path / "soak", log=lambda _: None)
     limits = bench.SoakLimits(max_rss_slope_mb_per_min=200.0, max_rss_delta_mb=60.0, max_lag_growth_ms=1500.0,
                               max_missed_ticks=5, max_missed_fraction=0.01, min_published_fraction=0.05)
@@ -53,8 +56,10 @@ def test_short_soak(tmp_path: Path) -> None:
     # The accounting closes: expected = received + counted drops + the measured stages of what is left.
     assert ticks["expected"] == (ticks["received_by_planner"] + ticks["counted_total"]
                                  + sum(ticks["breakdown"].values()))
-    for name in ("sync", "infer"):
-        assert len(result["memory"][name]["samples"]) >= 10
+    # In process there is no skillformer-sync: the inference node counts the streams itself.
+    assert set(result["memory"]) == ({"infer"} if in_process else {"sync", "infer"})
+    for m in result["memory"].values():
+        assert len(m["samples"]) >= 10
     assert {row["t"] for row in result["queue"]["series"]} and result["nodes_died"] == []
 
 
