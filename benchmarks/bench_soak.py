@@ -337,12 +337,15 @@ def lag_summary(arrivals: list[tuple[float, float]], warmup_s: float, window_s: 
 
 
 def tick_accounting(drivers: dict[str, int], sync: dict[str, str], infer: dict[str, str],
-                    received: int) -> dict[str, Any]:
+                    received: int, lost_by_drivers: dict[str, int] | None = None) -> dict[str, Any]:
     """Expected ticks vs progress received, every counted loss, and what is left, stage by stage.
 
-    ``sync`` is skillformer-sync's /diagnostics; with ``input_mode: in_process`` pass the inference
-    node's own for both (it counts the streams as skillformer-sync does, and every set it forms goes
-    straight into its queue: no hop between them)."""
+    ``drivers``: frames published per stream; ``lost_by_drivers``: frames the drivers captured and never
+    published (driver form), which the synchronizer's stamp gaps report as missing like frames lost in
+    transport. ``sync`` is skillformer-sync's /diagnostics; with ``input_mode: in_process`` pass the
+    inference node's own for both (it counts the streams as skillformer-sync does, and every set it forms
+    goes straight into its queue: no hop between them). Sets the inference node's rate adaptation skipped
+    or refused are counted losses, and a set it repeated is one more tick (counted as a negative loss)."""
     def num(values: dict[str, str], key: str) -> int:
         return int(float(values.get(key, 0)))
 
@@ -358,7 +361,11 @@ def tick_accounting(drivers: dict[str, int], sync: dict[str, str], infer: dict[s
         "infer.stale_skipped": num(infer, "stale_skipped"),
         "infer.bad_inputs": num(infer, "bad_inputs"),
         "infer.synced_missing": num(infer, "synced_missing"),  # gaps in SyncedObservation.sequence
+        "infer.rate_skipped": num(infer, "rate_skipped"),
+        "infer.rate_refused": num(infer, "rate_refused"),
+        "infer.rate_repeated": -num(infer, "rate_repeated"),
     }
+    lost = dict.fromkeys(drivers, 0) if lost_by_drivers is None else lost_by_drivers
     missed = expected - received - sum(counted.values())
     transport_lost = expected - num(sync, f"{limiting}.received")
     return {
@@ -373,7 +380,8 @@ def tick_accounting(drivers: dict[str, int], sync: dict[str, str], infer: dict[s
         # Best-effort inputs lose samples in DDS before any node sees them (Image has no sequence number
         # to count them by); the rest of missed_beyond_counted happened inside the pipeline.
         "transport_lost_before_sync": transport_lost,
-        # ... which the synchronizer estimates from the stamp gaps of each stream (/diagnostics
+        "lost_by_drivers": int(lost.get(limiting, 0)),
+        # ... which (with the frames the drivers never published) the synchronizer estimates from the stamp gaps of each stream (/diagnostics
         # <stream>.missing_estimated): what a user sees of it without the drivers' own counts.
         "transport_lost_reported_by_sync": num(sync, f"{limiting}.missing_estimated"),
         "rgb_transport_lost_reported_by_sync": num(sync, "rgb.missing_estimated"),
@@ -389,7 +397,8 @@ def tick_accounting(drivers: dict[str, int], sync: dict[str, str], infer: dict[s
             "lost_sync_to_infer_uncounted": 0 if in_process else num(sync, "sets_published")
             - num(infer, "observations_received") - num(infer, "synced_missing"),
             "in_infer_queue_or_worker": num(infer, "observations_received") - num(infer, "published")
-            - num(infer, "queue_drops") - num(infer, "stale_skipped") - num(infer, "bad_inputs"),
+            - num(infer, "queue_drops") - num(infer, "stale_skipped") - num(infer, "bad_inputs")
+            - num(infer, "rate_skipped") - num(infer, "rate_refused") + num(infer, "rate_repeated"),
             "lost_infer_to_planner": num(infer, "published") - received,
         },
     }
@@ -548,7 +557,7 @@ def run_soak(cfg: SoakConfig, workdir: Path, log: Callable[[str], None] = print)
     drivers = stats["published"]
     inference = diag.get("inference", {})
     ticks = tick_accounting(drivers, inference if cfg.in_process else diag.get("synchronizer", {}), inference,
-                            validator.progress_count)
+                            validator.progress_count, lost_by_drivers=stats.get("lost"))
     queue_lens = [int(s["queue_len"]) for s in series if s.get("queue_len") is not None]
     return {
         "benchmark": "bench_soak",
@@ -580,6 +589,8 @@ def evaluate(result: dict[str, Any], limits: SoakLimits) -> dict[str, dict[str, 
     """criterion -> {value, limit, ok}."""
     ticks, memory, queue, messages = result["ticks"], result["memory"], result["queue"], result["messages"]
     allowed_missed = limits.max_missed_ticks + limits.max_missed_fraction * ticks["expected"]
+    unreported = (ticks["transport_lost_before_sync"] + ticks.get("lost_by_drivers", 0)
+                  - ticks["transport_lost_reported_by_sync"])
     criteria: dict[str, dict[str, Any]] = {
         "nodes_alive": {"value": result["nodes_died"], "limit": [], "ok": not result["nodes_died"]},
         "invalid_messages": {"value": messages["invalid"], "limit": limits.max_invalid_messages,
@@ -587,12 +598,10 @@ def evaluate(result: dict[str, Any], limits: SoakLimits) -> dict[str, dict[str, 
         "missed_in_pipeline_uncounted": {"value": ticks["missed_in_pipeline_uncounted"],
                                          "limit": round(allowed_missed, 1),
                                          "ok": abs(ticks["missed_in_pipeline_uncounted"]) <= allowed_missed},
-        # Every tick lost before the synchronizer is reported on /diagnostics (from stamp gaps).
-        "transport_loss_unreported": {
-            "value": ticks["transport_lost_before_sync"] - ticks["transport_lost_reported_by_sync"],
-            "limit": round(allowed_missed, 1),
-            "ok": abs(ticks["transport_lost_before_sync"] - ticks["transport_lost_reported_by_sync"])
-            <= allowed_missed},
+        # Every frame lost before the synchronizer (in transport, or never published by the drivers) is
+        # reported on /diagnostics (from stamp gaps).
+        "transport_loss_unreported": {"value": unreported, "limit": round(allowed_missed, 1),
+                                      "ok": abs(unreported) <= allowed_missed},
         "published_fraction": {"value": round(ticks["published_fraction"], 4), "limit": limits.min_published_fraction,
                                "ok": ticks["published_fraction"] >= limits.min_published_fraction},
         "planner_received_every_published_tick": {
@@ -632,7 +641,8 @@ def format_table(result: dict[str, Any]) -> str:
     lines += ["", f"ticks: expected {t['expected']} ({t['limiting_stream']}), received {t['received_by_planner']} "
               f"({100 * t['published_fraction']:.1f}%), counted drops {t['counted_drops']}, "
               f"missed beyond counted {t['missed_beyond_counted']} = {t['breakdown']}; {t['limiting_stream']} "
-              f"frames lost before the synchronizer {t['transport_lost_before_sync']}, reported by it (stamp gaps) "
+              f"frames lost before the synchronizer {t['transport_lost_before_sync']} in transport and "
+              f"{t.get('lost_by_drivers', 0)} never published by the drivers, reported by it (stamp gaps) "
               f"{t['transport_lost_reported_by_sync']}; camera frames lost before the synchronizer "
               f"{t['rgb_transport_lost']} ({100 * (1 - t['rgb_received_fraction']):.1f}%), reported "
               f"{t['rgb_transport_lost_reported_by_sync']}",

@@ -100,6 +100,8 @@ class FakeUmiTacDrivers:
             for s in range(3)
         ]
         self.published = [0, 0, 0]
+        #: frames captured but never published (driver form's tactile losses), per stream
+        self.lost = [0, 0, 0]
         self._publishers = [self._make_publisher(s) for s in range(3)]
 
     def _make_publisher(self, stream: int):
@@ -177,6 +179,8 @@ class FakeUmiTacDrivers:
                             delay = -1.0  # lost: never published
                     if delay >= 0.0:
                         pending.append((capture[s] + delay, s, stamp))
+                    else:
+                        self.lost[s] += 1
                     capture[s] += periods[s]
             pending.sort()
             if pending and pending[0][0] <= now:
@@ -207,7 +211,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--rates", type=float, nargs=3, default=(30.0, 25.0, 25.0), metavar=("RGB", "LEFT", "RIGHT"))
     parser.add_argument("--topics", nargs=3, default=(DEFAULT_RGB_TOPIC, DEFAULT_TACTILE_LEFT_TOPIC,
                                                       DEFAULT_TACTILE_RIGHT_TOPIC), metavar=("RGB", "LEFT", "RIGHT"))
-    parser.add_argument("--stats", type=Path, help="write {published, seconds} JSON here, every second and at the end")
+    parser.add_argument("--stats", type=Path,
+                        help="write {published, lost, seconds} JSON here, every second and at the end (lost: "
+                             "frames captured and never published, driver form)")
     parser.add_argument("--tactile-publish-delay-ms", type=float, nargs=2, default=None, metavar=("LOW", "HIGH"),
                         help="driver form: GelSight frames published LOW-HIGH ms (uniform) after capture, stamped "
                              "at publish; the camera stamped at capture (default: every frame stamped at publish)")
@@ -237,7 +243,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.stats is None:
             return
         tmp = args.stats.with_suffix(".tmp")
-        tmp.write_text(json.dumps({"published": dict(zip(STREAMS, drivers.published)), "final": final,
+        tmp.write_text(json.dumps({"published": dict(zip(STREAMS, drivers.published)),
+                                   "lost": dict(zip(STREAMS, drivers.lost)), "final": final,
                                    "seconds": time.monotonic() - start, "rates_hz": list(drivers.rates_hz)}))
         os.replace(tmp, args.stats)
 

@@ -52,6 +52,9 @@ def test_driver_form_stamps_and_losses() -> None:
         node.destroy_node()
         rclpy.try_shutdown()
     assert published[0] >= 80 and 0.55 * 75 <= published[1] <= 0.95 * 75  # a quarter of the tactile frames lost
+    # what was captured is published or counted lost (a benchmark's accounting relies on it)
+    assert drivers.lost[0] == 0 and all(10 <= drivers.lost[s] <= 35 for s in (1, 2))
+    assert abs((published[1] + drivers.lost[1]) - (published[2] + drivers.lost[2])) <= 3
     camera = [stamp for stamp, _ in received[0]]
     period = 1e9 / 30.0
     assert all(abs((b - a) / period - round((b - a) / period)) < 0.01 for a, b in zip(camera, camera[1:]))

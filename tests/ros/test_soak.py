@@ -74,3 +74,36 @@ def test_sync_overrides_are_typed_by_the_node_config_and_unknown_keys_refused() 
         bench.parse_overrides(["no_such_parameter=1"], SyncNodeConfig)
     with pytest.raises(SystemExit, match="takes a float"):
         bench.parse_overrides(["slop_ms=fast"], SyncNodeConfig)
+
+
+def test_accounting_counts_rate_adaptation_and_frames_the_drivers_never_published() -> None:
+    """A driver-form run's figures (lamp, `sync_policy: latest`, 60 s): the drivers lost 43 GelSight
+    frames on purpose, which the synchronizer reports from stamp gaps; the inference node's rate
+    adaptation skipped 66 sets and repeated 21 (input 25 Hz, trained 22.7 Hz). Everything is accounted."""
+    bench = _bench()
+    drivers = {"rgb": 1800, "tactile_left": 1470, "tactile_right": 1466}
+    lost = {"rgb": 0, "tactile_left": 39, "tactile_right": 43}
+    sync = {"sets_published": "1439", "output_queue_drops": "0", "tactile_right.received": "1466",
+            "tactile_right.sync_dropped": "27", "tactile_right.missing_estimated": "43",
+            "rgb.received": "1800", "rgb.missing_estimated": "0"}
+    infer = {"observations_received": "1439", "published": "1394", "queue_drops": "0", "stale_skipped": "0",
+             "bad_inputs": "0", "synced_missing": "0", "rate_skipped": "66", "rate_repeated": "21",
+             "rate_refused": "0"}
+    ticks = bench.tick_accounting(drivers, sync, infer, received=1394, lost_by_drivers=lost)
+    assert ticks["limiting_stream"] == "tactile_right" and ticks["expected"] == 1466
+    assert ticks["counted_drops"]["infer.rate_skipped"] == 66 and ticks["counted_drops"]["infer.rate_repeated"] == -21
+    assert ticks["missed_beyond_counted"] == 0 and ticks["breakdown"]["in_infer_queue_or_worker"] == 0
+    assert ticks["expected"] == ticks["received_by_planner"] + ticks["counted_total"] + sum(ticks["breakdown"].values())
+    assert ticks["lost_by_drivers"] == 43
+    limits = bench.SoakLimits()
+    result = {"ticks": ticks, "nodes_died": [], "messages": {"invalid": 0, "progress": 1394},
+              "queue": {"queue_len_max": 1, "queue_size": 2, "lag": {"growth_ms": 0.0}}, "memory": {}}
+    criteria = bench.evaluate(result, limits)
+    assert criteria["missed_in_pipeline_uncounted"]["ok"] and criteria["transport_loss_unreported"]["value"] == 0
+    # Without the drivers' own count the 43 reported frames look like an over-report.
+    ticks_blind = bench.tick_accounting(drivers, sync, infer, received=1394)
+    assert bench.evaluate({**result, "ticks": ticks_blind}, limits)["transport_loss_unreported"]["value"] == -43
+    # In process the inference node's diagnostics are both the synchronizer's and its own.
+    merged = {**sync, **infer}
+    ticks_ip = bench.tick_accounting(drivers, merged, merged, received=1394, lost_by_drivers=lost)
+    assert ticks_ip["missed_beyond_counted"] == 0 and "sync.output_queue_drops" not in ticks_ip["counted_drops"]
