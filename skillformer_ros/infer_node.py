@@ -134,6 +134,9 @@ class _InferShell:
                 self._keep(self.create_subscription(CompressedImage if transport == "compressed" else Image, topic,
                                                     lambda msg, s=stream: self._on_member(s, msg), qos,
                                                     callback_group=inputs))
+            if self._sync.clock_release != "off":  # the clock releases held sets between arrivals too
+                self._keep(self.create_timer(cfg.release_period_ms / 1e3, self._on_release_timer,
+                                             callback_group=inputs))
         control = MutuallyExclusiveCallbackGroup()
         self._keep(self.create_subscription(String, cfg.active_skill_topic, self._on_active_skill, 10,
                                             callback_group=control))
@@ -229,14 +232,24 @@ class _InferShell:
         # A backward stamp jump restarts the synchronizer here and the episode in the runtime.
         sets = self._sync.add_message(stream, stamp_to_ns(msg.header.stamp), receipt_ns, msg)
         self.runtime.record(STREAMS[stream], now, self._sync.gap_stamps()[stream])
-        for synced in sets:
-            self.runtime.observe_set(synced.stamps_ns)
-            self._queue.put(_Observation(tuple(synced.payloads), tuple(synced.stamps_ns),  # type: ignore[arg-type]
-                                         int(synced.spread_ns), now))
+        self._enqueue_sets(sets, now)
         stamps = self._sync.stamps[stream]
         if not self._stamp_logged[stream] and (stamps.fallback or stamps.broken):
             self._stamp_logged[stream] = True
             self.get_logger().warning(f"{self._topics[stream]}: {stamps.note}")
+
+    def _enqueue_sets(self, sets: Any, now: float) -> None:
+        for synced in sets:
+            self.runtime.observe_set(synced.stamps_ns)
+            self._queue.put(_Observation(tuple(synced.payloads), tuple(synced.stamps_ns),  # type: ignore[arg-type]
+                                         int(synced.spread_ns), now))
+
+    def _on_release_timer(self) -> None:
+        """in_process with a receipt delay bound: the clock proves held sets optimal between arrivals (the
+        same callback group as the sensor callbacks, so the synchronizer is never entered twice)."""
+        if not self._active or self._sync is None or not self._sync.waiting:
+            return
+        self._enqueue_sets(self._sync.advance(self.get_clock().now().nanoseconds), time.monotonic())
 
     def _on_active_skill(self, msg: String) -> None:
         try:
@@ -397,6 +410,7 @@ class _InferShell:
             if s.judged_by:
                 values[f"{s.name}.judged_by"] = s.judged_by
         if self._sync is not None:  # in_process: this node sees every sensor frame
+            values["clock_release"] = self._sync.clock_release
             for s in status.streams:
                 values[f"{s.name}.received"] = s.received
                 values[f"{s.name}.missing_estimated"] = s.missing_estimated

@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Generic, TypeVar
 
-from rcl_interfaces.msg import SetParametersResult
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -28,7 +28,11 @@ class ConfigParameters(Generic[C]):
     def __init__(self, node: Node, cls: type[C]) -> None:
         defaults = cls()  # type: ignore[call-arg]
         names = [f.name for f in dataclasses.fields(cls)]  # type: ignore[arg-type]
-        node.declare_parameters("", [(name, getattr(defaults, name)) for name in names])
+        # String settings are declared dynamically typed: rclpy would refuse an unquoted `off` (a YAML
+        # boolean) before the dataclass could read it as the word (see from_mapping).
+        node.declare_parameters("", [(name, getattr(defaults, name)) + (
+            (ParameterDescriptor(dynamic_typing=True),) if isinstance(getattr(defaults, name), str) else ())
+            for name in names])
         values = {name: node.get_parameter(name).value for name in names}
         self.config: C = cls.from_mapping(values, source=f"node {node.get_name()} parameters")  # type: ignore[attr-defined]
         node.add_on_set_parameters_callback(self._on_set)

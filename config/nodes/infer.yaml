@@ -18,8 +18,9 @@ skillformer_infer:
     tactile_min_interval_ms: 10.0
     rgb_max_lag_ms: 0.0           # in_process mode only; see config/nodes/sync.yaml
     tactile_max_lag_ms: 30.0
-    rgb_max_delay_ms: 0.0         # in_process mode only: each arrival's clock releases held sets (no timer)
+    rgb_max_delay_ms: 0.0         # in_process mode only: the clock releases held sets (arrivals and a timer)
     tactile_max_delay_ms: 0.0
+    release_period_ms: 2.0        # in_process mode, with a receipt delay bound: the clock-release timer
     sync_policy: approximate      # approximate (ApproximateTime) | latest (no policy wait, larger spread)
     rgb_stamp_source: auto        # header | receipt (arrival time) | auto (header; receipt if zero or frozen)
     tactile_stamp_source: auto

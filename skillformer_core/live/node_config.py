@@ -61,6 +61,10 @@ class _NodeConfig:
             expected = type(getattr(defaults, name))
             if expected is float and isinstance(value, int) and not isinstance(value, bool):
                 value = float(value)
+            if expected is str and isinstance(value, bool):
+                # YAML 1.1 (params files, `-p NAME:=off`) reads an unquoted off / on as a boolean; a
+                # string setting meant the word ("off" is a rate_adaptation choice)
+                value = "on" if value else "off"
             if not isinstance(value, expected) or (expected is not bool and isinstance(value, bool)):
                 raise ConfigError(
                     f"{source}: parameter {name!r} must be {expected.__name__}, got {value!r} ({type(value).__name__})"
@@ -226,7 +230,7 @@ class SyncNodeConfig(_SensorInputs, _NodeConfig):
     #: Sets waiting to be converted and published (drop-oldest beyond this).
     output_queue_size: int = 4
     #: Period of the clock-release timer, milliseconds (with a receipt delay bound only; see
-    #: ``rgb_max_delay_ms``). In the inference node's in-process mode each arrival is the only reading.
+    #: ``rgb_max_delay_ms``); the inference node's in-process mode has the same timer.
     release_period_ms: float = 2.0
 
     def __post_init__(self) -> None:
@@ -303,9 +307,14 @@ class InferNodeConfig(_SensorInputs, _NodeConfig):
     #: input_mode synced: the /diagnostics status of skillformer-sync whose per-stream health names the
     #: stream that stopped when the sets stop ("" = do not listen).
     upstream_status: str = "skillformer_sync: synchronizer"
+    #: input_mode in_process, with a receipt delay bound: the clock-release timer's period, milliseconds
+    #: (as skillformer-sync's ``release_period_ms``).
+    release_period_ms: float = 2.0
 
     def __post_init__(self) -> None:
         self._check_inputs()
+        if not 0.0 < self.release_period_ms <= 1_000.0:
+            raise ConfigError(f"release_period_ms must be in (0, 1000], got {self.release_period_ms}")
         for name in ("synced_topic", "progress_topic", "events_topic", "active_skill_topic"):
             _check_topic(name, getattr(self, name))
         _check_choice("input_mode", self.input_mode, ("synced", "in_process"))
@@ -334,7 +343,8 @@ class InferNodeConfig(_SensorInputs, _NodeConfig):
 
     def sync_config(self) -> SyncNodeConfig:
         """The synchronizer settings for in_process mode (the shared sensor-input fields)."""
-        return SyncNodeConfig(**{f.name: getattr(self, f.name) for f in fields(_SensorInputs)})
+        return SyncNodeConfig(**{f.name: getattr(self, f.name) for f in fields(_SensorInputs)},
+                              release_period_ms=self.release_period_ms)
 
 
 #: The fields a driver preset (config/drivers/*.yaml) may set: what describes the sensor streams.

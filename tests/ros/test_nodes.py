@@ -288,3 +288,36 @@ def test_infer_in_process_synchronizes_the_driver_topics_itself(ros_node, tmp_pa
         assert infer.poll() is None
     for sub in subs:
         ros_node.destroy_subscription(sub)
+
+
+def test_infer_in_process_clock_release_timer_sends_the_last_held_set(ros_node, tmp_path) -> None:
+    """in_process with receipt delay bounds and drivers stamping on this machine's clock: once the
+    drivers stop, ApproximateTime holds the last set (no later message can prove it best); the node's
+    release timer proves it from the clock within the bounds, and it is estimated and published.
+    (Without the timer this test fails: checked by disabling it.)"""
+    ckpt = tiny_checkpoint(tmp_path / "ckpt")
+    progress, diagnostics, subs = _listen(ros_node, "/t/ipc/skill_progress")
+
+    class ClockDrivers(FakeDrivers):
+        def publish_tick(self, **kwargs) -> None:
+            self.t_ns = ros_node.get_clock().now().nanoseconds - 40_000_000  # stamped now, as live drivers
+            super().publish_tick(**kwargs)
+
+    drivers = ClockDrivers(ros_node)
+    params = dict(checkpoint=str(ckpt), task="lamp_replacement", input_mode="in_process",
+                  progress_topic="/t/ipc/skill_progress", events_topic="/t/ipc/skill_events",
+                  diagnostics_period_s=0.2, queue_size=4, rate_adaptation="off",
+                  # interval bounds that prove nothing here (the 4 ms-apart members would otherwise be
+                  # proven best as soon as the last one arrives), so only the clock can release a set
+                  **_sync_params(rgb_max_delay_ms=100.0, tactile_max_delay_ms=100.0, rgb_min_interval_ms=1.0,
+                                 tactile_min_interval_ms=1.0, tactile_max_lag_ms=0.0))
+    with node_process("skillformer_ros.infer_node", tmp_path / "infer.log", params) as infer:
+        logs = lambda: (tmp_path / "infer.log").read_text()  # noqa: E731
+        assert wait_for(lambda: len(progress) >= 10, 40.0, spin=lambda: _spin_for(ros_node, 0.05, drivers)), logs()
+        last_newest = drivers.t_ns + 8_000_000  # the right frame of the last triple published
+        assert wait_for(lambda: any(_stamp_ns(m) == last_newest for m in progress), 5.0,
+                        spin=lambda: _spin_for(ros_node, 0.05)), (last_newest, [_stamp_ns(m) for m in progress[-3:]])
+        assert _latest_values(diagnostics)["clock_release"] == "on"
+        assert infer.poll() is None
+    for sub in subs:
+        ros_node.destroy_subscription(sub)

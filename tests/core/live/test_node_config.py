@@ -69,6 +69,19 @@ def test_infer_config_errors_and_coercion() -> None:
         InferNodeConfig.from_mapping({"device": "tpu"})
     with pytest.raises(ConfigError, match="'num_threads' must be int, got True"):
         InferNodeConfig.from_mapping({"num_threads": True})
+    # An unquoted `off` in a params file or `-p rate_adaptation:=off` arrives as YAML's boolean False.
+    assert InferNodeConfig.from_mapping({"rate_adaptation": False}).rate_adaptation == "off"
+    with pytest.raises(ConfigError, match="rate_adaptation must be one of"):
+        InferNodeConfig.from_mapping({"rate_adaptation": True})  # "on" is no choice of it
+    with pytest.raises(ConfigError, match="'task' must be str, got 5"):
+        InferNodeConfig.from_mapping({"task": 5})
+
+
+def test_in_process_release_timer_period() -> None:
+    infer = InferNodeConfig(release_period_ms=5.0)
+    assert infer.sync_config().release_period_ms == 5.0
+    with pytest.raises(ConfigError, match="release_period_ms"):
+        InferNodeConfig(release_period_ms=0.0)
 
 
 def test_params_file_without_section(tmp_path) -> None:
