@@ -530,8 +530,8 @@ def run_soak(cfg: SoakConfig, workdir: Path, log: Callable[[str], None] = print)
                     "sync.output_queue_drops": syn.get("output_queue_drops")})
                 next_sample += cfg.sample_period_s
             if now >= next_report:
-                log(f"  {now - t0[0]:.0f} s: {validator.progress_count} progress, "
-                    f"rss sync {samples['sync'][-1][1]:.0f} MB infer {samples['infer'][-1][1]:.0f} MB")
+                rss = " ".join(f"{name} {samples[name][-1][1]:.0f} MB" for name in nodes if samples[name])
+                log(f"  {now - t0[0]:.0f} s: {validator.progress_count} progress, rss {rss}")
                 next_report += 60.0
             spin_for(0.05)
         run_s = time.monotonic() - t0[0]
