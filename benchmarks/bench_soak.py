@@ -599,9 +599,11 @@ def evaluate(result: dict[str, Any], limits: SoakLimits) -> dict[str, dict[str, 
                                          "limit": round(allowed_missed, 1),
                                          "ok": abs(ticks["missed_in_pipeline_uncounted"]) <= allowed_missed},
         # Every frame lost before the synchronizer (in transport, or never published by the drivers) is
-        # reported on /diagnostics (from stamp gaps).
+        # reported on /diagnostics (from stamp gaps). Negative: more reported than lost, which stamps
+        # jittered by a publish-time stamp can give (a gap between 1.5 and 2 periods without a loss); a
+        # reader is told too much, not too little, so only a positive value fails.
         "transport_loss_unreported": {"value": unreported, "limit": round(allowed_missed, 1),
-                                      "ok": abs(unreported) <= allowed_missed},
+                                      "ok": unreported <= allowed_missed},
         "published_fraction": {"value": round(ticks["published_fraction"], 4), "limit": limits.min_published_fraction,
                                "ok": ticks["published_fraction"] >= limits.min_published_fraction},
         "planner_received_every_published_tick": {
