@@ -18,7 +18,8 @@ stage2_events: mixed
 # 19.3 / 13.1 -> 9.0 / 8.2 (held-out; docs/journal.md, 2026-12-24). Two frames 24 apart gave 9.2 / 10.4
 # (seed 0) with a later Delay (13.6). The RGB stage is unchanged: it trains the per-frame encoder.
 model: {rgb_horizon: 4, rgb_stride: 8}
-# 30 stage-2 epochs (the CPU base has 20): from 20 to 30 (4-tick RGB window) seeds 0 / 1 went from 60.9 /
-# 41.1 to 51.4 / 39.4 annotated, Delay@0.9 25.2 / 18.1 to 19.3 / 13.1, tracker 62.4 / 49.1 to 64.8 / 39.0
-# (held-out; docs/journal.md, 2026-12-24); 13-15 min per model on the 2-core machine.
-stage2_epochs: 30
+# 45 stage-2 epochs (the CPU base has 20). From 30 to 45, on the 24 validation episodes, seeds 0 / 1 / 2:
+# tracker agreement 0.874 / 0.876 / 0.886 -> 0.887 / 0.890 / 0.896, Delay@0.9 7.31 / 10.62 / 6.13 ->
+# 5.17 / 7.92 / 5.28 (docs/journal.md, 2026-12-25); from 20 to 30 had helped too (2026-12-24).
+# 24-25 min per model on the 2-core machine.
+stage2_epochs: 45
