@@ -336,22 +336,24 @@ def lag_summary(arrivals: list[tuple[float, float]], warmup_s: float, window_s: 
     }
 
 
-def tick_accounting(drivers: dict[str, int], sync: dict[str, str], infer: dict[str, str],
+def tick_accounting(drivers: dict[str, int], sync: dict[str, str] | None, infer: dict[str, str],
                     received: int, lost_by_drivers: dict[str, int] | None = None) -> dict[str, Any]:
     """Expected ticks vs progress received, every counted loss, and what is left, stage by stage.
 
     ``drivers``: frames published per stream; ``lost_by_drivers``: frames the drivers captured and never
     published (driver form), which the synchronizer's stamp gaps report as missing like frames lost in
-    transport. ``sync`` is skillformer-sync's /diagnostics; with ``input_mode: in_process`` pass the
-    inference node's own for both (it counts the streams as skillformer-sync does, and every set it forms
-    goes straight into its queue: no hop between them). Sets the inference node's rate adaptation skipped
+    transport. ``sync`` is skillformer-sync's /diagnostics; None with ``input_mode: in_process``, where the
+    inference node's own count the streams as skillformer-sync does, and every set it forms goes straight
+    into its queue (no hop between them). Sets the inference node's rate adaptation skipped
     or refused are counted losses, and a set it repeated is one more tick (counted as a negative loss)."""
     def num(values: dict[str, str], key: str) -> int:
         return int(float(values.get(key, 0)))
 
     limiting = min(("tactile_left", "tactile_right"), key=lambda s: drivers[s])
     expected = drivers[limiting]
-    in_process = sync is infer
+    in_process = sync is None
+    if sync is None:
+        sync = infer
     sets_formed = (num(infer, "observations_received") if in_process
                    else num(sync, "sets_published") + num(sync, "output_queue_drops"))
     counted = {
@@ -365,7 +367,6 @@ def tick_accounting(drivers: dict[str, int], sync: dict[str, str], infer: dict[s
         "infer.rate_refused": num(infer, "rate_refused"),
         "infer.rate_repeated": -num(infer, "rate_repeated"),
     }
-    lost = dict.fromkeys(drivers, 0) if lost_by_drivers is None else lost_by_drivers
     missed = expected - received - sum(counted.values())
     transport_lost = expected - num(sync, f"{limiting}.received")
     return {
@@ -380,9 +381,10 @@ def tick_accounting(drivers: dict[str, int], sync: dict[str, str], infer: dict[s
         # Best-effort inputs lose samples in DDS before any node sees them (Image has no sequence number
         # to count them by); the rest of missed_beyond_counted happened inside the pipeline.
         "transport_lost_before_sync": transport_lost,
-        "lost_by_drivers": int(lost.get(limiting, 0)),
-        # ... which (with the frames the drivers never published) the synchronizer estimates from the stamp gaps of each stream (/diagnostics
-        # <stream>.missing_estimated): what a user sees of it without the drivers' own counts.
+        "lost_by_drivers": int((lost_by_drivers or {}).get(limiting, 0)),
+        # ... which, with the frames the drivers never published, the synchronizer estimates from the stamp
+        # gaps of each stream (/diagnostics <stream>.missing_estimated): what a user sees of it without the
+        # drivers' own counts.
         "transport_lost_reported_by_sync": num(sync, f"{limiting}.missing_estimated"),
         "rgb_transport_lost_reported_by_sync": num(sync, "rgb.missing_estimated"),
         "missed_in_pipeline_uncounted": missed - transport_lost,
@@ -556,7 +558,7 @@ def run_soak(cfg: SoakConfig, workdir: Path, log: Callable[[str], None] = print)
     stats = json.loads(stats_path.read_text())
     drivers = stats["published"]
     inference = diag.get("inference", {})
-    ticks = tick_accounting(drivers, inference if cfg.in_process else diag.get("synchronizer", {}), inference,
+    ticks = tick_accounting(drivers, None if cfg.in_process else diag.get("synchronizer", {}), inference,
                             validator.progress_count, lost_by_drivers=stats.get("lost"))
     queue_lens = [int(s["queue_len"]) for s in series if s.get("queue_len") is not None]
     return {

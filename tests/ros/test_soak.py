@@ -105,5 +105,5 @@ def test_accounting_counts_rate_adaptation_and_frames_the_drivers_never_publishe
     assert bench.evaluate({**result, "ticks": ticks_blind}, limits)["transport_loss_unreported"]["value"] == -43
     # In process the inference node's diagnostics are both the synchronizer's and its own.
     merged = {**sync, **infer}
-    ticks_ip = bench.tick_accounting(drivers, merged, merged, received=1394, lost_by_drivers=lost)
+    ticks_ip = bench.tick_accounting(drivers, None, merged, received=1394, lost_by_drivers=lost)
     assert ticks_ip["missed_beyond_counted"] == 0 and "sync.output_queue_drops" not in ticks_ip["counted_drops"]
