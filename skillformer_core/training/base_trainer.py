@@ -87,9 +87,9 @@ class TrainerBase:
         self.run = RunDir(config.out)
         self.episodes: list[EpisodeData] = open_dataset(config.data, "train")
         check_episodes(self.episodes, self.task, Path(config.data), "train")
-        if config.conditional_targets != "exported":
+        if config.conditional_targets != "exported" or config.ramp_frames is not None:
             for ep in self.episodes:
-                ep.targets = training_targets(ep, self.task, config.conditional_targets)
+                ep.targets = training_targets(ep, self.task, config.conditional_targets, config.ramp_frames)
         if skill_embeddings is None:
             skill_embeddings = SkillTextEncoder(config.model.text).embed_task(self.task)
         elif isinstance(skill_embeddings, Tensor):

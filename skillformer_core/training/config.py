@@ -230,6 +230,13 @@ class TrainConfig:
     #: its outcome over its last ticks, so its event can fire before the skill ends (its window still holds
     #: the cue) instead of ticks after. Only training sees these targets; evaluation scores the exported ones.
     conditional_targets: str = "exported"
+    #: The length in ticks of the ramp that training's discrete targets (and conditional ones under
+    #: ``conditional_targets: ramp``) climb to their outcome over, up to the skill's end. None: the export's
+    #: ``ramp_frames`` (5 by default). The event rule fires on the ramp's first tick at or above the
+    #: skill's threshold (0.25), so a ramp of n ticks puts a perfect predictor's event about
+    #: ``ceil((1 - 0.25) * n) - 1`` ticks before the end (5: 3 ticks early, 2: 1 tick), and with it the
+    #: window the memory keeps. Only training sees these targets; evaluation scores the exported ones.
+    ramp_frames: int | None = None
     #: A checkpoint directory whose weights initialise the model before training (every tensor whose name
     #: and shape match; the rest keep their fresh initialisation, and the log names them). With frozen
     #: encoders this trains a new fusion on the encoders of an earlier run from cached features. None = a
@@ -339,6 +346,8 @@ class TrainConfig:
         if self.conditional_targets not in CONDITIONAL_TARGETS:
             raise ConfigError(f"{owner}.conditional_targets must be one of {', '.join(CONDITIONAL_TARGETS)}, "
                               f"got {self.conditional_targets!r}")
+        if self.ramp_frames is not None:
+            _check_int(owner, "ramp_frames", self.ramp_frames, 1)
         if self.stage2_events not in STAGE2_EVENTS:
             raise ConfigError(f"{owner}.stage2_events must be one of {', '.join(STAGE2_EVENTS)}, "
                               f"got {self.stage2_events!r}")

@@ -66,7 +66,7 @@ def _train() -> TrainConfig:
         warmup_steps=5, min_lr_ratio=0.1, alpha=0.6, queries_per_tick=2, terminal_weight=4.0,
         continuous_terminal_weight=3.0, post_terminal_weight=2.5, post_terminal_ticks=7, hard_negative_weight=4.0,
         hard_negative_level=0.3,
-        stage2_events="annotated", conditional_targets="ramp", init_from=Path("/runs/a/model"), encoder_epochs=2, event_refresh_every=4, memory_grad=True, event_dropout=0.25, event_max_lead=7,
+        stage2_events="annotated", conditional_targets="ramp", ramp_frames=2, init_from=Path("/runs/a/model"), encoder_epochs=2, event_refresh_every=4, memory_grad=True, event_dropout=0.25, event_max_lead=7,
         selection_thresholds={"align cap": 0.4},
         seed=3, num_threads=2,
         device="cpu", precision="bf16", checkpoint_every=9, keep_checkpoints=3, log_every=4,

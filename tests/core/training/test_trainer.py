@@ -602,6 +602,67 @@ def test_conditional_targets_ramp_trains_on_a_ramp_and_leaves_the_rest(tmp_path:
         train_config_from_dict(tiny_train_dict(root, tmp_path / "x", conditional_targets="soft"))
 
 
+def test_ramp_frames_shortens_the_training_ramp_and_leaves_the_rest(tmp_path: Path) -> None:
+    from skillformer_core.tasks import ProgressType, resolve_task
+    from skillformer_core.training.train_data import training_targets
+
+    from .conftest import random_embeddings, write_tiny_export
+
+    task = resolve_task("blind_cube_search")
+    root = write_tiny_export(tmp_path / "export", task, num_train=2, num_ticks=60)
+    exported = {ep.episode: ep.targets.copy() for ep in open_dataset(root, "train")}
+    trainer = SkillFormerTrainer(train_config_from_dict(tiny_train_dict(
+        root, tmp_path / "run", task="blind_cube_search", conditional_targets="ramp", ramp_frames=2)),
+        skill_embeddings=random_embeddings(task), log=lambda _m: None)
+    conditional = [i for i, s in enumerate(task.skills) if s.progress_type is ProgressType.CONDITIONAL]
+    others = [k for k in range(task.num_skills) if k not in conditional]
+    checked = 0
+    for ep in trainer.episodes:
+        old, new = exported[ep.episode], ep.targets
+        assert np.array_equal(old[:, others], new[:, others])
+        for k in conditional:
+            rows = np.flatnonzero(ep.active == k)
+            if rows.size < 3:
+                continue
+            outcome = old[rows[-1], k]
+            # 0 until the last two ticks, then outcome / 2, outcome; held at the outcome after the end.
+            assert np.array_equal(new[rows[:-2], k], np.zeros(rows.size - 2, dtype=np.float32))
+            np.testing.assert_allclose(new[rows[-2:], k], [outcome / 2, outcome], rtol=1e-6)
+            assert np.all(new[rows[-1] + 1:, k] == outcome) and outcome != 0
+            checked += 1
+    assert checked >= 1
+    # With the export's three-valued targets kept, a ramp length of its own changes nothing here.
+    ep = open_dataset(root, "train")[0]
+    assert np.array_equal(training_targets(ep, task, "exported", 2), exported[ep.episode])
+    with pytest.raises(ConfigError, match=r"ramp_frames must be an integer >= 1, got 0"):
+        train_config_from_dict(tiny_train_dict(root, tmp_path / "x", ramp_frames=0))
+    with pytest.raises(ConfigError, match=r"ramp_frames must be an integer >= 1 or None, got 0"):
+        training_targets(ep, task, "ramp", 0)
+
+
+def test_ramp_frames_shortens_a_discrete_skills_exported_ramp(lamp_export: Path, lamp_embeddings,
+                                                              tmp_path: Path) -> None:
+    from skillformer_core.tasks import ProgressType
+
+    exported = {ep.episode: ep.targets.copy() for ep in open_dataset(lamp_export, "train")}
+    trainer = SkillFormerTrainer(train_config_from_dict(tiny_train_dict(
+        lamp_export, tmp_path / "run", ramp_frames=2)), skill_embeddings=lamp_embeddings, log=lambda _m: None)
+    discrete = [i for i, s in enumerate(trainer.task.skills) if s.progress_type is ProgressType.DISCRETE]
+    assert discrete
+    checked = 0
+    for ep in trainer.episodes:
+        for k in discrete:
+            rows = np.flatnonzero(ep.active == k)
+            if rows.size < 6:
+                continue
+            old, new = exported[ep.episode][rows, k], ep.targets[rows, k]
+            assert old[-5] > 0 and np.count_nonzero(old) == 5  # the export's five-tick ramp
+            np.testing.assert_allclose(new[-2:], [0.5, 1.0], rtol=1e-6)
+            assert np.count_nonzero(new) == 2
+            checked += 1
+    assert checked >= 1
+
+
 def test_event_dropout_leaves_some_selected_events_out_of_memory(lamp_export: Path, lamp_embeddings,
                                                                   tmp_path: Path) -> None:
     from skillformer_core.estimator.memory import memory_schedule
