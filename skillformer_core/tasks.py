@@ -18,6 +18,8 @@ YAML schema::
     revision_level: 0.9             # optional (default: off): a conditional outcome the skill's own
     revision_ticks: 5               # optional (default 5): progress later reverses is revised
     revision_window: 50             # optional (default: off): ... within this many ticks of its event
+    confirm_level: 0.8              # optional (default: off): a discrete/conditional skill's event moves
+    confirm_ticks: 5                # optional (default 5): the tracker once |progress| confirms it
     skills:
       - name: reach bulb            # language description, also the query text
         progress_type: continuous   # continuous | discrete | conditional
@@ -58,6 +60,17 @@ outcome and trigger ``revision``, and its window replaces the first one in the m
 ``revision_window`` set, only within that many ticks of the event: long after it, the skill's progress
 reads later scenes, not the inspection it scored. See
 :meth:`skillformer_core.estimator.tracker.SkillTracker.revision`.
+
+``confirm_level`` (also beyond the paper) separates what a discrete or conditional skill's event does to
+the memory from what it does to the tracker. At the paper's event (|progress| reaching the skill's
+threshold, 0.25 by default) its window enters the memory as always -- the window the model was trained
+to read, taken while the cue is still in view -- but the tracker stays in the skill and announces the
+event only once |progress| reaches ``confirm_level``, or ``confirm_ticks`` ticks later, whichever comes
+first (a discrete or conditional target ramps up over the skill's last ticks, so the threshold is
+crossed a few ticks before the skill ends). The outcome is the sign at confirmation; where it differs
+from the retained window's, that window is replaced by the confirming tick's, as a revision does. The
+memory then holds the same window at the same tick as without the setting; only the active skill, and
+the published event, follow later. See :meth:`skillformer_core.estimator.tracker.SkillTracker.confirmation`.
 """
 
 from __future__ import annotations
@@ -89,7 +102,8 @@ __all__ = [
 #: Task fields that only set how the deployed tracker recovers a missed event (not what a model is trained
 #: on, nor how training selects its events): a shipped task file may change them after its models were trained.
 TRACKER_FIELDS = ("successor_evidence", "successor_ticks", "plateau_level", "plateau_ticks", "plateau_tolerance",
-                  "entry_guard_ticks", "revision_level", "revision_ticks", "revision_window")
+                  "entry_guard_ticks", "revision_level", "revision_ticks", "revision_window", "confirm_level",
+                  "confirm_ticks")
 
 #: Directory holding the shipped task definitions.
 TASKS_DIR = Path(__file__).resolve().parent.parent / "config" / "tasks"
@@ -179,6 +193,11 @@ class TaskSpec:
     #: Ticks after the conditional skill's event during which a revision may happen (``None``: for as
     #: long as the tracker is in the skill that followed it).
     revision_window: int | None = None
+    #: |progress| at or beyond which the tracker moves on from a discrete or conditional skill whose event
+    #: has retained its window (``None``: at the event itself, the paper's rule). See the module docstring.
+    confirm_level: float | None = None
+    #: Ticks after that event after which the tracker moves on without the confirmation.
+    confirm_ticks: int = 5
     _index: dict[str, int] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -188,11 +207,12 @@ class TaskSpec:
             raise TaskError(f"task {self.name!r}: needs at least one skill")
         if self.memory_slots < 0:
             raise TaskError(f"task {self.name!r}: memory_slots must be >= 0, got {self.memory_slots}")
-        for name in ("successor_evidence", "plateau_level", "revision_level"):
+        for name in ("successor_evidence", "plateau_level", "revision_level", "confirm_level"):
             level = getattr(self, name)
             if level is not None and not (_is_number(level) and 0.0 < float(level) <= 1.0):
                 raise TaskError(f"task {self.name!r}: {name} must be a number in (0, 1] or null, got {level!r}")
-        for name, least in (("successor_ticks", 1), ("plateau_ticks", 2), ("revision_ticks", 1)):
+        for name, least in (("successor_ticks", 1), ("plateau_ticks", 2), ("revision_ticks", 1),
+                            ("confirm_ticks", 1)):
             ticks = getattr(self, name)
             if isinstance(ticks, bool) or not isinstance(ticks, int) or ticks < least:
                 raise TaskError(f"task {self.name!r}: {name} must be an integer >= {least}, got {ticks!r}")
@@ -275,6 +295,8 @@ class TaskSpec:
             **({} if self.revision_level is None else {"revision_level": self.revision_level,
                                                        "revision_ticks": self.revision_ticks}),
             **({} if self.revision_window is None else {"revision_window": self.revision_window}),
+            **({} if self.confirm_level is None else {"confirm_level": self.confirm_level,
+                                                      "confirm_ticks": self.confirm_ticks}),
         }
 
 

@@ -28,6 +28,16 @@ revision_ticks: 5
 # the inspections' threshold at 0.35 / 0.4 or insert cube's at 0.85 / 0.9 on top not better on every seed
 # (docs/journal.md, 2026-12-24 late).
 entry_guard_ticks: 10
+# An inspection's window enters the memory at its event (|progress| 0.25, as the models were trained),
+# but the tracker moves on -- and announces the event -- once |progress| reaches 0.8, or 5 ticks later:
+# its target ramps over the last 5 ticks of the skill, so 0.25 is crossed ~3 ticks before the box has been
+# looked into, and the tracker left every inspection that early. The memory is the same; only the active
+# skill and the published event follow later. Chosen on the 24 validation episodes with the 45-epoch
+# models, seeds 0 / 1 / 2: agreement 0.887 / 0.890 / 0.896 -> 0.902 / 0.905 / 0.911, tracker MSE
+# unchanged (21.03 / 13.81 / 5.29 -> 21.03 / 13.77 / 5.29 x 10^-3); 0.7 gave 0.899 / 0.902 / 0.910,
+# 0.9 0.906 / 0.903 / 0.910 (docs/journal.md, 2026-12-25 morning).
+confirm_level: 0.8
+confirm_ticks: 5
 start: reach box 1
 skills:
   - {name: reach box 1, progress_type: continuous, next: inspect box 1}

@@ -24,7 +24,9 @@ instead (``run_episode`` with ``active_source="tracker"``): the active skill is 
 :class:`~skillformer_core.estimator.tracker.SkillTracker`'s, moved along the task graph by these very events, so a
 late event delays every later skill exactly as it does live. The batching is the same: between two
 events the active skill and the memory are fixed, so the ticks up to the next event are fused in chunks
-querying the active skill (and, when the task sets ``successor_evidence``, its successors).
+querying the active skill (and, when the task sets ``successor_evidence``, its successors). With the
+task's ``confirm_level``, a discrete or conditional skill's window is retained at its event and the tracker
+stays in it until the confirmation, as online.
 
 Numerics: batched kernels may differ from single-frame ones in the last float bits; a tick whose progress sits within ~1e-6 of its threshold could flip. That is far below anything
 training depends on.
@@ -270,12 +272,19 @@ def _tracker_events(model: torch.nn.Module, task: TaskSpec, episode: Any, embedd
         for i in range(len(ticks)):
             value = float(values[0, i])
             full[queried] = values[:, i]
+            if tracker.held is not None:  # the skill's window is retained; only its confirmation moves on
+                confirmed = tracker.confirmation(value)
+                if confirmed is not None:
+                    fired = (i, confirmed, "confirm")
+                    break
+                continue
             revised = tracker.revision(full)
             if revised is not None:
                 fired = (i, revised[1], "revision")
                 break
             if tracker.threshold_allowed(value) and is_event(value, threshold):
-                fired = (i, -1 if (conditional[skill] and value < 0) else 1, "threshold")
+                outcome = -1 if (conditional[skill] and value < 0) else 1
+                fired = (i, outcome, "hold" if tracker.holds(skill) else "threshold")
                 break
             found = tracker.successor_evidence(full)
             if found is not None:
@@ -291,7 +300,24 @@ def _tracker_events(model: torch.nn.Module, task: TaskSpec, episode: Any, embedd
         i, outcome, trigger = fired
         tick = int(ticks[i])
         value = float(values[0, i])
-        if trigger == "revision":  # the conditional skill's event again; its first window given up
+        if trigger == "confirm":
+            held_outcome = tracker.held[1]
+            tracker.on_event(skill, outcome)
+            t = tick + 1
+            stretch = min(32, chunk)
+            if outcome == held_outcome:
+                continue  # the window retained when the event was held stays
+            memory.discard_newest(skill)  # confirmed with the other outcome: this tick's window replaces it
+            if events and events[-1].skill_index == skill:
+                events.pop()
+            memory.add(window_tokens(tokens, ticks[i : i + 1], config), tick=tick, stamp_ns=0, skill_index=skill,
+                       outcome=outcome, progress=value)
+            events.append(SelectedEvent(tick, skill, outcome, value, "threshold"))
+            continue
+        if trigger == "hold":  # retained now, the tracker stays in the skill until it is confirmed
+            tracker.hold(skill, outcome)
+            trigger = "threshold"
+        elif trigger == "revision":  # the conditional skill's event again; its first window given up
             skill = int(revisable)
             value = float(full[skill])
             memory.discard_newest(skill)

@@ -293,6 +293,7 @@ class OnlineEstimator:
         self._last_stamp_ns: int | None = None
         self._pending: list[tuple[int, EventRecord]] = []  # (due tick, event) for delayed jitter insertion
         self._oracle_run: tuple[int, bool] | None = None  # (annotated skill, fired) of the current run
+        self._held_record: EventRecord | None = None  # an event retained, its announcement held (confirm_level)
         self.memory.clear()
         self.tracker.reset(start_skill)
         back = max(0, -self._perturbation.event_offset)  # older history that jitter < 0 reads
@@ -438,21 +439,31 @@ class OnlineEstimator:
             raise ModelError(f"tick {tick}: the model produced non-finite progress {progress.tolist()}")
 
         memory_size = len(self.memory)
-        event = self._detect(tick, stamp_ns, progress, active, source)
-        if event is not None and event.trigger == "revision":
+        event, kind = self._detect(tick, stamp_ns, progress, active, source)
+        if event is not None and (event.trigger == "revision" or kind == "replace"):
             self._forget_window(event.skill_index)
         # Deferred (jitter > 0) insertions due now, then this tick's own event: all after the outputs.
         due = [e for d, e in self._pending if d == tick]
         self._pending = [(d, e) for d, e in self._pending if d != tick]
         for pending in due:
             self._retain(pending, tick)
-        if event is not None:
+        if event is not None and kind == "confirm" and self._held_record is not None:
+            # Announced now; its window entered the memory when the event was held.
+            held = self._held_record
+            event = _replace(event, retained_tick=held.retained_tick, window_start_ns=held.window_start_ns,
+                             window_end_ns=held.window_end_ns, memory_slot=held.memory_slot,
+                             memory_size=held.memory_size)
+        elif event is not None:
             offset = self._perturbation.event_offset
             if offset > 0:
                 event = _replace(event, retained_tick=tick + offset)
                 self._pending.append((tick + offset, event))
             else:
                 event = self._retain(event, max(0, tick + offset))
+        if kind == "hold":
+            self._held_record, event = event, None  # the tracker stays in the skill until it is confirmed
+        elif event is not None:
+            self._held_record = None
         self._tick += 1
         self._last_stamp_ns = stamp_ns
         return TickResult(
@@ -471,38 +482,59 @@ class OnlineEstimator:
 
     def _detect(
         self, tick: int, stamp_ns: int, progress: np.ndarray, active: int, source: ActiveSource
-    ) -> EventRecord | None:
+    ) -> tuple[EventRecord | None, str]:
+        """This tick's event, if any, and what to do with it: "event" (retain its window and announce it),
+        "hold" (retain its window, announce it once confirmed: ``TaskSpec.confirm_level``), "confirm" (a
+        held event announced; its window is already in memory) or "replace" (a held event confirmed with
+        the other outcome: its window replaced by this tick's)."""
         if self.active_source == "oracle":
             if self._oracle_run is None or self._oracle_run[0] != active:
                 self._oracle_run = (active, False)
             if self._oracle_run[1]:
-                return None  # this annotated run already produced its event
+                return None, "event"  # this annotated run already produced its event
+        if self.active_source == "tracker" and (held := self.tracker.held) is not None:
+            skill, held_outcome = held
+            value = float(progress[skill])
+            outcome = self.tracker.confirmation(value)
+            if outcome is None:
+                return None, "event"
+            return (self._record(tick, stamp_ns, source, skill, outcome, value, "threshold",
+                                 self.tracker.on_event(skill, outcome)),
+                    "confirm" if outcome == held_outcome else "replace")
         if self.active_source == "tracker" and (revised := self.tracker.revision(progress)) is not None:
-            return self._revised(tick, stamp_ns, progress, source, *revised)
+            return self._revised(tick, stamp_ns, progress, source, *revised), "event"
         if active < 0:
-            return None
+            return None, "event"
         value = float(progress[active])
         threshold = float(self.thresholds[active])
         trigger: EventTrigger = "threshold"
         allowed = self.active_source != "tracker" or self.tracker.threshold_allowed(value)
         if allowed and is_event(value, threshold):
             outcome = -1 if (self._conditional[active] and value < 0) else 1
+            if self.active_source == "tracker" and self.tracker.holds(active):
+                self.tracker.hold(active, outcome)
+                return self._record(tick, stamp_ns, source, active, outcome, value, trigger, active), "hold"
         elif self.active_source == "tracker" and (found := self.tracker.successor_evidence(progress)) is not None:
             outcome, trigger = found[0], "successor"  # a missed event, recovered (off unless the task sets it)
         elif self.active_source == "tracker" and self.tracker.plateau(value):
             outcome, trigger = 1, "plateau"  # a stalled continuous skill (off unless the task sets it)
         else:
-            return None
-        spec = self.task.skills[active]
+            return None, "event"
         if self.active_source == "tracker":
             next_index = self.tracker.on_event(active, outcome)
-            next_skill = None if next_index is None else self.task.skill_names[next_index]
         else:
             self._oracle_run = (active, True)
-            next_skill = spec.successor(outcome)
+            successor = self.task.skills[active].successor(outcome)
+            next_index = None if successor is None else self.task.index(successor)
+        return self._record(tick, stamp_ns, source, active, outcome, value, trigger, next_index), "event"
+
+    def _record(self, tick: int, stamp_ns: int, source: ActiveSource, skill: int, outcome: int, value: float,
+                trigger: EventTrigger, next_index: int | None) -> EventRecord:
+        """The event of ``skill`` on ``tick``, before its window is retained."""
         return EventRecord(
-            skill=spec.name, skill_index=active, outcome=outcome, progress=value, threshold=threshold,
-            tick=tick, stamp_ns=stamp_ns, source=source, next_skill=next_skill, retained_tick=tick,
+            skill=self.task.skill_names[skill], skill_index=skill, outcome=outcome, progress=value,
+            threshold=float(self.thresholds[skill]), tick=tick, stamp_ns=stamp_ns, source=source,
+            next_skill=None if next_index is None else self.task.skill_names[next_index], retained_tick=tick,
             window_start_ns=None, window_end_ns=None, memory_slot=None, memory_size=len(self.memory),
             trigger=trigger,
         )
@@ -511,13 +543,7 @@ class OnlineEstimator:
                  outcome: int) -> EventRecord:
         """The event of a conditional skill whose outcome the tracker revised (SkillTracker.revision)."""
         next_index = self.tracker.on_revision()
-        return EventRecord(
-            skill=self.task.skill_names[skill], skill_index=skill, outcome=outcome, progress=float(progress[skill]),
-            threshold=float(self.thresholds[skill]), tick=tick, stamp_ns=stamp_ns, source=source,
-            next_skill=None if next_index is None else self.task.skill_names[next_index], retained_tick=tick,
-            window_start_ns=None, window_end_ns=None, memory_slot=None, memory_size=len(self.memory),
-            trigger="revision",
-        )
+        return self._record(tick, stamp_ns, source, skill, outcome, float(progress[skill]), "revision", next_index)
 
 
 def _replace(event: EventRecord, **changes: Any) -> EventRecord:

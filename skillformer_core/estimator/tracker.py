@@ -13,8 +13,10 @@ plainly under way; the estimator fires that event with trigger ``"successor"``; 
 ends an active continuous skill whose progress sits still high up (trigger ``"plateau"``). A wrong
 branch is as bad as a missed event: with ``revision_level`` set, :meth:`SkillTracker.revision` takes the
 other branch of a conditional skill whose own progress, read on while the tracker is in the skill that
-followed it, plainly shows the other outcome (trigger ``"revision"``). All are off by default (the
-paper's rule only).
+followed it, plainly shows the other outcome (trigger ``"revision"``). With ``confirm_level`` set, a
+discrete or conditional skill's event retains its window at once but the tracker stays in the skill until
+its progress confirms the end (:meth:`SkillTracker.hold`, :meth:`SkillTracker.confirmation`). All are off
+by default (the paper's rule only).
 
 A planner may know better (it chose the next skill, or a human intervened): :meth:`SkillTracker.set_active`
 takes its word. The source then reads ``"planner"`` until the next event, after which the tracker
@@ -56,6 +58,9 @@ class SkillTracker:
         # outcome revision: (conditional skill, outcome taken, consecutive ticks of contrary evidence, ticks
         # watched) while the tracker is in the skill that followed that conditional skill's event
         self._revisable: tuple[int, int, int, int] | None = None
+        # confirmation: (active skill, outcome its event retained, ticks waited) between a discrete or
+        # conditional skill's event and the tracker moving on (task.confirm_level)
+        self._held: tuple[int, int, int] | None = None
 
     def _forget_evidence(self) -> None:
         """The active skill changed: the recoveries' evidence about the previous one no longer counts."""
@@ -63,6 +68,7 @@ class SkillTracker:
         self._recent.clear()
         self._entry = (0, False)
         self._revisable = None
+        self._held = None
 
     @property
     def task(self) -> TaskSpec:
@@ -109,6 +115,44 @@ class SkillTracker:
                 and spec.progress_type is ProgressType.CONDITIONAL and spec.successor(-outcome) is not None):
             self._revisable = (int(skill_index), outcome, 0, 0)
         return self._active
+
+    def holds(self, skill_index: int) -> bool:
+        """Whether an event of ``skill_index`` (the active skill's, from its own threshold) waits for a
+        confirmation before the tracker moves on: the task sets ``confirm_level`` and the skill is discrete
+        or conditional. The caller then retains the event's window and calls :meth:`hold`."""
+        return (self._task.confirm_level is not None
+                and self._task.skills[int(skill_index)].progress_type is not ProgressType.CONTINUOUS)
+
+    def hold(self, skill_index: int, outcome: int) -> None:
+        """The active skill's event retained its window with ``outcome``; stay in it until
+        :meth:`confirmation` says to move on. TaskError unless it is the active skill and :meth:`holds`."""
+        if self._active is None or int(skill_index) != self._active or not self.holds(skill_index):
+            raise TaskError(f"task {self._task.name!r}: skill index {skill_index!r} is not an active skill "
+                            "whose event waits for a confirmation")
+        if outcome not in (1, -1):
+            raise TaskError(f"task {self._task.name!r}: event outcome must be +1 or -1, got {outcome!r}")
+        self._held = (int(skill_index), outcome, 0)
+
+    @property
+    def held(self) -> tuple[int, int] | None:
+        """``(skill, outcome)`` of the event waiting for its confirmation (``None``: none)."""
+        return None if self._held is None else self._held[:2]
+
+    def confirmation(self, value: float) -> int | None:
+        """Call once per tick while an event is :attr:`held`, with the held skill's progress: the outcome
+        to move on with -- the sign of ``value`` once |value| reaches ``task.confirm_level``, the held
+        outcome once ``task.confirm_ticks`` ticks have passed without that -- or ``None`` to stay. The
+        caller then calls :meth:`on_event` with it (and, where it differs from the held outcome, replaces
+        the retained window). TaskError when nothing is held."""
+        if self._held is None:
+            raise TaskError(f"task {self._task.name!r}: no event is waiting for a confirmation")
+        index, outcome, waited = self._held
+        value = float(value)
+        if abs(value) >= float(self._task.confirm_level):
+            return -1 if value < 0 else 1
+        waited += 1
+        self._held = (index, outcome, waited)
+        return outcome if waited >= self._task.confirm_ticks else None
 
     @property
     def revisable(self) -> int | None:

@@ -85,7 +85,7 @@ def _retained(events):
     return kept
 
 
-@pytest.mark.parametrize("evidence", [None, "successor", "plateau", "entry_guard", "revision"])
+@pytest.mark.parametrize("evidence", [None, "successor", "plateau", "entry_guard", "revision", "confirm"])
 def test_batched_tracker_selection_equals_online_tracker(setup, evidence) -> None:
     task, episodes, model, embeddings = setup
     if evidence == "successor":  # the tracker may also end a skill on its successors' evidence
@@ -118,8 +118,14 @@ def test_batched_tracker_selection_equals_online_tracker(setup, evidence) -> Non
         for skill in data["skills"]:
             skill["event_threshold"] = {"reach box": 0.1, "inspect box": 0.05}.get(skill["name"], 1.0)
         task = task_from_dict({**data, "revision_level": 0.01, "revision_ticks": 2})
+    elif evidence == "confirm":  # ... or retain a discrete / conditional window at once, move on later
+        data = task.to_dict()
+        for skill in data["skills"]:
+            if skill["progress_type"] != "continuous":
+                skill["event_threshold"] = 0.01
+        task = task_from_dict({**data, "confirm_level": 0.03, "confirm_ticks": 4})
     estimator = OnlineEstimator(model, task, embeddings, active_source="tracker")
-    total, triggers = 0, set()
+    total, triggers, held = 0, set(), 0
     for episode in episodes:
         published = run_episode(estimator, episode).events
         online = _retained(published)
@@ -127,7 +133,13 @@ def test_batched_tracker_selection_equals_online_tracker(setup, evidence) -> Non
                                         active_source="tracker", chunk=7)
         assert [(e.retained_tick, e.skill_index, e.outcome) for e in online] == \
             [(e.tick, e.skill_index, e.outcome) for e in batched]
-        np.testing.assert_allclose([e.progress for e in batched], [e.progress for e in online], atol=1e-5)
+        if evidence == "confirm":  # announced later than retained: the progress is the confirming tick's
+            held += sum(e.tick > e.retained_tick for e in online)
+            assert all(e.tick >= e.retained_tick for e in online)
+            np.testing.assert_allclose([e.progress for e in batched][-task.memory_slots:],
+                                       [m.progress for m in estimator.memory.events], atol=1e-5)
+        else:
+            np.testing.assert_allclose([e.progress for e in batched], [e.progress for e in online], atol=1e-5)
         # The memory the node ends with holds the windows the selection lists (a revised window replaced).
         assert [(m.tick, m.outcome) for m in estimator.memory.events] == \
             [(e.tick, e.outcome) for e in batched][-task.memory_slots:]
@@ -136,6 +148,8 @@ def test_batched_tracker_selection_equals_online_tracker(setup, evidence) -> Non
     assert total > 0
     if evidence in ("successor", "plateau", "revision"):
         assert evidence in triggers  # the recovery path was exercised
+    if evidence == "confirm":
+        assert held > 0  # some events were announced after their window was retained
     if evidence == "entry_guard":  # the guard held at least one event back
         unguarded = OnlineEstimator(model, plain, embeddings, active_source="tracker")
         assert any([e.retained_tick for e in run_episode(unguarded, episode).events] !=

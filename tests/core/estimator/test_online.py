@@ -25,7 +25,8 @@ from skillformer_core.estimator.windows import window_indices
 LAMP = builtin_task("lamp_replacement")  # 5 skills, K = 1
 # 10 skills, K = 3, conditional inspections; the paper's event rule alone (the shipped file adds the plateau
 # rule and an entry guard)
-BLIND = dataclasses.replace(builtin_task("blind_cube_search"), plateau_level=None, entry_guard_ticks=None)
+BLIND = dataclasses.replace(builtin_task("blind_cube_search"), plateau_level=None, entry_guard_ticks=None,
+                            confirm_level=None)
 W, H = 64, 48
 
 
@@ -278,6 +279,39 @@ def test_conditional_outcome_sign_picks_the_branch_and_lastk() -> None:
     memory = model.fuse_calls[10][1]
     assert memory.rgb.shape == (1, 3, 2, 16)
     assert [memory.rgb[0, k, -1, 10].item() for k in range(3)] == [5.0, 7.0, 9.0]
+
+
+def test_a_held_inspection_is_announced_at_its_confirmation_with_the_window_of_its_event() -> None:
+    task = dataclasses.replace(BLIND, confirm_level=0.8, confirm_ticks=4)
+    inspect = task.index("inspect box 1")
+    estimator, model = scripted(task)
+    # reach box 1 ends at 1; inspect box 1 crosses 0.25 at 3 (failure), reads -0.9 at 5.
+    results = run(estimator, {1: {0: 1.0}, 3: {inspect: -0.5}, 4: {inspect: -0.6}, 5: {inspect: -0.9}}, 7,
+                  num_skills=10)
+    events = [r.event for r in results if r.event is not None]
+    assert [(e.skill, e.tick, e.retained_tick, e.outcome, e.next_skill) for e in events] == [
+        ("reach box 1", 1, 1, 1, "inspect box 1"), ("inspect box 1", 5, 3, -1, "withdraw box 1")]
+    assert events[1].progress == pytest.approx(-0.9, abs=0.01) and events[1].memory_slot == 1
+    # The window entered the memory at 3 (seen from 4 on); the tracker stayed in the skill until 5.
+    assert [r.memory_size for r in results] == [0, 0, 1, 1, 2, 2, 2]
+    assert [r.active_skill_index for r in results[2:]] == [inspect] * 4 + [task.index("withdraw box 1")]
+    assert [m.tick for m in estimator.memory.events] == [1, 3]
+    assert model.fuse_calls[4][1].rgb[0, 1, -1, 10].item() == 3.0
+
+    # Confirmed the other way: the outcome is the confirming tick's, and so is the window.
+    estimator.reset()
+    results = run(estimator, {1: {0: 1.0}, 3: {inspect: -0.5}, 4: {inspect: 0.95}}, 6, num_skills=10)
+    events = [r.event for r in results if r.event is not None]
+    assert [(e.tick, e.retained_tick, e.outcome, e.next_skill) for e in events[1:]] == [
+        (4, 4, 1, "reach puzzle box")]
+    assert [(m.tick, m.outcome) for m in estimator.memory.events] == [(1, 1), (4, 1)]
+
+    # Never confirmed: announced with the outcome of its event confirm_ticks ticks later.
+    estimator.reset()
+    results = run(estimator, {1: {0: 1.0}, 3: {inspect: -0.5}}, 9, num_skills=10)
+    events = [r.event for r in results if r.event is not None]
+    assert [(e.tick, e.retained_tick, e.outcome) for e in events[1:]] == [(7, 3, -1)]
+    assert results[8].active_skill_index == task.index("withdraw box 1")
 
 
 def test_reset_clears_memory_tracker_and_tick() -> None:

@@ -379,3 +379,77 @@ def test_shipped_tasks_revision_rule() -> None:
     assert (blind.revision_level, blind.revision_ticks) == (0.9, 5)
     for name in ("lamp_replacement", "bottle_capping"):
         assert builtin_task(name).revision_level is None
+
+
+def _confirming(level: float | None = 0.8, ticks: int = 5):
+    return replace(builtin_task("blind_cube_search"), confirm_level=level, confirm_ticks=ticks)
+
+
+def test_confirmation_is_off_by_default() -> None:
+    task = _confirming(level=None)
+    tracker = SkillTracker(task)
+    assert not any(tracker.holds(i) for i in range(task.num_skills))
+    with pytest.raises(TaskError, match="not an active skill whose event waits"):
+        tracker.hold(task.index("reach box 1"), 1)
+    with pytest.raises(TaskError, match="no event is waiting for a confirmation"):
+        tracker.confirmation(0.9)
+
+
+def test_a_held_event_moves_on_once_its_progress_confirms_it() -> None:
+    task = _confirming(level=0.8, ticks=5)
+    tracker = SkillTracker(task)
+    inspect = task.index("inspect box 1")
+    assert not tracker.holds(task.index("reach box 1")) and tracker.holds(inspect)  # continuous skills never wait
+    tracker.set_active("inspect box 1")
+    tracker.hold(inspect, -1)
+    assert tracker.held == (inspect, -1) and tracker.active_name == "inspect box 1"
+    # Below the level (either sign) it stays; at the level the sign of the progress is the outcome.
+    assert [tracker.confirmation(v) for v in (-0.3, -0.79, 0.5)] == [None, None, None]
+    assert tracker.confirmation(-0.85) == -1
+    assert tracker.on_event(inspect, -1) == task.index("withdraw box 1") and tracker.held is None
+    # Read the other way at the level: the other outcome (the caller replaces the retained window).
+    tracker.set_active("inspect box 1")
+    tracker.hold(inspect, -1)
+    assert tracker.confirmation(0.9) == 1
+
+
+def test_a_held_event_that_is_never_confirmed_moves_on_after_confirm_ticks() -> None:
+    task = _confirming(level=0.8, ticks=3)
+    tracker = SkillTracker(task)
+    tracker.set_active("inspect box 2")
+    tracker.hold(task.index("inspect box 2"), 1)
+    assert [tracker.confirmation(0.4) for _ in range(3)] == [None, None, 1]  # the held outcome, 3 ticks on
+    # A planner's word or a reset drops what is held.
+    tracker.hold(task.index("inspect box 2"), 1)
+    tracker.set_active("reach box 3")
+    assert tracker.held is None
+    tracker.set_active("inspect box 3")
+    tracker.hold(task.index("inspect box 3"), 1)
+    tracker.reset()
+    assert tracker.held is None and tracker.active_name == "reach box 1"
+    with pytest.raises(TaskError, match="outcome must be \\+1 or -1"):
+        tracker.set_active("inspect box 3")
+        tracker.hold(task.index("inspect box 3"), 0)
+    with pytest.raises(TaskError, match="not an active skill"):
+        tracker.hold(task.index("inspect box 1"), 1)  # not the active skill
+
+
+def test_confirmation_settings_are_validated_and_round_trip() -> None:
+    data = builtin_task("blind_cube_search").to_dict()
+    for bad in ({"confirm_level": 0.0}, {"confirm_level": 1.2}, {"confirm_level": "high"},
+                {"confirm_level": 0.8, "confirm_ticks": 0}, {"confirm_level": 0.8, "confirm_ticks": 2.5}):
+        with pytest.raises(TaskError, match="confirm_"):
+            task_from_dict({**data, **bad})
+    task = task_from_dict({**data, "confirm_level": 0.7, "confirm_ticks": 8})
+    assert task_from_dict(task.to_dict()) == task
+    assert (task.confirm_level, task.confirm_ticks) == (0.7, 8)
+    assert task.graph_dict() == builtin_task("blind_cube_search").graph_dict()  # a tracker setting only
+
+
+def test_shipped_tasks_confirmation() -> None:
+    """Blind search announces an inspection at |progress| 0.8 (or 5 ticks after its window was retained);
+    lamp and bottle announce every event at its threshold, the paper's rule."""
+    blind = builtin_task("blind_cube_search")
+    assert (blind.confirm_level, blind.confirm_ticks) == (0.8, 5)
+    for name in ("lamp_replacement", "bottle_capping"):
+        assert builtin_task(name).confirm_level is None
