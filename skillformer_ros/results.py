@@ -340,7 +340,7 @@ def summary_table(summary: dict[str, Any]) -> str:
                 f"{_num(row.get('tracker_ratio'), digits=2)} | {_with_spread(row, 'annotated', 'delay_ticks', digits=2)} | "
                 f"{_with_spread(row, 'annotated', 'pearson_r', digits=3)} | {key_cell} | "
                 f"{_change(row, methods.get('Vision Only'), 'key_mse')} | "
-                f"{_change(row, methods.get('w/o Events'), 'key_mse')} | {_num(row.get('agreement'), digits=2)} | "
+                f"{_change(row, methods.get('w/o Events'), 'key_mse')} | {_num(row.get('agreement'), digits=3)} | "
                 f"{cost_cell} |")
     return "\n".join(lines) + "\n"
 
@@ -396,7 +396,8 @@ def _claims_table(claims: Sequence[dict[str, Any]]) -> str:
             return f"{v * 1e3:.1f} ×10⁻³"
         if "below" in c["claim"]:
             return f"{v:.0%}"
-        return f"{v:.3f}" if "r (" in c["claim"] else f"{v:.2f}"
+        # r and agreement to three digits: at two, 0.897 would read as the 0.9 it does not meet.
+        return f"{v:.3f}" if "r (" in c["claim"] or "agreement" in c["claim"] else f"{v:.2f}"
 
     lines = ["| task | claim (SkillFormer) | measured | target | met |", "| --- | --- | --- | --- | --- |"]
     for c in claims:
