@@ -4,6 +4,9 @@
 # way although the active skill's own progress never reached its threshold (a recovered, missed event),
 # or (revision_level) when a conditional skill's own progress, read on after its event, plainly shows the
 # other outcome: the event is published again with the revised outcome and its window replaces the first.
+# With the task's confirm_level, a discrete or conditional skill's window is retained at its threshold but
+# the event is published (and the tracker moves on) once its progress confirms it; the header stamp and the
+# window are then the retained ones, tick and progress the confirming tick's.
 
 # Stamp of the terminal observation (the newest frame of the retained window).
 std_msgs/Header header
@@ -17,7 +20,8 @@ int8 outcome
 # TRIGGER_SUCCESSOR or TRIGGER_PLATEAU; under TRIGGER_REVISION at least revision_level, of the revised sign).
 float32 progress
 float32 threshold
-# Tick index of the terminal observation since the episode started.
+# Tick index since the episode started at which the event was published (the terminal observation's,
+# unless a confirmation was waited for).
 uint64 tick
 # Time span of the retained observation window (oldest frame of any modality .. terminal frame).
 builtin_interfaces/Time window_start

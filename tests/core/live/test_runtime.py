@@ -219,6 +219,7 @@ def test_recovered_events_are_counted_apart(checkpoint, tmp_path) -> None:
     # recovered after two ticks, and "inspect box 1" then fires by its own threshold.
     data = builtin_task("blind_cube_search").to_dict() | {"successor_evidence": 0.7, "successor_ticks": 2}
     data.pop("entry_guard_ticks")  # the shipped guard would hold "inspect box 1" back on its first tick
+    data.pop("confirm_level")  # ... and the shipped confirmation its announcement
     data["skills"][1]["event_threshold"] = 1e-6
     path = tmp_path / "blind_recovering.yaml"
     path.write_text(yaml.safe_dump(data))
