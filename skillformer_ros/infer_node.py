@@ -44,6 +44,7 @@ from std_msgs.msg import String
 from skillformer_core.errors import SkillformerError
 from skillformer_core.estimator.messages import event_fields, progress_fields
 from skillformer_core.live.node_config import InferNodeConfig
+from skillformer_core.live.gc_pauses import GcPauses, freeze_startup_objects
 from skillformer_core.estimator.online import EventRecord, TickResult
 from skillformer_core.sync.monitor import Health, Level, SequenceGaps, stream_verdict
 from skillformer_core.live.queues import DropOldestQueue
@@ -146,6 +147,9 @@ class _InferShell:
                                        callback_group=control))
         self._keep(self.create_timer(cfg.diagnostics_period_s, self._publish_diagnostics, callback_group=control))
 
+        if cfg.gc_freeze:  # the model, torch and rclpy are never walked by a full collection again
+            freeze_startup_objects()
+        self._gc = GcPauses().start()  # the running node's collections (not the one freezing did)
         self._stop = threading.Event()
         self._worker = threading.Thread(target=self._run_worker, name="skillformer_infer", daemon=True)
         self._worker.start()
@@ -171,6 +175,7 @@ class _InferShell:
         stop.set()
         self._queue.close()
         self._worker.join(timeout=5.0)
+        self._gc.stop()
         for entity in reversed(self._entities):
             kind = type(entity).__name__
             destroy = {"Subscription": self.destroy_subscription, "Service": self.destroy_service,
@@ -402,6 +407,7 @@ class _InferShell:
             "rate_state": status.rate_state, "rate_adaptation": self.config.rate_adaptation,
             "rate_note": status.rate_note,
             "rate_repeated": c.rate_repeated, "rate_skipped": c.rate_skipped, "rate_refused": c.rate_refused,
+            **self._gc.stats().diagnostic_values(),
         }
         for s in status.streams:
             values[f"{s.name}.health"] = s.health.value

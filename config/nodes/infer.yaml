@@ -21,6 +21,7 @@ skillformer_infer:
     rgb_max_delay_ms: 0.0         # in_process mode only: the clock releases held sets (arrivals and a timer)
     tactile_max_delay_ms: 0.0
     release_period_ms: 2.0        # in_process mode, with a receipt delay bound: the clock-release timer
+    gc_freeze: false              # true: freeze the objects alive after start-up (GC pauses walk only new ones)
     sync_policy: approximate      # approximate (ApproximateTime) | latest (no policy wait, larger spread)
     rgb_stamp_source: auto        # header | receipt (arrival time) | auto (header; receipt if zero or frozen)
     tactile_stamp_source: auto

@@ -310,9 +310,18 @@ class InferNodeConfig(_SensorInputs, _NodeConfig):
     #: input_mode in_process, with a receipt delay bound: the clock-release timer's period, milliseconds
     #: (as skillformer-sync's ``release_period_ms``).
     release_period_ms: float = 2.0
+    #: Freeze every object alive once the node has started (``gc.freeze``: the model, torch, rclpy), so that
+    #: a garbage collection walks only what the running node allocated since (a full one otherwise walks
+    #: ~190k objects: 75-140 ms on the 2-core machine). Off by default: in 1-minute soaks no full collection
+    #: happened either way, and with it the young collections' longest pause fell from 1.4-2.3 to 0.3-0.4 ms
+    #: but end-to-end p99 and the memory slope did not improve (docs/performance.md). ``/diagnostics`` counts
+    #: the collections and their longest pauses either way (skillformer_core.live.gc_pauses).
+    gc_freeze: bool = False
 
     def __post_init__(self) -> None:
         self._check_inputs()
+        if not isinstance(self.gc_freeze, bool):
+            raise ConfigError(f"gc_freeze must be true or false, got {self.gc_freeze!r}")
         if not 0.0 < self.release_period_ms <= 1_000.0:
             raise ConfigError(f"release_period_ms must be in (0, 1000], got {self.release_period_ms}")
         for name in ("synced_topic", "progress_topic", "events_topic", "active_skill_topic"):

@@ -199,6 +199,9 @@ def test_infer_pipeline_progress_staleness_and_bad_input(ros_node, tmp_path) -> 
         _spin_for(ros_node, 0.5, drivers)  # a fresh diagnostics message after the last publish
         values = _latest_values(diagnostics)
         assert int(values["observations_received"]) >= 40 and _unaccounted(values) <= 1, values  # <= 1 in flight
+        # Garbage collections are counted and timed (nothing frozen: gc_freeze is off by default).
+        assert int(values["gc.frozen_objects"]) == 0 and int(values["gc.full_collections"]) >= 0
+        assert float(values["gc.full_max_pause_ms"]) >= 0.0 and float(values["gc.young_max_pause_ms"]) >= 0.0
 
         # Stall the left tactile sensor: sets stop, diagnostics say stale, progress stops.
         diagnostics.clear()
