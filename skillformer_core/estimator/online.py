@@ -513,7 +513,7 @@ class OnlineEstimator:
             outcome = -1 if (self._conditional[active] and value < 0) else 1
             if self.active_source == "tracker" and self.tracker.holds(active):
                 self.tracker.hold(active, outcome)
-                return self._record(tick, stamp_ns, source, active, outcome, value, trigger, active), "hold"
+                return self._record(tick, stamp_ns, source, active, outcome, value, trigger, None), "hold"
         elif self.active_source == "tracker" and (found := self.tracker.successor_evidence(progress)) is not None:
             outcome, trigger = found[0], "successor"  # a missed event, recovered (off unless the task sets it)
         elif self.active_source == "tracker" and self.tracker.plateau(value):

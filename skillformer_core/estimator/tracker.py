@@ -140,16 +140,20 @@ class SkillTracker:
 
     def confirmation(self, value: float) -> int | None:
         """Call once per tick while an event is :attr:`held`, with the held skill's progress: the outcome
-        to move on with -- the sign of ``value`` once |value| reaches ``task.confirm_level``, the held
-        outcome once ``task.confirm_ticks`` ticks have passed without that -- or ``None`` to stay. The
+        to move on with -- for a conditional skill the sign of ``value`` once |value| reaches
+        ``task.confirm_level``, for a discrete one +1 once ``value`` does; the held outcome once
+        ``task.confirm_ticks`` ticks have passed without that -- or ``None`` to stay. The
         caller then calls :meth:`on_event` with it (and, where it differs from the held outcome, replaces
         the retained window). TaskError when nothing is held."""
         if self._held is None:
             raise TaskError(f"task {self._task.name!r}: no event is waiting for a confirmation")
         index, outcome, waited = self._held
         value = float(value)
-        if abs(value) >= float(self._task.confirm_level):
-            return -1 if value < 0 else 1
+        if self._task.skills[index].progress_type is ProgressType.CONDITIONAL:
+            if abs(value) >= float(self._task.confirm_level):
+                return -1 if value < 0 else 1
+        elif value >= float(self._task.confirm_level):  # a discrete skill ends one way only
+            return 1
         waited += 1
         self._held = (index, outcome, waited)
         return outcome if waited >= self._task.confirm_ticks else None

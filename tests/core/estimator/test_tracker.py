@@ -411,6 +411,12 @@ def test_a_held_event_moves_on_once_its_progress_confirms_it() -> None:
     tracker.set_active("inspect box 1")
     tracker.hold(inspect, -1)
     assert tracker.confirmation(0.9) == 1
+    # A discrete skill ends one way only: confirmed by a positive reading, never by a negative one.
+    lamp = replace(builtin_task("lamp_replacement"), confirm_level=0.8, confirm_ticks=3)
+    tracker = SkillTracker(lamp)
+    tracker.set_active("twist bulb")
+    tracker.hold(lamp.index("twist bulb"), 1)
+    assert [tracker.confirmation(v) for v in (-0.9, 0.5, 0.85)] == [None, None, 1]
 
 
 def test_a_held_event_that_is_never_confirmed_moves_on_after_confirm_ticks() -> None:
