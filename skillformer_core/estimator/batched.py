@@ -303,26 +303,19 @@ def _tracker_events(model: torch.nn.Module, task: TaskSpec, episode: Any, embedd
         if trigger == "confirm":
             held_outcome = tracker.held[1]
             tracker.on_event(skill, outcome)
-            t = tick + 1
-            stretch = min(32, chunk)
-            if outcome == held_outcome:
-                continue  # the window retained when the event was held stays
-            memory.discard_newest(skill)  # confirmed with the other outcome: this tick's window replaces it
-            if events and events[-1].skill_index == skill:
-                events.pop()
-            memory.add(window_tokens(tokens, ticks[i : i + 1], config), tick=tick, stamp_ns=0, skill_index=skill,
-                       outcome=outcome, progress=value)
-            events.append(SelectedEvent(tick, skill, outcome, value, "threshold"))
-            continue
-        if trigger == "hold":  # retained now, the tracker stays in the skill until it is confirmed
+            if outcome == held_outcome:  # the window retained when the event was held stays
+                t = tick + 1
+                stretch = min(32, chunk)
+                continue
+            _drop_newest(memory, events, skill)  # confirmed the other way: this tick's window replaces it
+            trigger = "threshold"
+        elif trigger == "hold":  # retained now, the tracker stays in the skill until it is confirmed
             tracker.hold(skill, outcome)
             trigger = "threshold"
         elif trigger == "revision":  # the conditional skill's event again; its first window given up
             skill = int(revisable)
             value = float(full[skill])
-            memory.discard_newest(skill)
-            if events and events[-1].skill_index == skill:
-                events.pop()  # the selection lists retained windows: the revised one replaces it
+            _drop_newest(memory, events, skill)
             tracker.on_revision()
         else:
             tracker.on_event(skill, outcome)
@@ -332,3 +325,11 @@ def _tracker_events(model: torch.nn.Module, task: TaskSpec, episode: Any, embedd
         t = tick + 1
         stretch = min(32, chunk)
     return events
+
+
+def _drop_newest(memory: EventMemory, events: list[SelectedEvent], skill: int) -> None:
+    """Give up ``skill``'s newest retained window: a later one of the same skill replaces it (the selection
+    lists retained windows)."""
+    memory.discard_newest(skill)
+    if events and events[-1].skill_index == skill:
+        events.pop()

@@ -320,8 +320,6 @@ class InferNodeConfig(_SensorInputs, _NodeConfig):
 
     def __post_init__(self) -> None:
         self._check_inputs()
-        if not isinstance(self.gc_freeze, bool):
-            raise ConfigError(f"gc_freeze must be true or false, got {self.gc_freeze!r}")
         if not 0.0 < self.release_period_ms <= 1_000.0:
             raise ConfigError(f"release_period_ms must be in (0, 1000], got {self.release_period_ms}")
         for name in ("synced_topic", "progress_topic", "events_topic", "active_skill_topic"):
