@@ -42,7 +42,7 @@ import torch
 from torch import Tensor
 
 from ..errors import ModelError
-from .memory import EventMemory, is_event
+from .memory import EventMemory, event_tagger, is_event
 from ..tasks import ProgressType, TaskSpec
 from .tracker import SkillTracker
 from .windows import window_indices_batch
@@ -201,7 +201,7 @@ def select_episode_events(
         )
     thresholds = np.asarray(task.thresholds(), dtype=np.float64)
     conditional = np.array([s.progress_type is ProgressType.CONDITIONAL for s in task.skills])
-    memory = EventMemory(capacity)
+    memory = EventMemory(capacity, tagger=event_tagger(model, embeddings))
     events: list[SelectedEvent] = []
     for start, end, skill in active_runs(active):
         for lo in range(start, end, chunk):
@@ -235,7 +235,7 @@ def _tracker_events(model: torch.nn.Module, task: TaskSpec, episode: Any, embedd
     thresholds = np.asarray(task.thresholds(), dtype=np.float64)
     conditional = np.array([s.progress_type is ProgressType.CONDITIONAL for s in task.skills])
     tracker = SkillTracker(task)
-    memory = EventMemory(capacity)
+    memory = EventMemory(capacity, tagger=event_tagger(model, embeddings))
     events: list[SelectedEvent] = []
     # Every event restarts the fusion at the next tick with the new memory and skill, so what a stretch
     # fused past its event is wasted: short stretches that double while nothing fires (an episode of T

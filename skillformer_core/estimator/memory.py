@@ -23,7 +23,7 @@ model without that modality), and results are built with the same type.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Sequence, TypeVar
+from typing import Any, Callable, Sequence, TypeVar
 
 import numpy as np
 import torch
@@ -40,6 +40,8 @@ __all__ = [
     "retained_ticks",
     "memory_schedule",
     "memory_capacity_for",
+    "EventTagger",
+    "event_tagger",
 ]
 
 #: Per-modality token fields of a window, in the model's order.
@@ -118,13 +120,43 @@ def stack_memory(windows: Sequence[W], capacity: int, like: W) -> W:
     return type(like)(**fields)  # type: ignore[call-arg]
 
 
-class EventMemory:
-    """LastK of retained windows in chronological order; holds encoded tokens only."""
+#: ``(window, skill_index, outcome) -> window``: what a retained window becomes in the memory.
+EventTagger = Callable[[Any, int, int], Any]
 
-    def __init__(self, capacity: int) -> None:
+
+def event_tagger(model: Any, skill_embeddings: torch.Tensor) -> EventTagger | None:
+    """The tagger of a model with ``ModelConfig.memory_event_tags`` (``None`` for any other model): every
+    token of a retained window plus ``model.event_tag`` of the event's skill (its row of
+    ``skill_embeddings (S, E)``) and outcome. The model's current weights are read at every retention, so
+    a model in training tags with the weights it has then. Training adds the same tags to the windows it
+    gathers by tick (``skillformer_core.training.batches``)."""
+    if not getattr(model, "has_event_tags", False):
+        return None
+
+    def tag(window: Any, skill_index: int, outcome: int) -> Any:
+        with torch.no_grad():
+            value = model.event_tag(skill_embeddings[int(skill_index)],
+                                    torch.tensor(float(outcome), device=skill_embeddings.device))  # (d,)
+        fields = {}
+        for name in TOKEN_FIELDS:
+            tokens = _window_field(window, name)
+            fields[name] = None if tokens is None else tokens + value.to(tokens.dtype)
+        return type(window)(**fields)
+
+    return tag
+
+
+class EventMemory:
+    """LastK of retained windows in chronological order; holds encoded tokens only.
+
+    ``tagger`` (:func:`event_tagger`) changes each window as it is retained (a model's event tags);
+    ``None``: windows are kept as given."""
+
+    def __init__(self, capacity: int, tagger: EventTagger | None = None) -> None:
         if isinstance(capacity, bool) or not isinstance(capacity, int) or capacity < 0:
             raise ConfigError(f"EventMemory.capacity must be an integer >= 0, got {capacity!r}")
         self._capacity = capacity
+        self._tagger = tagger
         self._windows: list[Any] = []
         self._entries: list[MemoryEntry] = []
         self._cache: Any = None  # stacked tokens, rebuilt only when the memory changes (events are rare)
@@ -169,6 +201,8 @@ class EventMemory:
                 f"event memory: window at tick {tick} is older than the last retained one "
                 f"(tick {self._entries[-1].tick}); the memory is chronological"
             )
+        if self._tagger is not None:
+            window = self._tagger(window, int(skill_index), int(outcome))
         fields = {}
         for name in TOKEN_FIELDS:
             value = _window_field(window, name)
@@ -216,11 +250,14 @@ def retained_ticks(event_ticks: Sequence[int] | np.ndarray, t: int, capacity: in
     return usable[-capacity:]
 
 
-def memory_schedule(event_ticks: Sequence[int] | np.ndarray, num_ticks: int, capacity: int) -> np.ndarray:
+def memory_schedule(event_ticks: Sequence[int] | np.ndarray, num_ticks: int, capacity: int,
+                    values: Sequence[int] | np.ndarray | None = None) -> np.ndarray:
     """For every tick ``0..num_ticks-1``, the retained window ticks ``(T, K)`` oldest first, -1 = empty.
 
     Row ``t`` equals :func:`retained_ticks` at ``t`` left-aligned and padded with -1: the slot layout of
-    :func:`stack_memory`, so training can gather memory windows by tick.
+    :func:`stack_memory`, so training can gather memory windows by tick. With ``values`` (one integer per
+    event) the slots hold the values of the events in them instead of their ticks (-1 = empty): e.g. the
+    skill of each retained window, in the same layout.
     """
     ticks = np.asarray(event_ticks, dtype=np.int64)
     if ticks.ndim != 1:
@@ -229,6 +266,11 @@ def memory_schedule(event_ticks: Sequence[int] | np.ndarray, num_ticks: int, cap
         raise ConfigError("event ticks must be in chronological order")
     if capacity < 0:
         raise ConfigError(f"memory capacity must be >= 0, got {capacity}")
+    source = ticks
+    if values is not None:
+        source = np.asarray(values, dtype=np.int64)
+        if source.shape != ticks.shape:
+            raise ConfigError(f"{source.shape[0] if source.ndim else 'scalar'} values for {ticks.size} events")
     out = np.full((num_ticks, capacity), -1, dtype=np.int64)
     if capacity == 0 or ticks.size == 0:
         return out
@@ -239,7 +281,7 @@ def memory_schedule(event_ticks: Sequence[int] | np.ndarray, num_ticks: int, cap
     slot = np.arange(capacity, dtype=np.int64)  # (K,)
     index = first[:, None] + slot[None, :]  # (T, K)
     valid = slot[None, :] < filled[:, None]  # (T, K)
-    out[valid] = ticks[index[valid]]
+    out[valid] = source[index[valid]]
     return out
 
 

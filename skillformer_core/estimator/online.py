@@ -44,7 +44,7 @@ from torch import Tensor
 from ..engine import TickEngine, TorchEngine
 from ..errors import ConfigError, ModelError
 from ..images import as_rgb_uint8, resize
-from .memory import EventMemory, is_event, memory_capacity_for
+from .memory import EventMemory, event_tagger, is_event, memory_capacity_for
 from ..model import WindowTokens
 from .perturbations import Perturbation
 from ..tasks import ProgressType, TaskSpec
@@ -259,7 +259,7 @@ class OnlineEstimator:
         self._needs_background = bool(getattr(model, "tactile_needs_background", False))
         self.thresholds = np.asarray(task.thresholds(), dtype=np.float64)  # (S,)
         self._conditional = np.array([s.progress_type is ProgressType.CONDITIONAL for s in task.skills])
-        self.memory = EventMemory(memory_capacity)
+        self.memory = EventMemory(memory_capacity, tagger=event_tagger(model, self.skill_embeddings))
         self.engine.prepare(task.num_skills, memory_capacity or None)  # e.g. load the fusion graph for S, K
         self.tracker = SkillTracker(task)
         self._perturbation: Perturbation = _IDENTITY

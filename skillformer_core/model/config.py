@@ -276,6 +276,12 @@ class ModelConfig:
     #: from the w/o-events model (empty-looking slots) and opens the memory as far as it lowers the loss.
     #: False: the features enter as they are (the paper's Eq. 2).
     memory_gate: bool = False
+    #: True: every event slot's tokens also carry a learned embedding of the event that retained the
+    #: window -- a projection of the ended skill's text embedding plus a learned vector times its outcome
+    #: (+1 / -1) -- added at retention (beyond the paper, whose slots are told apart by their chronological
+    #: segment embedding only). Both start at zero, so a fresh or initialised model reads the memory as
+    #: without them. SkillFormer with memory only; False: the paper's Eq. 2.
+    memory_event_tags: bool = False
     #: "attention" = SkillFormer; "film" = the FiLM baseline (never uses memory).
     fusion: str = "attention"
     #: How the head's output is mapped into [-1, 1]. "tanh": tanh (saturates: a target of exactly +-1 is
@@ -308,6 +314,7 @@ class ModelConfig:
         _check_bool(owner, "use_tactile", self.use_tactile)
         _check_bool(owner, "use_memory", self.use_memory)
         _check_bool(owner, "memory_gate", self.memory_gate)
+        _check_bool(owner, "memory_event_tags", self.memory_event_tags)
         _check_choice(owner, "fusion", self.fusion, FUSION_KINDS)
         _check_choice(owner, "output_activation", self.output_activation, OUTPUT_ACTIVATIONS)
         if self.use_memory and self.fusion == "attention" and self.memory_slots < 1:

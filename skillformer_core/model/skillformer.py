@@ -152,6 +152,9 @@ class VisuotactileBase(nn.Module):
 
     #: Event slots the model has embeddings for (0: no memory tokens).
     num_slots: int = 0
+    #: ``ModelConfig.memory_event_tags``: the embedding of the event that retained a slot's window (see
+    #: :meth:`SkillFormer.event_tag`); ``False`` for models without them (FiLM, no memory).
+    has_event_tags: bool = False
 
     def __init__(self, config: ModelConfig, load_pretrained: bool = True) -> None:
         super().__init__()
@@ -406,6 +409,12 @@ class SkillFormer(VisuotactileBase):
         self.state_token = nn.Parameter(torch.zeros(1, 1, d))
         # ModelConfig.memory_gate: tanh(0) = 0, so a fresh model sees empty-looking slots.
         self.memory_gate = nn.Parameter(torch.zeros(1)) if config.memory_gate and self.num_slots > 0 else None
+        # ModelConfig.memory_event_tags: zero at the start, so the slots read as without them.
+        self.has_event_tags = bool(config.memory_event_tags and self.num_slots > 0)
+        if self.has_event_tags:
+            self.event_skill = nn.Linear(config.text_dim, d, bias=False)
+            self.event_outcome = nn.Parameter(torch.zeros(d))
+            nn.init.zeros_(self.event_skill.weight)
         layer = nn.TransformerEncoderLayer(
             d_model=d,
             nhead=config.n_heads,
@@ -438,6 +447,16 @@ class SkillFormer(VisuotactileBase):
         if self.memory_gate is None:
             return features
         return features * torch.tanh(self.memory_gate).to(features.dtype)
+
+    def event_tag(self, skill_embedding: Tensor, outcome: Tensor) -> Tensor:
+        """The embedding added to every token of an event slot (``ModelConfig.memory_event_tags``): the
+        projected text embedding of the skill whose event retained the window plus ``outcome`` (+1 / -1)
+        times a learned vector. ``skill_embedding (..., E)``, ``outcome (...)`` -> ``(..., d)``; an empty
+        slot (zero embedding, outcome 0) gets zero. ModelError for a model without event tags."""
+        if not self.has_event_tags:
+            raise ModelError("this model has no event tags (ModelConfig.memory_event_tags is False)")
+        embedding = skill_embedding.to(self.dtype)
+        return self.event_skill(embedding) + outcome.to(self.dtype).unsqueeze(-1) * self.event_outcome
 
     def empty_memory(self, batch_size: int = 1, num_slots: int | None = None) -> WindowTokens:
         """All-zero memory tokens (no events yet) with ``num_slots`` (default: all) slots."""

@@ -21,6 +21,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from ..errors import ModelError
 from ..estimator.windows import window_indices_batch
 from .feature_cache import FrozenFeatures
 from ..model.inputs import frames_to_tensor
@@ -29,7 +30,13 @@ from .frames import read_frames, unique_refs
 from .sampler import TickSamples
 from ..streams import TACTILE_STREAMS
 
-__all__ = ["FrameSet", "WindowBatch", "WindowBatcher", "SkillFormerStep", "TACTILE_STREAMS"]
+__all__ = ["FrameSet", "WindowBatch", "WindowBatcher", "SkillFormerStep", "TACTILE_STREAMS", "event_code"]
+
+
+def event_code(skill_index: int, outcome: int) -> int:
+    """One integer for the event that retained a memory window (skill and outcome), as the event schedules
+    of training hold it: ``2 * skill + (outcome > 0)``; -1 is an empty slot."""
+    return 2 * int(skill_index) + (1 if outcome > 0 else 0)
 
 
 
@@ -65,6 +72,7 @@ class WindowBatch:
     queries: Tensor | None = None  # (B, q) skills queried per sample (samples with several queries)
     query_targets: Tensor | None = None  # (B, q) float32 their annotated progress
     query_weights: Tensor | None = None  # (B, q) float32 their loss weights (rows sum to 1)
+    memory_event: Tensor | None = None  # (B, K) event_code of the event that retained each slot (-1 empty)
 
 
 class WindowBatcher:
@@ -115,8 +123,10 @@ class WindowBatcher:
             background = frames_to_tensor(bg, self.device)
         return FrameSet(frames=pixels, background=background), inverse
 
-    def build(self, samples: TickSamples, schedules: Sequence[np.ndarray]) -> WindowBatch:
-        """``schedules[e]`` is episode e's ``(T, K)`` retained event ticks per tick (-1 empty).
+    def build(self, samples: TickSamples, schedules: Sequence[np.ndarray],
+              event_codes: Sequence[np.ndarray] | None = None) -> WindowBatch:
+        """``schedules[e]`` is episode e's ``(T, K)`` retained event ticks per tick (-1 empty), and
+        ``event_codes[e]`` (optional) the :func:`event_code` of each slot's event in the same layout.
 
         Samples with several queries per tick (``samples.queries``) also get ``queries`` /
         ``query_targets`` / ``query_weights``.
@@ -130,6 +140,8 @@ class WindowBatcher:
                                                                                   cfg.tactile_stride))
             tactile_index = self._long(tac_inv)  # (B, H_tac, 2)
         memory = self._memory(samples, schedules)
+        if event_codes is not None and self.capacity > 0:
+            memory["memory_event"] = self._long(np.stack([event_codes[ei][ti] for ei, ti in zip(e, t)]))  # (B, K)
         target = np.array([self.targets[ei][ti, k] for ei, ti, k in zip(e, t, samples.skill)], dtype=np.float32)
         extra: dict[str, Tensor] = {}
         if samples.queries is not None and samples.query_weights is not None:
@@ -189,11 +201,14 @@ class SkillFormerStep(nn.Module):
     (the encoders still run once per distinct frame) and the result is ``(B, q)``.
     """
 
-    def __init__(self, model: nn.Module, capacity: int, memory_grad: bool) -> None:
+    def __init__(self, model: nn.Module, capacity: int, memory_grad: bool,
+                 skill_embeddings: Tensor | None = None) -> None:
         super().__init__()
         self.model = model
         self.capacity = capacity
         self.memory_grad = memory_grad
+        # (S, E) text embeddings of the task's skills: what the model's event tags are computed from
+        self.skill_embeddings = skill_embeddings
 
     def tokens(self, frames: FrameSet | None, modality: str) -> Tensor | None:
         """``(U, d)`` tokens of a FrameSet, ``None`` when it is empty."""
@@ -209,6 +224,22 @@ class SkillFormerStep(nn.Module):
         if frames.background is not None:
             return model.encode_tactile(frames.frames, background=frames.background)
         return model.encode_tactile(frames.frames)
+
+    def _tagged(self, memory: Any, codes: Tensor | None) -> Any:
+        """``memory`` with the model's event tag of each filled slot added to its tokens, as
+        :func:`~skillformer_core.estimator.memory.event_tagger` adds it at retention (with gradients here)."""
+        from ..model import WindowTokens
+
+        if codes is None or self.skill_embeddings is None:
+            raise ModelError("a model with event tags trains with the events of its memory slots: the batch "
+                             "needs memory_event and the step the skill embeddings")
+        filled = codes >= 0  # (B, K)
+        skill = torch.where(filled, codes // 2, torch.zeros_like(codes))
+        embedding = self.skill_embeddings[skill] * filled.unsqueeze(-1).to(self.skill_embeddings.dtype)  # (B, K, E)
+        outcome = torch.where(codes % 2 == 1, 1.0, -1.0) * filled  # (B, K): 0 for an empty slot
+        tag = self.model.event_tag(embedding, outcome).unsqueeze(2)  # (B, K, 1, d)
+        return WindowTokens(*(None if f is None else f + tag.to(f.dtype)
+                              for f in (memory.rgb, memory.tactile_left, memory.tactile_right)))
 
     def forward(self, batch: WindowBatch, skill_embeddings: Tensor) -> Tensor:
         from ..model import WindowTokens
@@ -232,6 +263,8 @@ class SkillFormerStep(nn.Module):
                 mem_left, mem_right = gathered[..., 0, :], gathered[..., 1, :]  # (B, K, H_tac, d) each
             memory = WindowTokens(_gather_padded(mem_rgb, batch.memory_rgb_index, current_rgb),  # (B, K, H_rgb, d)
                                   mem_left, mem_right)
+            if getattr(self.model, "has_event_tags", False):
+                memory = self._tagged(memory, batch.memory_event)
         if skill_embeddings.ndim == 3:  # (B, q, E): several queries of every sample
             batch_size, queries = skill_embeddings.shape[:2]
             current = WindowTokens(_repeat(current_rgb, queries), _repeat(left, queries), _repeat(right, queries))

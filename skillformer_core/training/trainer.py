@@ -48,7 +48,7 @@ from ..estimator.memory import memory_capacity_for, memory_schedule
 from ..recordings.dataset import EpisodeData
 from ..tasks import ProgressType, TaskSpec
 from .base_trainer import TrainerBase, TrainResult
-from .batches import SkillFormerStep, WindowBatcher
+from .batches import SkillFormerStep, WindowBatcher, event_code
 from .config import TrainConfig
 from .events import annotated_events, replace_early_events, select_events
 from .feature_cache import FrozenFeatures
@@ -119,6 +119,7 @@ class SkillFormerTrainer(TrainerBase):
         self.events_epoch = -1
         self.events_replaced = 0
         self._schedules = self._empty_schedules()
+        self._event_codes = self._empty_schedules()
 
     def build_model(self) -> nn.Module:
         from ..model import build_model
@@ -127,7 +128,7 @@ class SkillFormerTrainer(TrainerBase):
 
     def build_forward_module(self) -> nn.Module:
         capacity = memory_capacity_for(self.model.config, self.task)
-        return SkillFormerStep(self.model, capacity, self.config.memory_grad)
+        return SkillFormerStep(self.model, capacity, self.config.memory_grad, self.embedding_table)
 
     def _batcher(self) -> WindowBatcher:
         return WindowBatcher(self.episodes, self.model.config, self.capacity, self.device,
@@ -193,11 +194,13 @@ class SkillFormerTrainer(TrainerBase):
         self.events_epoch = epoch
         rng = np.random.default_rng([self.config.seed, epoch, 0x5E1EC7])  # resume: the same draw
         dropout = self.config.event_dropout
-        self._schedules = [
-            memory_schedule([ev.tick for ev in episode_events if not (dropout and rng.random() < dropout)],
-                            ep.num_ticks, self.capacity)
-            for ep, episode_events in zip(self.episodes, events)
-        ]
+        kept = [[ev for ev in episode_events if not (dropout and rng.random() < dropout)] for episode_events in events]
+        self._schedules = [memory_schedule([ev.tick for ev in evs], ep.num_ticks, self.capacity)
+                           for ep, evs in zip(self.episodes, kept)]
+        # What retained each slot's window, for the model's event tags (ModelConfig.memory_event_tags).
+        self._event_codes = [memory_schedule([ev.tick for ev in evs], ep.num_ticks, self.capacity,
+                                             values=[event_code(ev.skill_index, ev.outcome) for ev in evs])
+                             for ep, evs in zip(self.episodes, kept)]
 
     def select_events(self) -> list[list[SelectedEvent]]:
         """Run the current predictor over every training episode (annotated active skill, or the tracker's
@@ -296,7 +299,7 @@ class SkillFormerTrainer(TrainerBase):
                         part = ticks[lo:lo + chunk]
                         skills = active[part]
                         samples = TickSamples(np.full(part.size, e, np.int64), part, skills, np.ones(part.size, bool))
-                        batch = self.batcher.build(samples, self._schedules)
+                        batch = self.batcher.build(samples, self._schedules, self._event_codes)
                         predicted = self.forward_module(batch, self.embedding_table[batch.skill]).float().cpu().numpy()
                         hard.append(part[np.abs(predicted) >= level])
                     out.append(np.concatenate(hard) if hard else np.zeros(0, np.int64))
@@ -343,6 +346,7 @@ class SkillFormerTrainer(TrainerBase):
         if saved is None:
             self.events, self.events_epoch = None, -1
             self._schedules = self._empty_schedules()
+            self._event_codes = self._empty_schedules()
             self._load_hard_negatives(state.get("hard_negatives"))
             return
         by_id = saved["episodes"]
@@ -373,12 +377,12 @@ class SkillFormerTrainer(TrainerBase):
 
     def loss(self, samples: TickSamples) -> Tensor:
         if samples.queries is not None:
-            batch = self.batcher.build(samples, self._schedules)
+            batch = self.batcher.build(samples, self._schedules, self._event_codes)
             assert batch.queries is not None and batch.query_targets is not None and batch.query_weights is not None
             predicted = self.forward_module(batch, self.embedding_table[batch.queries])  # (B, q)
             errors = (predicted.float() - batch.query_targets) ** 2
             return (errors * batch.query_weights).sum(dim=1).mean()
-        batch = self.batcher.build(samples, self._schedules)
+        batch = self.batcher.build(samples, self._schedules, self._event_codes)
         predicted = self.forward_module(batch, self.embedding_table[batch.skill])  # (B,)
         return torch.nn.functional.mse_loss(predicted, batch.target)
 

@@ -36,6 +36,7 @@ TEXT = TextConfig(kind="clip", weights_dir="/tmp/clip", max_length=33)
 MODEL = ModelConfig(
     d_model=48, n_heads=3, n_layers=3, ff_mult=2, dropout=0.25, rgb_horizon=3, rgb_stride=5,
     tactile_horizon=4, tactile_stride=3, memory_slots=2, use_tactile=True, use_memory=False, memory_gate=True,
+    memory_event_tags=True,
     fusion="film", output_activation="clamp",
     rgb_encoder=EncoderConfig(kind="conv", image_size=(40, 30), channels=(8, 16), norm_groups=2, freeze=True),
     tactile_encoder=CONV_BG, text=TEXT, text_dim=512,

@@ -202,3 +202,30 @@ def test_stage2_events_config_is_validated(tmp_path) -> None:
 
     with pytest.raises(ConfigError, match="stage2_events must be one of selected, tracker, mixed, annotated"):
         train_config_from_dict(tiny_train_dict(tmp_path, tmp_path / "x", stage2_events="oracle"))
+
+
+@pytest.mark.parametrize("source", ["oracle", "tracker"])
+def test_batched_selection_equals_online_with_event_tags(setup, source) -> None:
+    """A model whose memory slots carry event tags: the selection tags each retained window as the
+    online estimator does (the same events and progress), and the tags change what the memory says."""
+    task, episodes, plain, embeddings = setup
+    torch.manual_seed(0)
+    model = build_model(ModelConfig.from_dict(tiny_model_dict(dropout=0.0, memory_event_tags=True)))
+    model.load_state_dict(plain.state_dict(), strict=False)  # the same model, plus its tags
+    with torch.no_grad():
+        model.event_skill.weight.normal_(std=1.0)
+        model.event_outcome.normal_(std=1.0)
+    tagged = OnlineEstimator(model, task, embeddings, active_source=source)
+    untagged = OnlineEstimator(plain, task, embeddings, active_source=source)
+    changed, total = 0, 0
+    for episode in episodes:
+        run = run_episode(tagged, episode)
+        online = _retained(run.events)
+        batched = select_episode_events(model.eval(), task, episode, embeddings, capacity=task.memory_slots,
+                                        active_source=source)
+        assert [(e.retained_tick, e.skill_index, e.outcome) for e in online] == \
+            [(e.tick, e.skill_index, e.outcome) for e in batched]
+        np.testing.assert_allclose([e.progress for e in batched], [e.progress for e in online], atol=1e-5)
+        total += len(batched)
+        changed += int(np.abs(run.progress - run_episode(untagged, episode).progress).max() > 1e-3)
+    assert total > 0 and changed > 0

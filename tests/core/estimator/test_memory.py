@@ -118,3 +118,31 @@ def test_memory_schedule_matches_retained_ticks() -> None:
     assert (memory_schedule([], 4, 2) == -1).all()
     with pytest.raises(ConfigError):
         memory_schedule([5, 2], 10, 1)
+
+
+def test_memory_schedule_of_event_values_has_the_layout_of_the_ticks() -> None:
+    events = np.array([3, 8, 9, 15])
+    codes = np.array([11, 4, 7, 0])
+    ticks, values = memory_schedule(events, 20, 3), memory_schedule(events, 20, 3, values=codes)
+    lookup = dict(zip(events.tolist(), codes.tolist()))
+    for t in range(20):
+        assert values[t].tolist() == [lookup[x] if x >= 0 else -1 for x in ticks[t].tolist()]
+    with pytest.raises(ConfigError, match="values"):
+        memory_schedule(events, 20, 3, values=codes[:3])
+
+
+def test_a_tagger_changes_each_window_as_it_is_retained() -> None:
+    seen = []
+
+    def tagger(win: Window, skill_index: int, outcome: int) -> Window:
+        seen.append((skill_index, outcome))
+        return Window(*(None if f is None else f + 10 * skill_index + outcome for f in win))
+
+    memory = EventMemory(2, tagger=tagger)
+    memory.add(window(1.0), tick=4, stamp_ns=0, skill_index=2, outcome=-1, progress=-0.3)
+    memory.add(window(2.0), tick=6, stamp_ns=0, skill_index=1, outcome=1, progress=0.96)
+    assert seen == [(2, -1), (1, 1)]
+    tokens = memory.tokens(like=window(0.0))
+    torch.testing.assert_close(tokens.rgb[0, 0], torch.full((2, D), 1.0 + 19))
+    torch.testing.assert_close(tokens.tactile_right[0, 1], torch.full((3, D), 2.2 + 11))
+    assert [e.skill_index for e in memory.events] == [2, 1]  # the bookkeeping is the event's, untagged

@@ -388,6 +388,24 @@ def test_a_checkpoint_from_before_the_memory_gate_loads_ungated(saved) -> None:
     assert_same_state(loaded.model, model)
 
 
+def test_a_checkpoint_from_before_event_tags_loads_without_them(saved) -> None:
+    path, model = saved
+    document = json.loads((path / CONFIG_FILE).read_text())
+    del document["model_config"]["memory_event_tags"]  # as written before the field existed
+    (path / CONFIG_FILE).write_text(json.dumps(document))
+    loaded = load_checkpoint(path)
+    assert loaded.config.memory_event_tags is False and not loaded.model.has_event_tags
+    assert_same_state(loaded.model, model)
+
+
+def test_a_model_with_event_tags_round_trips_with_them(tmp_path: Path) -> None:
+    model = trained_like(build_model(small_config(memory_event_tags=True)))
+    assert model.event_outcome.abs().max() > 0  # trained_like moved them off their zero start
+    loaded = load_checkpoint(save_checkpoint(tmp_path / "tagged", model, vocabularies()))
+    assert loaded.config.memory_event_tags is True and loaded.model.has_event_tags
+    assert_same_state(loaded.model, model)
+
+
 def test_a_gated_model_round_trips_with_its_gate(tmp_path: Path) -> None:
     model = trained_like(build_model(small_config(memory_gate=True)))
     with torch.no_grad():

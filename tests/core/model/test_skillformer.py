@@ -102,6 +102,27 @@ def test_output_depends_on_memory_only_with_use_memory() -> None:
     torch.testing.assert_close(a, c, rtol=0, atol=0)
 
 
+def test_event_tags_start_at_zero_and_add_the_events_skill_and_outcome() -> None:
+    tagged = make_model(memory_event_tags=True)
+    assert tagged.has_event_tags and not make_model().has_event_tags
+    assert not make_model(use_memory=False, memory_event_tags=True).has_event_tags  # no slots to tag
+    embedding = torch.randn(2, 3, 384)
+    outcome = torch.tensor([[1.0, -1.0, 0.0], [1.0, 1.0, -1.0]])
+    # zero at the start: a model initialised from one without tags reads the memory as it did
+    assert tagged.event_tag(embedding, outcome).abs().max() == 0.0
+    with torch.no_grad():
+        tagged.event_skill.weight.normal_()
+        tagged.event_outcome.normal_()
+    tag = tagged.event_tag(embedding, outcome)  # (2, 3, d)
+    assert tag.shape == (2, 3, 32)
+    expected = embedding @ tagged.event_skill.weight.T + outcome.unsqueeze(-1) * tagged.event_outcome
+    torch.testing.assert_close(tag, expected)
+    assert tagged.event_tag(torch.zeros(384), torch.tensor(0.0)).abs().max() == 0.0  # an empty slot
+    assert tagged.event_skill.weight.requires_grad and tagged.event_outcome.requires_grad
+    with pytest.raises(ModelError, match="no event tags"):
+        make_model().event_tag(embedding, outcome)
+
+
 def test_memory_gate_starts_closed_and_scales_the_memory_features() -> None:
     skills = torch.randn(2, 384)
     gated = make_model(memory_gate=True)

@@ -192,3 +192,76 @@ def test_several_queries_step_equals_one_query_at_a_time(episodes, lamp) -> None
                                                                             samples.queries)]
     np.testing.assert_array_equal(batch.query_targets.numpy(), np.asarray(expected, dtype=np.float32))
     np.testing.assert_array_equal(batch.query_weights.numpy(), samples.query_weights)
+
+
+def _tagged_model(config_changes: dict | None = None):
+    """A seeded tiny eval-mode model with event tags set away from their zero start."""
+    torch.manual_seed(0)
+    model = build_model(ModelConfig.from_dict(tiny_model_dict(dropout=0.0, memory_event_tags=True,
+                                                              **(config_changes or {})))).eval()
+    with torch.no_grad():
+        model.event_skill.weight.normal_(std=0.5)
+        model.event_outcome.normal_(std=0.5)
+    return model
+
+
+def test_step_adds_the_event_tags_the_online_memory_adds_at_retention(episodes, lamp) -> None:
+    """A model with event tags: the training step (slots gathered by tick, tags added from the event
+    schedule) fuses what the estimator's EventMemory holds after retaining the same events one by one."""
+    from skillformer_core.estimator.memory import EventMemory, event_tagger
+    from skillformer_core.training.batches import event_code
+
+    capacity = 2
+    model = _tagged_model()
+    table = random_embeddings(lamp).embeddings  # (S, E)
+    events = [[(5, 1, 1), (12, 2, -1), (20, 3, 1)], [(8, 4, -1)], [(3, 0, 1)]]  # (tick, skill, outcome)
+    schedules = [memory_schedule([t for t, _, _ in ev], ep.num_ticks, capacity) for ev, ep in zip(events, episodes)]
+    codes = [memory_schedule([t for t, _, _ in ev], ep.num_ticks, capacity,
+                             values=[event_code(s, o) for _, s, o in ev]) for ev, ep in zip(events, episodes)]
+    batcher = WindowBatcher(episodes, model.config, capacity, torch.device("cpu"), needs_background=False)
+    samples = TickSampler([np.asarray(ep.active) for ep in episodes], lamp.num_skills, 0.8).sample(
+        12, np.random.default_rng(3))
+    queried = table[torch.from_numpy(samples.skill)]
+    with torch.no_grad():
+        ours = SkillFormerStep(model, capacity, False, table)(batcher.build(samples, schedules, codes), queried)
+
+        def window(e: int, t: int) -> WindowFrames:
+            cfg = model.config
+            def frames(stream, horizon, stride):
+                return _pixels(getattr(episodes[e], stream)[window_indices(t, horizon, stride)])[None]
+            return WindowFrames(frames("rgb", cfg.rgb_horizon, cfg.rgb_stride),
+                                frames("tactile_left", cfg.tactile_horizon, cfg.tactile_stride),
+                                frames("tactile_right", cfg.tactile_horizon, cfg.tactile_stride))
+
+        theirs = []
+        for b, (e, t) in enumerate(zip(samples.episode, samples.tick)):
+            memory = EventMemory(capacity, tagger=event_tagger(model, table))
+            for tick, skill, outcome in events[e]:
+                if tick < t:
+                    memory.add(model.encode_window(window(int(e), tick)), tick, 0, skill, outcome, 0.5)
+            current = model.encode_window(window(int(e), int(t)))
+            theirs.append(model.fuse(current, memory.tokens(like=current), queried[b:b + 1])[0])
+    torch.testing.assert_close(ours, torch.stack(theirs), rtol=1e-5, atol=1e-5)
+    # The tags matter: the same batch without them fuses something else.
+    with torch.no_grad():
+        model.event_skill.weight.zero_()
+        model.event_outcome.zero_()
+        untagged = SkillFormerStep(model, capacity, False, table)(batcher.build(samples, schedules, codes), queried)
+    filled = np.array([(schedules[e][t] >= 0).any() for e, t in zip(samples.episode, samples.tick)])
+    assert filled.any()
+    assert not torch.allclose(ours[torch.from_numpy(filled)], untagged[torch.from_numpy(filled)], atol=1e-4)
+
+
+def test_a_step_with_event_tags_needs_the_events_of_its_slots(episodes, lamp) -> None:
+    from skillformer_core.errors import ModelError
+
+    model = _tagged_model()
+    capacity = 2
+    schedules = [memory_schedule([4], ep.num_ticks, capacity) for ep in episodes]
+    batcher = WindowBatcher(episodes, model.config, capacity, torch.device("cpu"), needs_background=False)
+    samples = TickSampler([np.asarray(ep.active) for ep in episodes], lamp.num_skills, 0.8).sample(
+        4, np.random.default_rng(0))
+    table = random_embeddings(lamp).embeddings
+    with pytest.raises(ModelError, match="memory_event"):
+        SkillFormerStep(model, capacity, False, table)(batcher.build(samples, schedules),
+                                                       table[torch.from_numpy(samples.skill)])
