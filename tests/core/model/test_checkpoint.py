@@ -378,23 +378,16 @@ def test_a_stored_config_missing_a_field_is_refused(saved) -> None:
         load_checkpoint(path)
 
 
-def test_a_checkpoint_from_before_the_memory_gate_loads_ungated(saved) -> None:
+@pytest.mark.parametrize("field", ["memory_gate", "memory_event_tags"])
+def test_a_checkpoint_from_before_a_model_field_loads_without_it(saved, field: str) -> None:
+    """Written before the memory gate / the event tags existed: loads as the code then ran (neither)."""
     path, model = saved
     document = json.loads((path / CONFIG_FILE).read_text())
-    del document["model_config"]["memory_gate"]  # as written before the field existed
+    del document["model_config"][field]  # as written before the field existed
     (path / CONFIG_FILE).write_text(json.dumps(document))
     loaded = load_checkpoint(path)
-    assert loaded.config.memory_gate is False and loaded.model.memory_gate is None
-    assert_same_state(loaded.model, model)
-
-
-def test_a_checkpoint_from_before_event_tags_loads_without_them(saved) -> None:
-    path, model = saved
-    document = json.loads((path / CONFIG_FILE).read_text())
-    del document["model_config"]["memory_event_tags"]  # as written before the field existed
-    (path / CONFIG_FILE).write_text(json.dumps(document))
-    loaded = load_checkpoint(path)
-    assert loaded.config.memory_event_tags is False and not loaded.model.has_event_tags
+    assert getattr(loaded.config, field) is False
+    assert loaded.model.memory_gate is None and not loaded.model.has_event_tags
     assert_same_state(loaded.model, model)
 
 
