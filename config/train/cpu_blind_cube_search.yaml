@@ -17,7 +17,12 @@ stage2_events: mixed
 # at 30 epochs: annotated 51.4 / 39.4 -> 8.5 / 10.6, tracker 64.8 / 39.0 -> 12.8 / 13.1, Delay@0.9
 # 19.3 / 13.1 -> 9.0 / 8.2 (held-out; docs/journal.md, 2026-12-24). Two frames 24 apart gave 9.2 / 10.4
 # (seed 0) with a later Delay (13.6). The RGB stage is unchanged: it trains the per-frame encoder.
-model: {rgb_horizon: 4, rgb_stride: 8}
+model: {rgb_horizon: 4, rgb_stride: 8, memory_event_tags: true}
+# Event tags (`model.memory_event_tags`, beyond the paper): each memory slot also carries an embedding of the
+# event that retained it (the ended skill's text embedding, projected, and its outcome). With three slots
+# and ten skills, the memory at "withdraw box 2" and at "reach box 3" holds windows the model had to tell
+# apart by sight alone; with tags, seeds 0 / 1 on the 24 validation episodes: see docs/journal.md
+# (2026-12-25, late morning).
 # 45 stage-2 epochs (the CPU base has 20). From 30 to 45, on the 24 validation episodes, seeds 0 / 1 / 2:
 # tracker agreement 0.874 / 0.876 / 0.886 -> 0.887 / 0.890 / 0.896, Delay@0.9 7.31 / 10.62 / 6.13 ->
 # 5.17 / 7.92 / 5.28 (docs/journal.md, 2026-12-25); from 20 to 30 had helped too (2026-12-24).

@@ -135,6 +135,10 @@ SHIPPED_WINDOWS = {"lamp_replacement": (4, 8, 6, 2), "bottle_capping": (4, 8, 6,
                    "blind_cube_search": (4, 8, 6, 2)}
 #: Fusion layers of each task's shipped CPU model (lamp: the paper's 4, chosen on validation episodes).
 SHIPPED_LAYERS = {"lamp_replacement": 4, "bottle_capping": 2, "blind_cube_search": 2}
+#: Whether each task's shipped CPU model tags its memory slots with their events (blind search: validation).
+SHIPPED_EVENT_TAGS = {"lamp_replacement": False, "bottle_capping": False, "blind_cube_search": True}
+#: Ablations whose shipped checkpoints predate the full model's event tags (their files say so, until retrained).
+TAGS_PENDING = {("blind_cube_search", "vision_only")}
 
 
 def _window(model) -> tuple[int, int, int, int]:
@@ -146,6 +150,7 @@ def test_shipped_cpu_configs_match_the_paper_ablations() -> None:
         full = load_train_config(TRAIN_DIR / f"cpu_{task}.yaml").model
         assert full.d_model == 128 and _window(full) == SHIPPED_WINDOWS[task], task
         assert full.n_layers == SHIPPED_LAYERS[task], task
+        assert full.memory_event_tags is SHIPPED_EVENT_TAGS[task], task
         assert full.rgb_encoder.kind == full.tactile_encoder.kind == "conv"
         assert full.rgb_encoder.image_size == (64, 48) and full.use_tactile and full.has_memory
         variants = {a: load_train_config(TRAIN_DIR / f"cpu_{task}_{a}.yaml").model for a in ABLATIONS}
@@ -163,12 +168,15 @@ def test_shipped_cpu_configs_match_the_paper_ablations() -> None:
             assert model.rgb_stride == full.rgb_stride and model.tactile_stride == full.tactile_stride, name
             if name != "h2":
                 assert _window(model) == _window(full), name
+            if model.has_memory and (task, name) not in TAGS_PENDING:  # an ablation keeps the full model's tags
+                assert model.memory_event_tags is full.memory_event_tags, name
     from skillformer_core.tasks import builtin_task
 
     blind = builtin_task("blind_cube_search")
     k1 = load_train_config(TRAIN_DIR / "cpu_blind_cube_search_k1.yaml").model
     vision = load_train_config(TRAIN_DIR / "cpu_blind_cube_search_vision_only.yaml").model
     assert memory_capacity_for(k1, blind) == 1 and memory_capacity_for(vision, blind) == 3
+    assert not k1.memory_event_tags and not vision.memory_event_tags  # as their checkpoints were trained
 
 
 def test_rewind_and_paper_configs() -> None:
