@@ -2,6 +2,4 @@
 # is min(task K, model.memory_slots), so capping the model's slots at 1 gives K=1 (stored in the
 # checkpoint; evaluate with memory_capacity = the checkpoint's metadata.memory_capacity).
 base: cpu_blind_cube_search.yaml
-# The shipped checkpoint was trained before the full model's event tags (`memory_event_tags`); until it
-# is retrained with them, the file says how it was trained.
-model: {memory_slots: 1, memory_event_tags: false}
+model: {memory_slots: 1}

@@ -176,7 +176,7 @@ def test_shipped_cpu_configs_match_the_paper_ablations() -> None:
     k1 = load_train_config(TRAIN_DIR / "cpu_blind_cube_search_k1.yaml").model
     vision = load_train_config(TRAIN_DIR / "cpu_blind_cube_search_vision_only.yaml").model
     assert memory_capacity_for(k1, blind) == 1 and memory_capacity_for(vision, blind) == 3
-    assert not k1.memory_event_tags and not vision.memory_event_tags  # as their checkpoints were trained
+    assert k1.memory_event_tags and not vision.memory_event_tags  # Vision Only: as its checkpoints were trained
 
 
 def test_rewind_and_paper_configs() -> None:
