@@ -137,8 +137,6 @@ SHIPPED_WINDOWS = {"lamp_replacement": (4, 8, 6, 2), "bottle_capping": (4, 8, 6,
 SHIPPED_LAYERS = {"lamp_replacement": 4, "bottle_capping": 2, "blind_cube_search": 2}
 #: Whether each task's shipped CPU model tags its memory slots with their events (blind search: validation).
 SHIPPED_EVENT_TAGS = {"lamp_replacement": False, "bottle_capping": False, "blind_cube_search": True}
-#: Ablations whose shipped checkpoints predate the full model's event tags (their files say so, until retrained).
-TAGS_PENDING = {("blind_cube_search", "vision_only")}
 
 
 def _window(model) -> tuple[int, int, int, int]:
@@ -168,7 +166,7 @@ def test_shipped_cpu_configs_match_the_paper_ablations() -> None:
             assert model.rgb_stride == full.rgb_stride and model.tactile_stride == full.tactile_stride, name
             if name != "h2":
                 assert _window(model) == _window(full), name
-            if model.has_memory and (task, name) not in TAGS_PENDING:  # an ablation keeps the full model's tags
+            if model.has_memory:  # an ablation with memory keeps the full model's event tags
                 assert model.memory_event_tags is full.memory_event_tags, name
     from skillformer_core.tasks import builtin_task
 
@@ -176,7 +174,7 @@ def test_shipped_cpu_configs_match_the_paper_ablations() -> None:
     k1 = load_train_config(TRAIN_DIR / "cpu_blind_cube_search_k1.yaml").model
     vision = load_train_config(TRAIN_DIR / "cpu_blind_cube_search_vision_only.yaml").model
     assert memory_capacity_for(k1, blind) == 1 and memory_capacity_for(vision, blind) == 3
-    assert k1.memory_event_tags and not vision.memory_event_tags  # Vision Only: as its checkpoints were trained
+    assert k1.memory_event_tags and vision.memory_event_tags
 
 
 def test_rewind_and_paper_configs() -> None:
