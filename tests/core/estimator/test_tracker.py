@@ -453,9 +453,9 @@ def test_confirmation_settings_are_validated_and_round_trip() -> None:
 
 
 def test_shipped_tasks_confirmation() -> None:
-    """Blind search announces an inspection at |progress| 0.8 (or 5 ticks after its window was retained);
-    lamp and bottle announce every event at its threshold, the paper's rule."""
-    blind = builtin_task("blind_cube_search")
-    assert (blind.confirm_level, blind.confirm_ticks) == (0.8, 5)
-    for name in ("lamp_replacement", "bottle_capping"):
-        assert builtin_task(name).confirm_level is None
+    """Blind search and bottle announce a discrete or conditional event at |progress| 0.8 (or 5 ticks after
+    its window was retained); lamp announces every event at its threshold, the paper's rule."""
+    for name in ("blind_cube_search", "bottle_capping"):
+        task = builtin_task(name)
+        assert (task.confirm_level, task.confirm_ticks) == (0.8, 5), name
+    assert builtin_task("lamp_replacement").confirm_level is None
