@@ -31,9 +31,13 @@ and after (the machines are shared: compare variants within one run, never acros
     .venv/bin/python benchmarks/bench_online.py --ticks 120 --warmup 10
     .venv/bin/python benchmarks/bench_online.py --sizes cpu_default --out artifacts/benchmarks/bench_online.json
 
-``--sizes`` with no names skips the random models. The onnxruntime engine's graphs are exported on first
-use (cached next to each checkpoint; for the random models in a temporary directory) before timing
-starts. ``--out`` also writes the document to a file (atomically), where ``make report`` reads it.
+``--sizes`` with no names skips the random models; ``--variants`` times only some of their variants
+(``cache`` always), e.g. the paper-size fusion with both engines and bf16:
+
+    .venv/bin/python benchmarks/bench_online.py --sizes paper_fusion --variants cache_onnxruntime cache_mixed
+
+The onnxruntime engine's graphs are exported on first use (cached next to each checkpoint; for the
+random models in a temporary directory) before timing starts. ``--out`` also writes the document to a file (atomically), where ``make report`` reads it.
 """
 
 from __future__ import annotations
@@ -214,8 +218,14 @@ def bench_checkpoint(path: Path, ticks: int, warmup: int, seed: int, threads: in
     return out
 
 
+#: The variants of a ``--sizes`` run (``--variants`` picks some; ``cache`` always runs: the others' ratios
+#: are to it).
+SIZE_VARIANTS = ("cache", "cache_onnxruntime", "cache_raw", "naive", "cache_bf16", "cache_mixed",
+                 "cache_whole_sequence")
+
+
 def bench(config: ModelConfig, task_name: str, ticks: int, warmup: int, seed: int, threads: int,
-          onnx_dir: Path) -> dict[str, Any]:
+          onnx_dir: Path, variants: tuple[str, ...] = SIZE_VARIANTS) -> dict[str, Any]:
     torch.manual_seed(seed)
     task = builtin_task(task_name)
     model = build_model(config).eval()
@@ -254,15 +264,21 @@ def bench(config: ModelConfig, task_name: str, ticks: int, warmup: int, seed: in
         "cache_mixed": _cached(cache_mixed, small),
         "cache_whole_sequence": _cached(cache_whole, small),
     }
+    chosen = {"cache", *variants}
+    steppers = {name: step for name, step in steppers.items() if name in chosen}
     out: dict[str, Any] = {name: _stats(v) for name, v in _interleave(steppers, ticks, warmup).items()}
-    out["naive_over_cache_p50"] = out["naive"]["p50_ms"] / out["cache"]["p50_ms"]
-    out["naive_over_cache_mean"] = out["naive"]["mean_ms"] / out["cache"]["mean_ms"]
-    out["fp32_over_bf16_p50"] = out["cache"]["p50_ms"] / out["cache_bf16"]["p50_ms"]
-    out["fp32_over_mixed_p50"] = out["cache"]["p50_ms"] / out["cache_mixed"]["p50_ms"]
-    out["whole_sequence_over_cache_p50"] = out["cache_whole_sequence"]["p50_ms"] / out["cache"]["p50_ms"]
-    out["whole_sequence_over_cache_p99"] = out["cache_whole_sequence"]["p99_ms"] / out["cache"]["p99_ms"]
-    out["torch_over_onnxruntime_p50"] = out["cache"]["p50_ms"] / out["cache_onnxruntime"]["p50_ms"]
-    out["torch_over_onnxruntime_p99"] = out["cache"]["p99_ms"] / out["cache_onnxruntime"]["p99_ms"]
+    ratios = {  # name -> (numerator variant, denominator variant, statistic)
+        "naive_over_cache_p50": ("naive", "cache", "p50"), "naive_over_cache_mean": ("naive", "cache", "mean"),
+        "fp32_over_bf16_p50": ("cache", "cache_bf16", "p50"), "fp32_over_mixed_p50": ("cache", "cache_mixed", "p50"),
+        "fp32_over_mixed_p99": ("cache", "cache_mixed", "p99"),
+        "whole_sequence_over_cache_p50": ("cache_whole_sequence", "cache", "p50"),
+        "whole_sequence_over_cache_p99": ("cache_whole_sequence", "cache", "p99"),
+        "torch_over_onnxruntime_p50": ("cache", "cache_onnxruntime", "p50"),
+        "torch_over_onnxruntime_p99": ("cache", "cache_onnxruntime", "p99"),
+    }
+    for name, (top, bottom, stat) in ratios.items():
+        if top in out and bottom in out:
+            out[name] = out[top][f"{stat}_ms"] / out[bottom][f"{stat}_ms"]
     out["components"] = components({"torch": torch_engine, "onnxruntime": ort_engine}, model, embeddings,
                                    cache.memory.capacity, reps=max(10, ticks // 2))
     out["skills"] = task.num_skills
@@ -281,6 +297,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--tasks", nargs="+", default=builtin_task_names(), help="tasks of the --sizes runs")
     parser.add_argument("--sizes", nargs="*", choices=("cpu_default", "paper_fusion"),
                         default=["cpu_default", "paper_fusion"], help="random-model sizes (none: skip them)")
+    parser.add_argument("--variants", nargs="+", choices=SIZE_VARIANTS, default=list(SIZE_VARIANTS),
+                        help="variants of the --sizes runs (default all; cache always runs). Fewer variants "
+                             "interleave less: the paper-size weights of seven models do not share the caches")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=None, help="also write the JSON document to this file")
     args = parser.parse_args(argv)
@@ -312,7 +331,7 @@ def main(argv: list[str] | None = None) -> int:
                            "tactile_horizon": config.tactile_horizon, "tactile_stride": config.tactile_stride,
                            "encoders": "conv 64x48"},
                 "tasks": {task: bench(config, task, args.ticks, args.warmup, args.seed, args.threads,
-                                      Path(onnx_dir))
+                                      Path(onnx_dir), tuple(args.variants))
                           for task in args.tasks},
             }
     results["load_average_after"] = os.getloadavg()
