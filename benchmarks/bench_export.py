@@ -1,7 +1,8 @@
 """Export speed: seconds of recording exported per second of wall time ("x real time").
 
 Generates (or takes) two sets of recordings, one with a raw rgb8 camera and one with a JPEG camera
-(GelSight raw bgr8 in both), exports each with 1 and with N workers, and prints one JSON object::
+(GelSight raw bgr8 in both), exports each with 1 and with N workers, each with frames decoded in the reading thread and in
+``DECODE_THREADS`` threads, and prints one JSON object::
 
     .venv/bin/python benchmarks/bench_export.py                    # synthetic episodes (skillformer_core.synth)
     .venv/bin/python benchmarks/bench_export.py --source pattern   # moving-pattern bags (no renderer needed)
@@ -32,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from skillformer_core.bag import find_bags  # noqa: E402
 from skillformer_core.recordings.info import bag_info  # noqa: E402
-from skillformer_core.recordings.export import ExportConfig, export_bags  # noqa: E402
+from skillformer_core.recordings.export import DECODE_THREADS, ExportConfig, export_bags  # noqa: E402
 
 
 def _cpu_s() -> float:
@@ -59,13 +60,15 @@ def generate(kind: str, source: str, out: Path, episodes: int, duration_s: float
     return paths
 
 
-def measure(bags: list[Path], out_root: Path, workers: int) -> dict[str, Any]:
+def measure(bags: list[Path], out_root: Path, workers: int, decode_threads: int = DECODE_THREADS) -> dict[str, Any]:
     shutil.rmtree(out_root, ignore_errors=True)
     cpu0, t0 = _cpu_s(), time.perf_counter()
-    report = export_bags(bags, out_root, workers=workers, config=ExportConfig(), progress=False)
+    report = export_bags(bags, out_root, workers=workers, config=ExportConfig(), progress=False,
+                         decode_threads=decode_threads)
     wall, cpu = time.perf_counter() - t0, _cpu_s() - cpu0
     return {
         "workers": workers,
+        "decode_threads": decode_threads,
         "bags": len(report.exported),
         "ticks": sum(r["num_ticks"] for r in report.exported),
         "recording_s": round(report.recording_s, 3),
@@ -157,7 +160,8 @@ def main(argv: list[str] | None = None) -> int:
             bags = find_bags([given]) if given else generate(
                 kind, args.source, workdir / f"bags_{kind}", args.episodes, args.duration, args.workers)
             generate_s = time.perf_counter() - t0
-            runs = [measure(bags, workdir / f"out_{kind}_{w}", w) for w in sorted({1, args.workers})]
+            runs = [measure(bags, workdir / f"out_{kind}_{w}_{d}", w, d)
+                    for w in sorted({1, args.workers}) for d in sorted({1, DECODE_THREADS})]
             first = bag_info(bags[0])
             result["variants"][kind] = {
                 "source": str(given) if given else args.source,

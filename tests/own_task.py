@@ -17,6 +17,7 @@ import yaml
 
 from skillformer_core.recordings.annotations import EpisodeAnnotation, SkillInstance
 from skillformer_core.bag import IMAGE_TYPE, BagWriter
+from skillformer_core.bag.cdr import COMPRESSED_IMAGE_TYPE, encode_compressed_cdr
 from skillformer_core.streams import DEFAULT_RGB_TOPIC, DEFAULT_TACTILE_LEFT_TOPIC, DEFAULT_TACTILE_RIGHT_TOPIC
 from skillformer_core.tasks import TaskSpec, task_from_dict
 
@@ -45,8 +46,12 @@ def write_task(path: Path) -> TaskSpec:
 
 
 def write_recording(path: Path, episode: str, ticks: int = 50, grasp_share: float = 0.6,
-                    bad_frames: Sequence[int] = (), seed: int = 0) -> EpisodeAnnotation:
-    """A recording of ``ticks`` frames per stream with its annotations.json; returns the annotation."""
+                    bad_frames: Sequence[int] = (), seed: int = 0,
+                    corrupt_jpeg: Sequence[int] | None = None) -> EpisodeAnnotation:
+    """A recording of ``ticks`` frames per stream with its annotations.json; returns the annotation.
+
+    ``bad_frames``: ticks whose left GelSight frame is refused on arrival (yuv422). ``corrupt_jpeg``: the
+    camera is written as JPEG, and these ticks' payloads do not decode (their whole set is dropped)."""
     task = task_from_dict(TASK)
     rng = np.random.default_rng(seed)
     w, h = FRAME
@@ -58,7 +63,7 @@ def write_recording(path: Path, episode: str, ticks: int = 50, grasp_share: floa
     annotation = EpisodeAnnotation(task.name, episode, (grasp, squeeze))
     with BagWriter(path) as bag:
         for topic in (DEFAULT_RGB_TOPIC, DEFAULT_TACTILE_LEFT_TOPIC, DEFAULT_TACTILE_RIGHT_TOPIC):
-            bag.add_image_topic(topic)
+            bag.add_image_topic(topic, compressed=topic == DEFAULT_RGB_TOPIC and corrupt_jpeg is not None)
         for k in range(ticks):
             squeezing = k >= split
             progress = (k - split) / max(ticks - split - 1, 1) if squeezing else k / max(split - 1, 1)
@@ -71,7 +76,13 @@ def write_recording(path: Path, episode: str, ticks: int = 50, grasp_share: floa
             contact = 150 * progress if squeezing else 0.0
             tactile = np.clip(70 + noise * 2 + contact, 0, 255).astype(np.uint8)
             capture = int(stamps[k])
-            bag.write_image(DEFAULT_RGB_TOPIC, capture, rgb, "rgb8", log_time_ns=capture + 2_000_000)
+            if corrupt_jpeg is None:
+                bag.write_image(DEFAULT_RGB_TOPIC, capture, rgb, "rgb8", log_time_ns=capture + 2_000_000)
+            elif k in corrupt_jpeg:
+                cdr = encode_compressed_cdr(capture, "", "rgb8; jpeg compressed bgr8", b"\xff\xd8\xff\xe0 not a jpeg")
+                bag.write_raw(DEFAULT_RGB_TOPIC, COMPRESSED_IMAGE_TYPE, cdr, capture + 2_000_000)
+            else:
+                bag.write_compressed(DEFAULT_RGB_TOPIC, capture, rgb, "jpeg", log_time_ns=capture + 2_000_000)
             if k in bad_frames:
                 _write_refused(bag, DEFAULT_TACTILE_LEFT_TOPIC, capture + 5_000_000, w, h)
             else:

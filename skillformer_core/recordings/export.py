@@ -33,9 +33,11 @@ from __future__ import annotations
 
 import multiprocessing
 import time
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from collections import deque
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, ThreadPoolExecutor, wait
+from contextlib import nullcontext
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -127,13 +129,28 @@ def _bad_frame_reason(exc: Exception, record: Any) -> str:
     return text.split(marker, 1)[1] if marker in text else text
 
 
-def _synchronize(bag: BagReader, config: ExportConfig) -> tuple[list[np.ndarray], np.ndarray, dict[str, Any]]:
+#: Threads that decode the members of emitted sets while the main thread reads and synchronizes the
+#: bag (OpenCV's JPEG decoding and resizing release the GIL); at most this many sets wait for theirs.
+DECODE_THREADS = 2
+_DECODE_AHEAD = 64
+
+
+def _synchronize(bag: BagReader, config: ExportConfig,
+                 decode_threads: int = DECODE_THREADS) -> tuple[list[np.ndarray], np.ndarray, dict[str, Any]]:
     """Frames (rgb, left, right) as (T, H, W, 3) arrays, member stamps (T, 3), sync record.
 
     Bad frames are dropped as the live nodes drop them and listed in ``record["bad_frames"]`` (each with
     topic, index, stream, reason and ``dropped``: ``message`` before synchronization, or ``set`` when a
     synchronized set is dropped because this member does not decode); the caller applies the policy.
+    Members are decoded in ``decode_threads`` threads (1: in this thread), in order: the frames, the
+    stamps and the list of bad frames are the same for any number.
     """
+    with ThreadPoolExecutor(max_workers=decode_threads) if decode_threads > 1 else nullcontext() as pool:
+        return _synchronize_with(bag, config, pool)
+
+
+def _synchronize_with(bag: BagReader, config: ExportConfig,
+                      pool: ThreadPoolExecutor | None) -> tuple[list[np.ndarray], np.ndarray, dict[str, Any]]:
     topics = _resolve_topics(bag, config.topics)
     types = bag.check_image_topics(topics)
     stream_of = {topic: i for i, topic in enumerate(topics)}
@@ -148,24 +165,31 @@ def _synchronize(bag: BagReader, config: ExportConfig) -> tuple[list[np.ndarray]
     bad: list[dict[str, Any]] = []
     sets_dropped = 0
 
-    def bad_message(topic: str, index: int, reason: str) -> None:
-        bad.append({"topic": topic, "index": index, "stream": STREAMS[stream_of[topic]], "reason": reason,
-                    "dropped": "message"})
+    # Emitted sets whose members are being decoded: (set, repeat, its decoded members), oldest first.
+    pending: deque[tuple[Any, int, Callable[[], list[np.ndarray | Exception]]]] = deque()
 
-    def take(sets: list) -> None:
+    def decode_members(payloads: Sequence[Any]) -> list[np.ndarray | Exception]:
+        """Each member's frame at the export size, or the BagError / ImageError it raised."""
+        out: list[np.ndarray | Exception] = []
+        for i, record in enumerate(payloads):
+            try:
+                out.append(record.decode(size=sizes[i], passthrough=passthrough[i]))
+            except (BagError, ImageError) as exc:
+                out.append(exc)
+        return out
+
+    def settle(keep: int = 0) -> None:
+        """Collect the decoded members of the oldest pending sets until at most ``keep`` wait."""
         nonlocal sets_dropped
-        # Decode only now: the members of emitted sets, straight to the export size.
-        for s in sets:
-            repeat = 1 if resampler is None else resampler.ticks_for(max(s.stamps_ns))
-            if repeat == 0:
-                continue
+        while len(pending) > keep:
+            s, repeat, decoded = pending.popleft()
             members = []
-            for i, record in enumerate(s.payloads):
-                try:
-                    members.append(record.decode(size=sizes[i], passthrough=passthrough[i]))
-                except (BagError, ImageError) as exc:  # the set is dropped, as skillformer-infer drops it
+            for i, (record, frame) in enumerate(zip(s.payloads, decoded())):
+                if isinstance(frame, Exception):  # the set is dropped, as skillformer-infer drops it
                     bad.append({"topic": record.topic, "index": record.index, "stream": STREAMS[i],
-                                "reason": _bad_frame_reason(exc, record), "dropped": "set"})
+                                "reason": _bad_frame_reason(frame, record), "dropped": "set"})
+                else:
+                    members.append(frame)
             if len(members) != len(s.payloads):
                 sets_dropped += 1
                 continue
@@ -173,6 +197,23 @@ def _synchronize(bag: BagReader, config: ExportConfig) -> tuple[list[np.ndarray]
                 for i, frame in enumerate(members):
                     frames[i].append(frame)
                 stamps.append(held_stamps(s.stamps_ns, k))
+
+    def bad_message(topic: str, index: int, reason: str) -> None:
+        settle()  # earlier sets' bad members first: the list stays in message order
+        bad.append({"topic": topic, "index": index, "stream": STREAMS[stream_of[topic]], "reason": reason,
+                    "dropped": "message"})
+
+    def take(sets: list) -> None:
+        # Decode only now: the members of emitted sets, straight to the export size.
+        for s in sets:
+            repeat = 1 if resampler is None else resampler.ticks_for(max(s.stamps_ns))
+            if repeat == 0:
+                continue
+            if pool is None:
+                pending.append((s, repeat, lambda payloads=s.payloads: decode_members(payloads)))
+            else:
+                pending.append((s, repeat, pool.submit(decode_members, s.payloads).result))
+        settle(keep=_DECODE_AHEAD if pool is not None else 0)
 
     first_log_ns = last_log_ns = None
     for record in bag.images(topics, on_bad=bad_message):
@@ -188,6 +229,7 @@ def _synchronize(bag: BagReader, config: ExportConfig) -> tuple[list[np.ndarray]
         headers[stream].append(record.stamp_ns)
         take(sync.add(stream, choosers[stream].choose(record.stamp_ns, record.log_time_ns), record))
     take(sync.flush())
+    settle()
     stats = sync.stats()
     if not stamps:
         if bad and config.on_bad_frame == "fail":
@@ -247,14 +289,14 @@ def _why_no_sets(topics: Sequence[str], choosers: Sequence[StreamStamps], header
 
 
 def _export_one(bag_dir: Path, out_root: Path, task: TaskSpec | str | None, config: ExportConfig,
-                overwrite: bool) -> dict[str, Any]:
+                overwrite: bool, decode_threads: int = DECODE_THREADS) -> dict[str, Any]:
     started = time.perf_counter()
     annotation = load_annotation(bag_dir)
     task_spec = _resolve_task(task, annotation.task, str(bag_dir / "annotations.json"))
     validate_annotation(annotation, task_spec, source=str(bag_dir / "annotations.json"))
     episode = check_episode_id(annotation.episode, str(bag_dir / "annotations.json"))
     with BagReader(bag_dir) as bag:
-        (rgb, left, right), stamps, sync_record = _synchronize(bag, config)
+        (rgb, left, right), stamps, sync_record = _synchronize(bag, config, decode_threads)
     bad_frames = {"policy": config.on_bad_frame, **sync_record.pop("bad_frames")}
     if bad_frames["count"] and config.on_bad_frame == "fail":
         raise BagError(_bad_frames_error(bag_dir, bad_frames["frames"]))
@@ -353,6 +395,7 @@ def export_bags(
     progress: bool = True,
     parallel_min_recording_s: float = 60.0,
     split: SplitRule | None = None,
+    decode_threads: int = DECODE_THREADS,
 ) -> ExportReport:
     """Export many recordings (bag directories, or folders of them) into one dataset root.
 
@@ -363,6 +406,7 @@ def export_bags(
     ``index.json`` is rewritten atomically from every complete episode in the root, split by ``split``
     (default: the hash split at ``config.test_fraction``; named test episodes must each match an episode
     of the root or of the bags), and then, if any bag failed, a :class:`DatasetError` lists them.
+    ``decode_threads``: threads per recording that decode its frames (1: none besides the reader's).
     ``task`` (a TaskSpec, a built-in name or a task YAML path) is resolved once, before anything starts,
     and so are the checks that stop the whole export: ConfigError for ``workers``, TaskError, BagError for a
     missing path or no bag found, AnnotationError, and DatasetError for an episode id in two bags or a named test
@@ -376,6 +420,8 @@ def export_bags(
         task = resolve_task(task)
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ConfigError(f"workers must be an integer >= 1, got {workers!r}")
+    if isinstance(decode_threads, bool) or not isinstance(decode_threads, int) or decode_threads < 1:
+        raise ConfigError(f"decode_threads must be an integer >= 1, got {decode_threads!r}")
     started = time.perf_counter()
     out_root = Path(out_root)
     bag_dirs = find_bags(bags)
@@ -405,7 +451,7 @@ def export_bags(
         if workers == 1 or len(pending) <= 1 or pending_s < parallel_min_recording_s:
             for bag_dir in pending:
                 try:
-                    exported.append(_export_one(bag_dir, out_root, task, config, True))
+                    exported.append(_export_one(bag_dir, out_root, task, config, True, decode_threads))
                 except SkillformerError as exc:
                     failed.append((str(bag_dir), str(exc)))
                 bar.update(1)
@@ -415,7 +461,8 @@ def export_bags(
             with ProcessPoolExecutor(min(workers, len(pending)), mp_context=context,
                                      initializer=_worker_init) as pool:
                 futures: dict[Future, Path] = {
-                    pool.submit(_export_one, bag_dir, out_root, task, config, True): bag_dir for bag_dir in pending
+                    pool.submit(_export_one, bag_dir, out_root, task, config, True, decode_threads): bag_dir
+                    for bag_dir in pending
                 }
                 try:
                     remaining = set(futures)

@@ -6,6 +6,7 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
@@ -55,6 +56,31 @@ def test_skip_keeps_the_episode_and_accounts_for_every_dropped_frame(lab: Path, 
                                         config=config))
     assert clean.num_ticks == 30 and clean.meta["bad_frames"] == {
         "policy": "skip", "count": 0, "messages_dropped": 0, "sets_dropped": 0, "frames": []}
+
+
+def test_decode_threads_change_nothing_but_speed(lab: Path, tmp_path: Path) -> None:
+    """Frames decoded in threads while the bag is read: the same frames, stamps and bad-frame list (in
+    message order: sets dropped for an undecodable JPEG between messages refused on arrival)."""
+    bag = tmp_path / "bags" / "mixed"
+    write_recording(bag, "mixed", ticks=40, bad_frames=(5, 21), corrupt_jpeg=(2, 12, 30))
+    config = ExportConfig(on_bad_frame="skip", **SMALL)
+    task = str(lab / "grasp_squeeze.yaml")
+    runs = {}
+    for threads in (1, 2):
+        report = export_bags([bag], tmp_path / f"out{threads}", task=task, config=config, workers=1,
+                             progress=False, decode_threads=threads)
+        runs[threads] = EpisodeData.open(Path(report.exported[0]["dir"]))
+    one, two = runs[1], runs[2]
+    bad = one.meta["bad_frames"]
+    assert (bad["count"], bad["messages_dropped"], bad["sets_dropped"]) == (5, 2, 3)
+    assert [(f["index"], f["dropped"]) for f in bad["frames"]] == [
+        (2, "set"), (5, "message"), (12, "set"), (21, "message"), (30, "set")]
+    assert two.meta["bad_frames"] == bad and two.meta["sync"] == one.meta["sync"]
+    assert one.num_ticks == two.num_ticks == 40 - 5
+    for name in ("rgb", "tactile_left", "tactile_right", "stamps_ns", "targets"):
+        np.testing.assert_array_equal(getattr(one, name), getattr(two, name), err_msg=name)
+    with pytest.raises(ConfigError, match="decode_threads must be an integer >= 1, got 0"):
+        export_bags([bag], tmp_path / "out0", task=task, config=config, progress=False, decode_threads=0)
 
 
 def test_resume_under_fail_reexports_an_episode_that_skipped_frames(lab: Path, tmp_path: Path) -> None:
