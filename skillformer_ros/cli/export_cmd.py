@@ -25,7 +25,8 @@ from typing import Any
 
 from skillformer_core.recordings.dataset import INDEX_FILENAME, SplitRule, load_split_file, read_index, split_rule_of
 from skillformer_core.errors import ConfigError
-from skillformer_core.recordings.export import BAD_FRAME_POLICIES, DEFAULT_EXPORT_SYNC, ExportConfig, export_bags
+from skillformer_core.recordings.export import (BAD_FRAME_POLICIES, DECODE_THREADS, DEFAULT_EXPORT_SYNC, ExportConfig,
+                                               export_bags)
 from skillformer_core.sync.policy import SYNC_POLICIES, SyncConfig
 
 from .inputs import add_input_options, input_options
@@ -51,6 +52,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("bags", nargs="+", metavar="BAGS", help="bag directories, or folders containing bags")
     p.add_argument("--out", required=True, metavar="DIR", help="dataset root (index.json + one folder per episode)")
     p.add_argument("--workers", type=int, default=2, metavar="N", help="parallel processes (default 2)")
+    p.add_argument("--decode-threads", type=int, default=DECODE_THREADS, metavar="N",
+                   help=f"threads per recording that decode its frames beside the reader (default {DECODE_THREADS}; "
+                        "1: none); the episodes are the same for any number")
     p.add_argument("--task", default=None, metavar="NAME_OR_YAML",
                    help="built-in task name or task YAML file (default: the built-in task each annotation names)")
     p.add_argument("--rgb-size", type=parse_size, default=(64, 48), metavar="WxH", help="default 64x48")
@@ -131,7 +135,8 @@ def run(args: argparse.Namespace) -> int:
     config = config_from_args(args)
     split = split_from_args(args, Path(args.out))
     report = export_bags(args.bags, args.out, workers=args.workers, task=args.task, config=config,
-                         progress=not args.no_progress and not args.json, split=split)
+                         progress=not args.no_progress and not args.json, split=split,
+                         decode_threads=args.decode_threads)
     index = read_index(report.root)
     counts = {name: sum(e["split"] == name for e in index["episodes"]) for name in ("train", "test")}
     rule = split_rule_of(index)

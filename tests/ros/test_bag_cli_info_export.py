@@ -66,6 +66,14 @@ def test_export_then_resume(bags: Path, tmp_path: Path, capsys: pytest.CaptureFi
     assert main(argv + ["--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["exported"] == 0 and report["skipped"] == 2
+    # The decode threads change only the speed: the same episodes, so the same frames.
+    again = tmp_path / "again"
+    assert main([*argv[:3], str(again), *argv[4:], "--decode-threads", "1"]) == 0
+    for a, b in zip(open_dataset(out), open_dataset(again)):
+        np.testing.assert_array_equal(a.rgb, b.rgb)
+        np.testing.assert_array_equal(a.tactile_right, b.tactile_right)
+    assert main([*argv[:3], str(tmp_path / "none"), *argv[4:], "--decode-threads", "0"]) == 2
+    assert "decode_threads must be an integer >= 1, got 0" in capsys.readouterr().err
 
 
 def test_export_json_report(bags: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
