@@ -19,7 +19,10 @@ machine):
 - ``naive``: re-encoding the whole window each tick (torch);
 - ``cache_bf16`` / ``cache_mixed``: bfloat16 model / bf16 fusion with fp32 encoders (torch);
 - ``cache_whole_sequence``: ``cache`` with ``state_token_inference = False`` (every token through every
-  layer instead of only what the state token's output needs).
+  layer instead of only what the state token's output needs);
+- ``cache_skill_independent`` / ``cache_onnxruntime_skill_independent`` / ``cache_mixed_skill_independent``:
+  the same weights with ``ModelConfig.context_attention = "skill_independent"`` (the observation tokens'
+  layers once per tick for all skills) on the torch engine, onnxruntime, and bf16 fusion.
 
 plus each engine's calls of a cached tick timed alone (``encode_rgb`` of 1 frame, ``encode_tactile``
 of 2, one ``fuse`` of all S skills with K memory slots). Prints one JSON document: p50 / p99 / mean ms
@@ -44,6 +47,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import dataclasses
 import json
 import os
 import platform
@@ -190,6 +194,15 @@ def bench_checkpoint(path: Path, ticks: int, warmup: int, seed: int, threads: in
     torch_cached = OnlineEstimator(model, task, embeddings)
     ort_cached = OnlineEstimator(model, task, embeddings, engine=ort_engine)
     load_s = time.perf_counter() - started
+    # The same weights with ModelConfig.context_attention = "skill_independent" (it adds no parameter).
+    independent = build_model(dataclasses.replace(config, context_attention="skill_independent")).eval()
+    independent.load_state_dict(model.state_dict())
+    cache_si = OnlineEstimator(independent, task, embeddings)
+    si_ort_model = copy.deepcopy(independent)
+    cache_si_ort = OnlineEstimator(si_ort_model, task, embeddings,
+                                   engine=OnnxRuntimeEngine.for_model(si_ort_model, onnx_dir, num_threads=threads))
+    cache_si_mixed = OnlineEstimator(copy.deepcopy(independent), task, embeddings, dtype=torch.bfloat16,
+                                     encoder_dtype=torch.float32)
     torch_engine = TorchEngine(model, torch.device("cpu"), torch.float32)
     capacity = torch_cached.memory.capacity
     frames = _frames(model.config, np.random.default_rng(seed))
@@ -221,7 +234,8 @@ def bench_checkpoint(path: Path, ticks: int, warmup: int, seed: int, threads: in
 #: The variants of a ``--sizes`` run (``--variants`` picks some; ``cache`` always runs: the others' ratios
 #: are to it).
 SIZE_VARIANTS = ("cache", "cache_onnxruntime", "cache_raw", "naive", "cache_bf16", "cache_mixed",
-                 "cache_whole_sequence")
+                 "cache_whole_sequence", "cache_skill_independent", "cache_onnxruntime_skill_independent",
+                 "cache_mixed_skill_independent")
 
 
 def bench(config: ModelConfig, task_name: str, ticks: int, warmup: int, seed: int, threads: int,
@@ -241,6 +255,15 @@ def bench(config: ModelConfig, task_name: str, ticks: int, warmup: int, seed: in
     whole_model = copy.deepcopy(model)
     whole_model.state_token_inference = False
     cache_whole = OnlineEstimator(whole_model, task, embeddings)
+    # The same weights with ModelConfig.context_attention = "skill_independent" (it adds no parameter).
+    independent = build_model(dataclasses.replace(config, context_attention="skill_independent")).eval()
+    independent.load_state_dict(model.state_dict())
+    cache_si = OnlineEstimator(independent, task, embeddings)
+    si_ort_model = copy.deepcopy(independent)
+    cache_si_ort = OnlineEstimator(si_ort_model, task, embeddings,
+                                   engine=OnnxRuntimeEngine.for_model(si_ort_model, onnx_dir, num_threads=threads))
+    cache_si_mixed = OnlineEstimator(copy.deepcopy(independent), task, embeddings, dtype=torch.bfloat16,
+                                     encoder_dtype=torch.float32)
     torch_engine = TorchEngine(model, torch.device("cpu"), torch.float32)
     naive = NaiveWindowEstimator(torch_engine, model, embeddings, cache.memory.capacity)
     rng = np.random.default_rng(seed)
@@ -263,6 +286,9 @@ def bench(config: ModelConfig, task_name: str, ticks: int, warmup: int, seed: in
         "cache_bf16": _cached(cache_bf16, small),
         "cache_mixed": _cached(cache_mixed, small),
         "cache_whole_sequence": _cached(cache_whole, small),
+        "cache_skill_independent": _cached(cache_si, small),
+        "cache_onnxruntime_skill_independent": _cached(cache_si_ort, small),
+        "cache_mixed_skill_independent": _cached(cache_si_mixed, small),
     }
     chosen = {"cache", *variants}
     steppers = {name: step for name, step in steppers.items() if name in chosen}
@@ -275,6 +301,13 @@ def bench(config: ModelConfig, task_name: str, ticks: int, warmup: int, seed: in
         "whole_sequence_over_cache_p99": ("cache_whole_sequence", "cache", "p99"),
         "torch_over_onnxruntime_p50": ("cache", "cache_onnxruntime", "p50"),
         "torch_over_onnxruntime_p99": ("cache", "cache_onnxruntime", "p99"),
+        "full_over_skill_independent_p50": ("cache", "cache_skill_independent", "p50"),
+        "full_over_skill_independent_p99": ("cache", "cache_skill_independent", "p99"),
+        "full_over_skill_independent_onnxruntime_p50": ("cache_onnxruntime", "cache_onnxruntime_skill_independent",
+                                                        "p50"),
+        "full_over_skill_independent_onnxruntime_p99": ("cache_onnxruntime", "cache_onnxruntime_skill_independent",
+                                                        "p99"),
+        "full_over_skill_independent_mixed_p99": ("cache_mixed", "cache_mixed_skill_independent", "p99"),
     }
     for name, (top, bottom, stat) in ratios.items():
         if top in out and bottom in out:

@@ -11,7 +11,9 @@ step (the uint8 -> float conversion included) in one call:
   ``(1, H_m, d)`` and the event memory's ``(1, K, H_m, d)`` -> progress ``(S,)``: what
   ``SkillFormer.fuse`` computes in eval mode, with the savings of
   :func:`~skillformer_core.model.skillformer.state_token_transformer` and three more exact ones that
-  only pay off once the graph runs without per-op Python overhead (see the class docstring).
+  only pay off once the graph runs without per-op Python overhead (see the class docstring); for a model
+  with ``context_attention = "skill_independent"``, the context's layers once and each skill's two rows
+  (:func:`~skillformer_core.model.skillformer.skill_independent_transformer`).
 - :class:`FiLMFusionGraph`: the FiLM baseline's ``fuse`` as it is (no memory, no attention).
 
 The graphs compute in float32. Shapes are static: a graph is exported per skill count S and memory
@@ -26,7 +28,7 @@ from torch import Tensor, nn
 
 from ..errors import EngineError
 from ..model.film import FiLMBaseline
-from ..model.skillformer import SkillFormer, progress_output
+from ..model.skillformer import SkillFormer, progress_output, skill_independent_transformer
 from ..streams import RGB, STREAMS
 
 __all__ = ["EncoderGraph", "SkillFormerFusionGraph", "FiLMFusionGraph", "stream_names"]
@@ -216,6 +218,11 @@ class SkillFormerFusionGraph(nn.Module):
         model = self.model
         query = model.skill_proj(skill_embedding)  # (S, d)
         context = self._context(streams)  # (M, d)
+        if model.config.context_attention == "skill_independent":  # the context's layers once for all skills
+            state = skill_independent_transformer(model.transformer, query.unsqueeze(1), context[None, :-1],
+                                                  model.state_token)  # (S, d)
+            raw = model.head(model.out_norm(state)).squeeze(-1)  # (S,)
+            return progress_output(raw, model.config.output_activation, training=False)
         n = len(self.layers)
         query_rows, context_rows = self._first_layer(self.layers[0], query, context, last=n == 1)
         if n == 1:

@@ -44,8 +44,9 @@ _V1_MODEL_FIELDS_ADDED = {"output_activation": "tanh"}
 #: checkpoint always holds the weights it runs with, so they never change what a stored model computes.
 _V2_ENCODER_FIELDS_ADDED = {"init_weights": None, "init_weights_sha256": None}
 #: ModelConfig fields added while version 2 was current, with the behaviour of the code before them
-#: (certain: no earlier model had a memory gate or event tags, and its weights hold no parameter of either).
-_V2_MODEL_FIELDS_ADDED = {"memory_gate": False, "memory_event_tags": False}
+#: (certain: no earlier model had a memory gate, event tags or any attention but the full one, and its weights
+#: hold no parameter of the first two).
+_V2_MODEL_FIELDS_ADDED = {"memory_gate": False, "memory_event_tags": False, "context_attention": "full"}
 CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"
 EMBEDDINGS_FILE = "skill_embeddings.safetensors"

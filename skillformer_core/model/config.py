@@ -19,6 +19,7 @@ __all__ = [
     "ENCODER_KINDS",
     "TEXT_KINDS",
     "FUSION_KINDS",
+    "CONTEXT_ATTENTION",
     "OUTPUT_ACTIVATIONS",
     "DEFAULT_IMAGE_SIZES",
     "EncoderConfig",
@@ -34,6 +35,8 @@ TEXT_KINDS = ("minilm", "clip")
 OUTPUT_ACTIVATIONS = ("tanh", "clamp")
 #: "attention": SkillFormer's bidirectional token fusion; "film": the FiLM baseline (no memory).
 FUSION_KINDS = ("attention", "film")
+#: What the observation tokens attend to in SkillFormer's fusion (see ``ModelConfig.context_attention``).
+CONTEXT_ATTENTION = ("full", "skill_independent")
 
 #: Input size (W, H) each encoder resizes its frames to when ``EncoderConfig.image_size`` is not given.
 #: conv: the export size, trained end to end; ViTs: their pre-training resolution; EfficientNet-Lite0:
@@ -282,6 +285,13 @@ class ModelConfig:
     #: segment embedding only). Both start at zero, so a fresh or initialised model reads the memory as
     #: without them. SkillFormer with memory only; False: the paper's Eq. 2.
     memory_event_tags: bool = False
+    #: "full" (the paper's bidirectional transformer): every token attends to every token, so the window and
+    #: memory tokens read the queried skill's token from the first layer on and the whole sequence is
+    #: computed once per skill. "skill_independent" (beyond the paper): the window and memory tokens attend
+    #: only to each other, while the skill query and the state token attend to everything; the observation
+    #: tokens' layers are then the same for every skill and computed once per tick, and each further skill
+    #: costs its two tokens' rows. SkillFormer only.
+    context_attention: str = "full"
     #: "attention" = SkillFormer; "film" = the FiLM baseline (never uses memory).
     fusion: str = "attention"
     #: How the head's output is mapped into [-1, 1]. "tanh": tanh (saturates: a target of exactly +-1 is
@@ -316,6 +326,10 @@ class ModelConfig:
         _check_bool(owner, "memory_gate", self.memory_gate)
         _check_bool(owner, "memory_event_tags", self.memory_event_tags)
         _check_choice(owner, "fusion", self.fusion, FUSION_KINDS)
+        _check_choice(owner, "context_attention", self.context_attention, CONTEXT_ATTENTION)
+        if self.fusion != "attention" and self.context_attention != "full":
+            raise ConfigError(f"{owner}.context_attention={self.context_attention!r} needs fusion='attention' "
+                              f"(the {self.fusion!r} fusion has no attention), got fusion={self.fusion!r}")
         _check_choice(owner, "output_activation", self.output_activation, OUTPUT_ACTIVATIONS)
         if self.use_memory and self.fusion == "attention" and self.memory_slots < 1:
             raise ConfigError(f"{owner}.memory_slots must be >= 1 when use_memory is True, got {self.memory_slots}")

@@ -43,6 +43,8 @@ __all__ = [
     "VisuotactileBase",
     "SkillFormer",
     "build_model",
+    "context_attention_mask",
+    "skill_independent_transformer",
 ]
 
 # Rows of the modality embedding table.
@@ -94,6 +96,67 @@ def state_token_transformer(encoder: nn.TransformerEncoder, query: Tensor, conte
         x = x + layer.linear2(layer.activation(layer.linear1(layer.norm2(x))))
     assert x is not None and x.shape == (batch, 1, d)
     return x[:, 0]
+
+
+def _attend(layer: nn.TransformerEncoderLayer, queries: Tensor, keys: Tensor, values: Tensor) -> Tensor:
+    """Multi-head attention of ``queries (B, n, d)`` over ``keys`` / ``values (B, m, d)`` (projected, not
+    yet split), with ``layer``'s out-projection: ``(B, n, d)``. Plain matmul / softmax, so the ONNX
+    exporter translates it as it is."""
+    heads = layer.self_attn.num_heads
+    d = queries.shape[-1]
+
+    def split_heads(t: Tensor) -> Tensor:  # (B, n, d) -> (B, heads, n, d / heads)
+        return t.unflatten(-1, (heads, d // heads)).transpose(1, 2)
+
+    scores = torch.matmul(split_heads(queries), split_heads(keys).transpose(-1, -2)) * (d // heads) ** -0.5
+    mixed = torch.matmul(torch.softmax(scores, dim=-1), split_heads(values))  # (B, heads, n, d / heads)
+    return layer.self_attn.out_proj(mixed.transpose(1, 2).flatten(-2))
+
+
+def skill_independent_transformer(encoder: nn.TransformerEncoder, query: Tensor, context: Tensor,
+                                  state: Tensor) -> Tensor:
+    """The state token's output of ``encoder`` over ``[query; context; state]`` with
+    ``ModelConfig.context_attention = "skill_independent"``: the context tokens attend only to each other,
+    the query and the state token to every token (:func:`context_attention_mask`).
+
+    The context's layers then do not depend on the query, so they are computed once for all B queries
+    (``context`` batch 1) and each query adds its two tokens' rows; in the last layer only the state
+    token's row, and the context's keys and values alone. Equal (to float rounding) to
+    ``encoder(tokens, mask=context_attention_mask(...))[:, -1]`` for pre-LN layers in eval mode.
+
+    ``query (B, 1, d)``, ``context (1|B, M, d)``, ``state (1, 1, d)`` -> ``(B, d)``.
+    """
+    batch, d = query.shape[0], query.shape[-1]
+    layers = list(encoder.layers)
+    x = torch.cat([query, state.expand(batch, -1, -1)], dim=1)  # (B, 2, d): the per-query rows
+    c = context  # (1|B, M, d)
+    for index, layer in enumerate(layers):
+        if not layer.norm_first or layer.self_attn.in_proj_weight is None:
+            raise ModelError("skill_independent_transformer needs pre-LN layers with a packed in-projection")
+        weight, bias = layer.self_attn.in_proj_weight, layer.self_attn.in_proj_bias
+        last = index == len(layers) - 1
+        q_x, k_x, v_x = F.linear(layer.norm1(x), weight, bias).split(d, dim=-1)  # (B, 2, d) each
+        q_c, k_c, v_c = F.linear(layer.norm1(c), weight, bias).split(d, dim=-1)  # (1|B, M, d) each
+        keys = torch.cat([k_x, k_c.expand(batch, -1, -1)], dim=1)  # (B, 2 + M, d)
+        values = torch.cat([v_x, v_c.expand(batch, -1, -1)], dim=1)
+        if last:  # only the state token's output is read
+            x = x[:, -1:] + _attend(layer, q_x[:, -1:], keys, values)  # (B, 1, d)
+        else:
+            x = x + _attend(layer, q_x, keys, values)  # (B, 2, d)
+            c = c + _attend(layer, q_c, k_c, v_c)  # (1|B, M, d): the context among itself
+            c = c + layer.linear2(layer.activation(layer.linear1(layer.norm2(c))))
+        x = x + layer.linear2(layer.activation(layer.linear1(layer.norm2(x))))
+    return x[:, -1]
+
+
+def context_attention_mask(length: int, device: torch.device | None = None) -> Tensor:
+    """``(L, L)`` bool attention mask of ``context_attention = "skill_independent"`` for a sequence
+    ``[query; context; state]`` of ``length`` tokens: True where attention is not allowed -- a context
+    token (rows 1 .. L-2) attending to the query (column 0) or the state token (column L-1)."""
+    mask = torch.zeros(length, length, dtype=torch.bool, device=device)
+    mask[1:-1, 0] = True
+    mask[1:-1, -1] = True
+    return mask
 
 
 def progress_output(raw: Tensor, activation: str, training: bool) -> Tensor:
@@ -503,10 +566,17 @@ class SkillFormer(VisuotactileBase):
             mem = (mem_feat + slot_emb).reshape(mem_batch, slots * self.num_window_tokens, -1)  # (Bm, K*N_win, d)
             parts.append(mem)
 
+        skill_independent = self.config.context_attention == "skill_independent"
         if self.training or not self.state_token_inference:
             tokens = torch.cat([p.expand(batch, -1, -1) for p in parts] + [self.state_token.expand(batch, -1, -1)],
                                dim=1)  # (B, L, d)
-            hidden = self.transformer(tokens)[:, -1]  # (B, d), bidirectional: no mask
+            # "full": bidirectional, no mask (the paper); "skill_independent": the context ignores q and z_out.
+            mask = context_attention_mask(tokens.shape[1], tokens.device) if skill_independent else None
+            hidden = self.transformer(tokens, mask=mask)[:, -1]  # (B, d)
+        elif skill_independent:
+            context_batch = max(p.shape[0] for p in parts[1:])
+            context = torch.cat([p.expand(context_batch, -1, -1) for p in parts[1:]], dim=1)  # (1|B, M, d)
+            hidden = skill_independent_transformer(self.transformer, query, context, self.state_token)  # (B, d)
         else:
             context_batch = max(p.shape[0] for p in parts[1:])
             context = torch.cat([p.expand(context_batch, -1, -1) for p in parts[1:]]

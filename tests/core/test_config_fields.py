@@ -61,7 +61,8 @@ SYNTH = SynthOptions(storage="sqlite3", rgb_size=(320, 240), rgb_rate_hz=15.0, r
 def _train() -> TrainConfig:
     return TrainConfig(
         task="bottle_capping", model_kind="skillformer", model=MODEL.with_updates(fusion="attention",
-                                                                                  use_memory=True),
+                                                                                  use_memory=True,
+                                                                                  context_attention="skill_independent"),
         data=Path("/data/x"), out=Path("/runs/y"), batch_size=7, stage1_epochs=2, stage2_epochs=3,
         samples_per_epoch=70, lr=3e-4, encoder_lr=2e-5, weight_decay=0.2, grad_clip=0.5, schedule="cosine",
         warmup_steps=5, min_lr_ratio=0.1, alpha=0.6, queries_per_tick=2, terminal_weight=4.0,
@@ -87,7 +88,8 @@ CASES: dict[str, tuple[Any, Callable[[Any], Any], tuple[str, ...]]] = {
     # background_subtraction exists only for kind="conv" (the default kind); TextConfig covers kinds.
     "EncoderConfig": (CONV_BG, EncoderConfig.from_dict, ("kind",)),
     "TextConfig": (TEXT, TextConfig.from_dict, ()),
-    "ModelConfig": (MODEL, ModelConfig.from_dict, ("use_tactile",)),
+    # context_attention needs fusion="attention" (MODEL is FiLM): TrainConfig's model changes it.
+    "ModelConfig": (MODEL, ModelConfig.from_dict, ("use_tactile", "context_attention")),
     "RewindConfig": (REWIND, RewindConfig.from_dict, ()),
     "SynthOptions": (SYNTH, SynthOptions.from_dict, ()),
     # The held-out rule an export records in index.json (plus the derived "kind").
@@ -134,6 +136,7 @@ def test_to_dict_holds_exactly_the_fields(name: str) -> None:
 def test_train_config_keeps_the_nested_model_fields() -> None:
     data = _train().to_dict()
     assert data["model"]["tactile_encoder"]["background_subtraction"] is True
+    assert data["model"]["context_attention"] == "skill_independent"
     assert sorted(data["model"]) == sorted(["kind", *(f.name for f in dataclasses.fields(ModelConfig))])
 
 

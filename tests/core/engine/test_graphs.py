@@ -62,7 +62,10 @@ def test_fusion_graph_equals_fuse(layers: int, slots: int | None) -> None:
 
 
 @pytest.mark.parametrize("changes", [{"use_tactile": False}, {"use_memory": False}, {"output_activation": "clamp"},
-                                     {"n_heads": 4}])
+                                     {"n_heads": 4}, {"context_attention": "skill_independent"},
+                                     {"context_attention": "skill_independent", "n_layers": 1},
+                                     {"context_attention": "skill_independent", "n_layers": 3},
+                                     {"context_attention": "skill_independent", "use_memory": False}])
 def test_fusion_graph_equals_fuse_for_each_variant(changes: dict) -> None:
     model = make_model(**changes)
     slots = 2 if model.num_slots else None

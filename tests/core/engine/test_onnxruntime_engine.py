@@ -1,8 +1,8 @@
 """Both engines give the same progress (to 1e-4, every tick) and the same events on the sample recordings.
 
 Most cases use tiny random checkpoints (one per encoder and fusion kind the shipped checkpoints use:
-conv RGB, conv tactile with and without background subtraction, no tactile, no memory, FiLM, and the
-shipped ablation's EfficientNet-Lite0 touch); one runs the shipped lamp model on its sample bag.
+conv RGB, conv tactile with and without background subtraction, no tactile, no memory, FiLM, the
+skill-independent context attention, and the shipped ablation's EfficientNet-Lite0 touch); one runs the shipped lamp model on its sample bag.
 """
 
 from __future__ import annotations
@@ -40,6 +40,7 @@ KINDS = {
     "vision_only": {"use_tactile": False},
     "no_events": {"use_memory": False},
     "film": {"fusion": "film"},
+    "skill_independent": {"context_attention": "skill_independent", "n_layers": 2},
 }
 
 
@@ -79,7 +80,7 @@ def _assert_same(reference: EpisodeRun, other: EpisodeRun) -> None:
 
 
 #: The kind run on all three recordings (the shipped full models' encoders); the others on the lamp one.
-ALL_RECORDINGS = ("conv_background_subtraction",)
+ALL_RECORDINGS = ("conv_background_subtraction", "skill_independent")
 
 
 @pytest.mark.parametrize("kind", sorted(KINDS))

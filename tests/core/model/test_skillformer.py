@@ -323,8 +323,12 @@ def test_bad_inputs_raise_model_errors_naming_the_input() -> None:
         model.encode_rgb(torch.rand(2, 48, 64))
 
 
+SKILL_INDEPENDENT = {"context_attention": "skill_independent"}
+
+
 @pytest.mark.parametrize("changes", [{}, {"n_layers": 1}, {"n_layers": 3}, {"use_memory": False},
-                                     {"use_tactile": False}])
+                                     {"use_tactile": False}, SKILL_INDEPENDENT, {**SKILL_INDEPENDENT, "n_layers": 1},
+                                     {**SKILL_INDEPENDENT, "n_layers": 3}, {**SKILL_INDEPENDENT, "use_memory": False}])
 @pytest.mark.parametrize("shared", [True, False])
 def test_state_token_inference_equals_the_whole_sequence(changes: dict, shared: bool) -> None:
     model = make_model(**changes)
@@ -361,3 +365,49 @@ def test_state_token_transformer_matches_torch_on_a_random_stack() -> None:
         torch.nn.TransformerEncoderLayer(48, 4, 96, batch_first=True, norm_first=False), 1, enable_nested_tensor=False)
     with pytest.raises(ModelError, match="pre-LN"):
         state_token_transformer(post_ln, query, context)
+
+
+def test_skill_independent_transformer_matches_the_masked_stack() -> None:
+    from skillformer_core.model.skillformer import context_attention_mask, skill_independent_transformer
+
+    torch.manual_seed(0)
+    layer = torch.nn.TransformerEncoderLayer(48, 4, 96, dropout=0.0, activation="gelu", batch_first=True,
+                                             norm_first=True)
+    stack = torch.nn.TransformerEncoder(layer, num_layers=3, enable_nested_tensor=False).eval()
+    query, context, state = torch.randn(5, 1, 48), torch.randn(1, 20, 48), torch.randn(1, 1, 48)
+    tokens = torch.cat([query, context.expand(5, -1, -1), state.expand(5, -1, -1)], dim=1)  # (5, 22, 48)
+    mask = context_attention_mask(22)
+    assert mask.sum() == 2 * 20 and mask[1:-1, 0].all() and mask[1:-1, -1].all() and not mask[0].any()
+    with torch.no_grad():
+        expected = stack(tokens, mask=mask)[:, -1]
+        torch.testing.assert_close(skill_independent_transformer(stack, query, context, state), expected,
+                                   rtol=0, atol=2e-6)
+        # Without the mask the context reads the query: another result.
+        assert (stack(tokens)[:, -1] - expected).abs().max() > 1e-3
+
+
+def test_skill_independent_context_does_not_read_the_query() -> None:
+    """With context_attention="skill_independent" the observation tokens' outputs of every layer are the
+    same whatever skill is queried (so they can be computed once per tick); with "full" they are not."""
+    from skillformer_core.model.skillformer import context_attention_mask
+
+    for changes, independent in ((SKILL_INDEPENDENT, True), ({}, False)):
+        model = make_model(**changes)
+        context = model._window_features(random_tokens(model, 1, scale=2.0), False, "current")  # (1, N, d)
+        queries = model.skill_proj(torch.randn(2, 384)).unsqueeze(1)  # (2, 1, d): two skills
+        tokens = torch.cat([queries, context.expand(2, -1, -1), model.state_token.expand(2, -1, -1)], dim=1)
+        mask = context_attention_mask(tokens.shape[1]) if independent else None
+        with torch.no_grad():
+            hidden = model.transformer(tokens, mask=mask)  # (2, L, d)
+        context_change = (hidden[0, 1:-1] - hidden[1, 1:-1]).abs().max()
+        assert bool(context_change == 0) is independent, (changes, float(context_change))
+        assert (hidden[0, -1] - hidden[1, -1]).abs().max() > 1e-3  # the state token reads the skill either way
+
+
+def test_skill_independent_needs_the_attention_fusion() -> None:
+    from skillformer_core.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="context_attention='skill_independent' needs fusion='attention'"):
+        small_config(fusion="film", context_attention="skill_independent")
+    with pytest.raises(ConfigError, match="context_attention"):
+        small_config(context_attention="causal")
