@@ -25,12 +25,13 @@ from skillformer_core.training.trainer import SkillFormerTrainer
 from skillformer_ros.bag_cli import main
 
 
-@pytest.mark.parametrize("background_subtraction,event_tags", [(True, False), (False, False), (True, True)])
+@pytest.mark.parametrize("background_subtraction,event_tags,attention", [
+    (True, False, "full"), (False, False, "full"), (True, True, "full"), (True, True, "skill_independent")])
 def test_trainer_final_evaluation_equals_eval_of_the_saved_checkpoint(tmp_path: Path, background_subtraction: bool,
-                                                                      event_tags: bool) -> None:
+                                                                      event_tags: bool, attention: str) -> None:
     task = builtin_task("lamp_replacement")
     export = write_tiny_export(tmp_path / "export", task, num_train=3, num_test=2, seed=4)
-    model = tiny_model_dict(memory_event_tags=event_tags)
+    model = tiny_model_dict(memory_event_tags=event_tags, context_attention=attention)
     model["tactile_encoder"] = {**model["tactile_encoder"], "background_subtraction": background_subtraction}
     task_name = task.name
     if event_tags:  # thresholds a tiny model crosses, so that tagged windows are in memory on the compared ticks
@@ -55,6 +56,7 @@ def test_trainer_final_evaluation_equals_eval_of_the_saved_checkpoint(tmp_path: 
     loaded = load_checkpoint(result.model_dir)
     assert loaded.config.tactile_encoder.background_subtraction is background_subtraction
     assert loaded.config.memory_event_tags is event_tags
+    assert loaded.config.context_attention == attention
     assert loaded.metadata["tick_rate_hz"] == 25.0  # what the live node resamples other rates to
 
     out = tmp_path / "eval"

@@ -450,3 +450,24 @@ def test_migrate_cli(saved, capsys) -> None:
     assert main(["migrate-checkpoint", str(path), "--background-subtraction", "true"]) == 0
     assert "migrated to version 2" in capsys.readouterr().out
     assert load_checkpoint(path).config.tactile_encoder.background_subtraction is True
+
+
+def test_context_attention_round_trips_and_defaults_to_full_for_older_checkpoints(saved, tmp_path: Path) -> None:
+    path, model = saved
+    document = json.loads((path / CONFIG_FILE).read_text())
+    assert document["model_config"]["context_attention"] == "full"
+    del document["model_config"]["context_attention"]  # as written before the field existed
+    (path / CONFIG_FILE).write_text(json.dumps(document))
+    assert load_checkpoint(path).config.context_attention == "full"
+
+    independent = trained_like(build_model(small_config(context_attention="skill_independent"))).eval()
+    loaded = load_checkpoint(save_checkpoint(tmp_path / "independent", independent, vocabularies()))
+    assert loaded.config.context_attention == "skill_independent"
+    current, skills = random_tokens(independent, 1, scale=2.0), torch.randn(4, 384)
+    memory = random_tokens(independent, 1, independent.num_slots, seed=4, scale=2.0)
+    with torch.no_grad():  # the loaded model computes what was saved, mask included
+        torch.testing.assert_close(loaded.model.eval().fuse(current, memory, skills),
+                                   independent.fuse(current, memory, skills), rtol=0, atol=0)
+        full = build_model(small_config()).eval()
+        full.load_state_dict(independent.state_dict())
+        assert (full.fuse(current, memory, skills) - independent.fuse(current, memory, skills)).abs().max() > 1e-4
