@@ -194,15 +194,6 @@ def bench_checkpoint(path: Path, ticks: int, warmup: int, seed: int, threads: in
     torch_cached = OnlineEstimator(model, task, embeddings)
     ort_cached = OnlineEstimator(model, task, embeddings, engine=ort_engine)
     load_s = time.perf_counter() - started
-    # The same weights with ModelConfig.context_attention = "skill_independent" (it adds no parameter).
-    independent = build_model(dataclasses.replace(config, context_attention="skill_independent")).eval()
-    independent.load_state_dict(model.state_dict())
-    cache_si = OnlineEstimator(independent, task, embeddings)
-    si_ort_model = copy.deepcopy(independent)
-    cache_si_ort = OnlineEstimator(si_ort_model, task, embeddings,
-                                   engine=OnnxRuntimeEngine.for_model(si_ort_model, onnx_dir, num_threads=threads))
-    cache_si_mixed = OnlineEstimator(copy.deepcopy(independent), task, embeddings, dtype=torch.bfloat16,
-                                     encoder_dtype=torch.float32)
     torch_engine = TorchEngine(model, torch.device("cpu"), torch.float32)
     capacity = torch_cached.memory.capacity
     frames = _frames(model.config, np.random.default_rng(seed))
