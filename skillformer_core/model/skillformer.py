@@ -16,6 +16,8 @@ is the position in its window (oldest .. newest), m in {rgb, tactile_left, tacti
 the current window or k = 1..K for event slot k in chronological order. The sequence
 ``[q_k; current tokens; memory tokens; z_out]`` goes through a bidirectional transformer; the state
 token's output is layer-normalised (Eq. 3) and a head + tanh gives the progress of the queried skill.
+With ``ModelConfig.context_attention = "skill_independent"`` (beyond the paper) the current and memory
+tokens attend only to each other, so their layers are the same for every queried skill.
 
 Empty event slots (fewer than K events so far, or warm-up training) keep their slot in the sequence
 with all-zero features but their embeddings, as in the paper ("event slots present but zeroed").
