@@ -16,29 +16,64 @@ from .project_report_inputs import NOT_RUN, _is_dir, _read_json
 __all__ = ["benchmarks_section"]
 
 
+#: Column order of the online benchmark's variants (``benchmarks/bench_online.py``); others follow in
+#: the order they first appear.
+_ONLINE_VARIANTS = ("torch", "onnxruntime", "naive_torch", "naive_onnxruntime", "cache", "cache_onnxruntime",
+                    "cache_raw", "naive", "cache_bf16", "cache_mixed", "cache_whole_sequence",
+                    "cache_skill_independent", "cache_onnxruntime_skill_independent", "cache_mixed_skill_independent")
+
+
+def _ratio_name(key: str) -> str:
+    """``naive_over_cache_onnxruntime_p50`` -> ``naive / cache_onnxruntime (p50)``."""
+    stat = ""
+    for suffix in ("_p50", "_p99"):
+        if key.endswith(suffix):
+            key, stat = key[: -len(suffix)], f" ({suffix[1:]})"
+    return key.replace("_over_", " / ", 1) + stat
+
+
+def _online_rows(runs: list[tuple[tuple[str, ...], Mapping[str, Any]]],
+                 labels: tuple[str, ...]) -> list[Block]:
+    """A table of every variant timed (p50 / p99 ms, a column each) and one of every ratio computed, for
+    ``runs`` = [(row labels, result)]; a variant or ratio a run lacks is "--"."""
+    found: list[str] = []
+    for _, r in runs:
+        found += [k for k, v in r.items() if isinstance(v, Mapping) and "p50_ms" in v and k not in found]
+    variants = [v for v in _ONLINE_VARIANTS if v in found] + [v for v in found if v not in _ONLINE_VARIANTS]
+
+    def ms(r: Mapping[str, Any], variant: str) -> str:
+        v = r.get(variant) or {}
+        return "--" if v.get("p50_ms") is None else f"{v['p50_ms']:.1f} / {v['p99_ms']:.1f}"
+
+    rows = [(*label, str(r.get("skills", "?")), str(r.get("memory_slots", "?")), *(ms(r, v) for v in variants))
+            for label, r in runs]
+    ratios = [(" / ".join(label), _ratio_name(key), f"{value:.2f}x")
+              for label, r in runs for key, value in r.items()
+              if "_over_" in key and isinstance(value, (int, float)) and not key.endswith("_mean")]
+    blocks: list[Block] = [Table((*labels, "skills", "K", *variants), tuple(rows))]
+    if ratios:
+        blocks.append(Table(("run", "ratio", "value"), tuple(ratios)))
+    return blocks
+
+
 def _online_benchmark(doc: Mapping[str, Any], name: str) -> list[Block]:
     machine = doc.get("machine", {})
-    rows = []
-    for size, entry in doc.get("results", {}).items():
-        for task, r in entry.get("tasks", {}).items():
-            def ms(variant: str) -> str:
-                v = r.get(variant) or {}
-                return "--" if v.get("p50_ms") is None else f"{v['p50_ms']:.1f} / {v['p99_ms']:.1f}"
-
-            ratio = r.get("naive_over_cache_p50")
-            bf16 = r.get("fp32_over_bf16_p50")
-            rows.append((size, task, str(r.get("skills", "?")), str(r.get("memory_slots", "?")), ms("cache"),
-                         ms("cache_raw"), ms("naive"), ms("cache_bf16"),
-                         "--" if ratio is None else f"{ratio:.2f}x", "--" if bf16 is None else f"{bf16:.2f}x"))
     load = doc.get("load_average_before")
-    return [
+    blocks: list[Block] = [
         Text(f"`{name}`: per-tick latency of the online estimator (all skills queried, task K), p50 / p99 ms over "
-             f"{doc.get('ticks', '?')} ticks; machine {machine.get('platform', '?')}, torch {machine.get('torch', '?')}, "
+             f"{doc.get('ticks', '?')} ticks, each variant a column (`benchmarks/bench_online.py` says what each "
+             f"is), then their ratios; machine {machine.get('platform', '?')}, torch {machine.get('torch', '?')}, "
              f"{machine.get('threads', '?')} threads, load average before "
              f"{', '.join(f'{x:.2f}' for x in load) if isinstance(load, list) else '?'}."),
-        Table(("size", "task", "skills", "K", "cache", "cache + resize", "naive re-encode", "cache bf16",
-               "naive / cache", "fp32 / bf16"), tuple(rows)),
     ]
+    checkpoints = [((checkpoint,), r) for checkpoint, r in doc.get("checkpoints", {}).items() if isinstance(r, Mapping)]
+    if checkpoints:
+        blocks += _online_rows(checkpoints, ("checkpoint",))
+    sizes = [((size, task), r) for size, entry in doc.get("results", {}).items()
+             for task, r in entry.get("tasks", {}).items() if isinstance(r, Mapping)]
+    if sizes:
+        blocks += _online_rows(sizes, ("size", "task"))
+    return blocks
 
 
 def _ms_row(stats: Mapping[str, Any]) -> tuple[str, str, str]:

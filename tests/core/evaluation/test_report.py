@@ -50,6 +50,9 @@ def inputs(tmp_path) -> ReportInputs:
     (benchmarks / "bench_online.json").write_text(json.dumps({
         "benchmark": "online_estimator_tick_latency", "ticks": 200, "load_average_before": [0.4, 0.5, 0.6],
         "machine": {"platform": "Linux-test", "torch": "2.13.0+cpu", "threads": 2},
+        "checkpoints": {"cpu_lamp_replacement": {
+            "torch": {"p50_ms": 8.0, "p99_ms": 11.0}, "onnxruntime": {"p50_ms": 3.6, "p99_ms": 4.9},
+            "torch_over_onnxruntime_p50": 2.22, "torch_over_onnxruntime_mean": 2.1, "skills": 5, "memory_slots": 1}},
         "results": {"cpu_default": {"tasks": {"lamp_replacement": {
             "cache": {"p50_ms": 9.4, "p99_ms": 13.3}, "cache_raw": {"p50_ms": 9.9, "p99_ms": 14.0},
             "naive": {"p50_ms": 16.0, "p99_ms": 25.0}, "cache_bf16": {"p50_ms": 7.7, "p99_ms": 10.4},
@@ -99,8 +102,17 @@ def test_every_section_from_its_inputs(inputs, tmp_path) -> None:
     assert radar[0].png == (inputs.robustness / "lamp_replacement" / "radar_lamp_replacement.png").read_bytes()
     bench = section(report, "Latency")  # files in name order: bench_export.json, then bench_online.json
     assert ("cpus", "2") in rows(bench, 0) and ("variants.raw.x_realtime", "43.64") in rows(bench, 0)
-    assert rows(bench, 1)[0] == ("cpu_default", "lamp_replacement", "5", "2", "9.4 / 13.3", "9.9 / 14.0", "16.0 / 25.0",
-                              "7.7 / 10.4", "1.70x", "1.22x")
+    # Every variant a column, the ratios a table of their own (means left out); checkpoints first, then sizes.
+    assert rows(bench, 1) == [("cpu_lamp_replacement", "5", "1", "8.0 / 11.0", "3.6 / 4.9")]
+    assert [b for b in bench.blocks if isinstance(b, Table)][1].header == ("checkpoint", "skills", "K", "torch",
+                                                                          "onnxruntime")
+    assert rows(bench, 2) == [("cpu_lamp_replacement", "torch / onnxruntime (p50)", "2.22x")]
+    assert rows(bench, 3)[0] == ("cpu_default", "lamp_replacement", "5", "2", "9.4 / 13.3", "9.9 / 14.0", "16.0 / 25.0",
+                                 "7.7 / 10.4")
+    assert [b for b in bench.blocks if isinstance(b, Table)][3].header == (
+        "size", "task", "skills", "K", "cache", "cache_raw", "naive", "cache_bf16")
+    assert rows(bench, 4) == [("cpu_default / lamp_replacement", "naive / cache (p50)", "1.70x"),
+                              ("cpu_default / lamp_replacement", "fp32 / bf16 (p50)", "1.22x")]
     assert rows(section(report, "Training")) == [("cpu_lamp_replacement", "cpu_lamp_replacement", "1152", "29.2", "")]
     assert not any(isinstance(b, Text) and b.text.startswith("not run") for s in report.sections for b in s.blocks)
 
