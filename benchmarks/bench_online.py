@@ -236,53 +236,59 @@ def bench(config: ModelConfig, task_name: str, ticks: int, warmup: int, seed: in
     model = build_model(config).eval()
     embeddings = torch.randn(task.num_skills, config.text_dim)
     ort_model = copy.deepcopy(model)
-    ort_engine = OnnxRuntimeEngine.for_model(ort_model, onnx_dir, num_threads=threads)
-    cache = OnlineEstimator(model, task, embeddings)
-    cache_ort = OnlineEstimator(ort_model, task, embeddings, engine=ort_engine)
-    cache_raw = OnlineEstimator(model, task, embeddings)
-    cache_bf16 = OnlineEstimator(copy.deepcopy(model), task, embeddings, dtype=torch.bfloat16)
-    cache_mixed = OnlineEstimator(copy.deepcopy(model), task, embeddings, dtype=torch.bfloat16,
-                                  encoder_dtype=torch.float32)
-    whole_model = copy.deepcopy(model)
-    whole_model.state_token_inference = False
-    cache_whole = OnlineEstimator(whole_model, task, embeddings)
-    # The same weights with ModelConfig.context_attention = "skill_independent" (it adds no parameter).
-    independent = build_model(dataclasses.replace(config, context_attention="skill_independent")).eval()
-    independent.load_state_dict(model.state_dict())
-    cache_si = OnlineEstimator(independent, task, embeddings)
-    si_ort_model = copy.deepcopy(independent)
-    cache_si_ort = OnlineEstimator(si_ort_model, task, embeddings,
-                                   engine=OnnxRuntimeEngine.for_model(si_ort_model, onnx_dir, num_threads=threads))
-    cache_si_mixed = OnlineEstimator(copy.deepcopy(independent), task, embeddings, dtype=torch.bfloat16,
-                                     encoder_dtype=torch.float32)
+    ort_engine = OnnxRuntimeEngine.for_model(ort_model, onnx_dir, num_threads=threads)  # also timed alone below
     torch_engine = TorchEngine(model, torch.device("cpu"), torch.float32)
-    naive = NaiveWindowEstimator(torch_engine, model, embeddings, cache.memory.capacity)
+    cache = OnlineEstimator(model, task, embeddings)
     rng = np.random.default_rng(seed)
     small = _frames(config, rng)
     raw = [rng.integers(0, 256, (8, 480, 640, 3), dtype=np.uint8),
            rng.integers(0, 256, (8, 240, 320, 3), dtype=np.uint8),
            rng.integers(0, 256, (8, 240, 320, 3), dtype=np.uint8)]
 
-    def raw_step(t: int) -> float:  # wall time: includes the resize from camera size
-        k = t % 8
-        started = time.perf_counter()
-        cache_raw.step(raw[0][k], raw[1][k], raw[2][k], (t * 40_000_000,) * 3)
-        return (time.perf_counter() - started) * 1e3
+    def raw_step() -> Callable[[int], float]:
+        cache_raw = OnlineEstimator(model, task, embeddings)
 
-    steppers = {
-        "cache": _cached(cache, small),
-        "cache_onnxruntime": _cached(cache_ort, small),
+        def step(t: int) -> float:  # wall time: includes the resize from camera size
+            k = t % 8
+            started = time.perf_counter()
+            cache_raw.step(raw[0][k], raw[1][k], raw[2][k], (t * 40_000_000,) * 3)
+            return (time.perf_counter() - started) * 1e3
+        return step
+
+    def whole_sequence() -> OnlineEstimator:
+        whole_model = copy.deepcopy(model)
+        whole_model.state_token_inference = False
+        return OnlineEstimator(whole_model, task, embeddings)
+
+    def independent() -> torch.nn.Module:
+        """The same weights with ModelConfig.context_attention = "skill_independent" (it adds no parameter)."""
+        other = build_model(dataclasses.replace(config, context_attention="skill_independent")).eval()
+        other.load_state_dict(model.state_dict())
+        return other
+
+    def on_onnxruntime(of: torch.nn.Module) -> OnlineEstimator:
+        return OnlineEstimator(of, task, embeddings, engine=OnnxRuntimeEngine.for_model(of, onnx_dir,
+                                                                                         num_threads=threads))
+
+    def mixed(of: torch.nn.Module) -> OnlineEstimator:
+        return OnlineEstimator(of, task, embeddings, dtype=torch.bfloat16, encoder_dtype=torch.float32)
+
+    # Each variant is built only when it is timed (paper-size copies and their ONNX exports are not free).
+    makers: dict[str, Callable[[], Callable[[int], float]]] = {
+        "cache": lambda: _cached(cache, small),
+        "cache_onnxruntime": lambda: _cached(OnlineEstimator(ort_model, task, embeddings, engine=ort_engine), small),
         "cache_raw": raw_step,
-        "naive": _naive(naive, small),
-        "cache_bf16": _cached(cache_bf16, small),
-        "cache_mixed": _cached(cache_mixed, small),
-        "cache_whole_sequence": _cached(cache_whole, small),
-        "cache_skill_independent": _cached(cache_si, small),
-        "cache_onnxruntime_skill_independent": _cached(cache_si_ort, small),
-        "cache_mixed_skill_independent": _cached(cache_si_mixed, small),
+        "naive": lambda: _naive(NaiveWindowEstimator(torch_engine, model, embeddings, cache.memory.capacity), small),
+        "cache_bf16": lambda: _cached(OnlineEstimator(copy.deepcopy(model), task, embeddings, dtype=torch.bfloat16),
+                                      small),
+        "cache_mixed": lambda: _cached(mixed(copy.deepcopy(model)), small),
+        "cache_whole_sequence": lambda: _cached(whole_sequence(), small),
+        "cache_skill_independent": lambda: _cached(OnlineEstimator(independent(), task, embeddings), small),
+        "cache_onnxruntime_skill_independent": lambda: _cached(on_onnxruntime(independent()), small),
+        "cache_mixed_skill_independent": lambda: _cached(mixed(independent()), small),
     }
     chosen = {"cache", *variants}
-    steppers = {name: step for name, step in steppers.items() if name in chosen}
+    steppers = {name: make() for name, make in makers.items() if name in chosen}
     out: dict[str, Any] = {name: _stats(v) for name, v in _interleave(steppers, ticks, warmup).items()}
     ratios = {  # name -> (numerator variant, denominator variant, statistic)
         "naive_over_cache_p50": ("naive", "cache", "p50"), "naive_over_cache_mean": ("naive", "cache", "mean"),

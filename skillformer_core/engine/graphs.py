@@ -221,19 +221,21 @@ class SkillFormerFusionGraph(nn.Module):
         if model.config.context_attention == "skill_independent":  # the context's layers once for all skills
             state = skill_independent_transformer(model.transformer, query.unsqueeze(1), context[None, :-1],
                                                   model.state_token)  # (S, d)
-            raw = model.head(model.out_norm(state)).squeeze(-1)  # (S,)
-            return progress_output(raw, model.config.output_activation, training=False)
+        else:
+            state = self._full_attention(query, context)  # (S, d)
+        raw = model.head(model.out_norm(state)).squeeze(-1)  # (S,)
+        return progress_output(raw, model.config.output_activation, training=False)
+
+    def _full_attention(self, query: Tensor, context: Tensor) -> Tensor:
+        """The state token's output ``(S, d)`` of the paper's attention over ``[q_s; context]``."""
         n = len(self.layers)
         query_rows, context_rows = self._first_layer(self.layers[0], query, context, last=n == 1)
         if n == 1:
-            state = _feed_forward(self.layers[0], context_rows[:, 0])  # (S, d)
-        else:
-            x = _feed_forward(self.layers[0], torch.cat([query_rows, context_rows], dim=1))  # (S, L, d)
-            for layer in self.layers[1:-1]:
-                x = _feed_forward(layer, self._middle_layer(layer, x))  # (S, L, d)
-            state = _feed_forward(self.layers[-1], self._last_layer(self.layers[-1], x))  # (S, d)
-        raw = model.head(model.out_norm(state)).squeeze(-1)  # (S,)
-        return progress_output(raw, model.config.output_activation, training=False)
+            return _feed_forward(self.layers[0], context_rows[:, 0])  # (S, d)
+        x = _feed_forward(self.layers[0], torch.cat([query_rows, context_rows], dim=1))  # (S, L, d)
+        for layer in self.layers[1:-1]:
+            x = _feed_forward(layer, self._middle_layer(layer, x))  # (S, L, d)
+        return _feed_forward(self.layers[-1], self._last_layer(self.layers[-1], x))  # (S, d)
 
 
 class FiLMFusionGraph(nn.Module):

@@ -138,7 +138,10 @@ def skill_independent_transformer(encoder: nn.TransformerEncoder, query: Tensor,
         weight, bias = layer.self_attn.in_proj_weight, layer.self_attn.in_proj_bias
         last = index == len(layers) - 1
         q_x, k_x, v_x = F.linear(layer.norm1(x), weight, bias).split(d, dim=-1)  # (B, 2, d) each
-        q_c, k_c, v_c = F.linear(layer.norm1(c), weight, bias).split(d, dim=-1)  # (1|B, M, d) each
+        if last:  # the context's queries are not needed: project its keys and values only
+            k_c, v_c = F.linear(layer.norm1(c), weight[d:], bias[d:]).split(d, dim=-1)  # (1|B, M, d) each
+        else:
+            q_c, k_c, v_c = F.linear(layer.norm1(c), weight, bias).split(d, dim=-1)  # (1|B, M, d) each
         keys = torch.cat([k_x, k_c.expand(batch, -1, -1)], dim=1)  # (B, 2 + M, d)
         values = torch.cat([v_x, v_c.expand(batch, -1, -1)], dim=1)
         if last:  # only the state token's output is read
