@@ -29,6 +29,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from skillformer_core.engine import ENGINES, make_engine  # noqa: E402
+from skillformer_core.estimator.online import AHEAD_TICKS  # noqa: E402
 from skillformer_core.evaluation.run import evaluate  # noqa: E402
 from skillformer_core.model.resolve import resolve_model  # noqa: E402
 from skillformer_core.recordings.dataset import open_dataset  # noqa: E402
@@ -54,6 +55,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--modes", nargs="+", choices=("oracle", "tracker"), default=["tracker"],
                         help="active sources to evaluate (default tracker)")
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
+    parser.add_argument("--ahead-ticks", type=int, nargs="+", default=[AHEAD_TICKS], metavar="N",
+                        help="frames of N coming ticks encoded in one call (run_episode's ahead_ticks; "
+                             f"default {AHEAD_TICKS}; 1 = tick by tick); several are interleaved")
     parser.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     args = parser.parse_args(argv)
     if len(args.data) not in (1, len(args.checkpoint)):
@@ -69,14 +73,17 @@ def main(argv: list[str] | None = None) -> int:
         resolved = resolve_model(checkpoint)
         for engine in args.engines:  # export / load the graphs before anything is timed
             make_engine(engine, resolved.model, checkpoint)
-        timing: dict[str, dict[str, float]] = {f"{e}/{m}": {"wall_s": 0.0, "sq_err": 0.0, "n": 0}
-                                               for e in args.engines for m in args.modes}
+        def key(engine: str, mode: str, ahead: int) -> str:
+            return f"{engine}/{mode}" + ("" if len(args.ahead_ticks) == 1 else f"/ahead{ahead}")
+
+        timing: dict[str, dict[str, float]] = {key(e, m, a): {"wall_s": 0.0, "sq_err": 0.0, "n": 0}
+                                               for e in args.engines for m in args.modes for a in args.ahead_ticks}
         for episode in episodes:  # engines interleaved per episode: the same load for each
             for mode in args.modes:
-                for engine in args.engines:
+                for engine, ahead in [(e, a) for e in args.engines for a in args.ahead_ticks]:
                     started = time.perf_counter()
-                    report = evaluate(resolved, [episode], active_source=mode, engine=engine)
-                    cell = timing[f"{engine}/{mode}"]
+                    report = evaluate(resolved, [episode], active_source=mode, engine=engine, ahead_ticks=ahead)
+                    cell = timing[key(engine, mode, ahead)]
                     cell["wall_s"] += time.perf_counter() - started
                     run = report.episodes[0]
                     cell["sq_err"] += float(np.sum((run.run.progress - run.targets) ** 2))

@@ -6,6 +6,8 @@ machine noise hits them alike (all skills of the task queried, its event-memory 
 ``--checkpoints DIR ...`` (the shipped models, their own task; frames at the encoder size):
 
 - ``torch`` / ``onnxruntime``: :meth:`OnlineEstimator.step` with that engine (``skillformer_core.engine``);
+- ``onnxruntime_ahead``: the in-process node's tick with ``encode_ahead``: the camera and left GelSight
+  frames encoded as they arrived (untimed), what is left once the right one completes the set;
 - ``naive_torch`` / ``naive_onnxruntime``: every tick re-encodes all ``H_rgb + 2 H_tac`` frames of the
   current window with that engine, then the same batched fusion (what the token cache avoids);
 
@@ -176,6 +178,18 @@ def _cached(estimator: OnlineEstimator, frames: list[np.ndarray]) -> Callable[[i
     return step
 
 
+def _ahead(estimator: OnlineEstimator, frames: list[np.ndarray]) -> Callable[[int], float]:
+    """The in-process node's tick with ``encode_ahead``: the camera frame and the left GelSight frame
+    were encoded as they arrived (untimed); timed is what is left once the right one completes the set."""
+    def step(t: int) -> float:
+        k = t % frames[0].shape[0]
+        members = (frames[0][k].copy(), frames[1][k].copy(), frames[2][k])  # each tick's own arrays
+        estimator.encode_ahead("rgb", members[0])
+        estimator.encode_ahead("tactile_left", members[1])
+        return estimator.step(*members, (t * 40_000_000,) * 3).latency_ms
+    return step
+
+
 def _naive(estimator: NaiveWindowEstimator, frames: list[np.ndarray]) -> Callable[[int], float]:
     def step(t: int) -> float:
         k = t % frames[0].shape[0]
@@ -193,6 +207,7 @@ def bench_checkpoint(path: Path, ticks: int, warmup: int, seed: int, threads: in
     ort_engine = OnnxRuntimeEngine.for_checkpoint(path, model, num_threads=threads)
     torch_cached = OnlineEstimator(model, task, embeddings)
     ort_cached = OnlineEstimator(model, task, embeddings, engine=ort_engine)
+    ort_ahead = OnlineEstimator(model, task, embeddings, engine=ort_engine)
     load_s = time.perf_counter() - started
     torch_engine = TorchEngine(model, torch.device("cpu"), torch.float32)
     capacity = torch_cached.memory.capacity
@@ -200,12 +215,15 @@ def bench_checkpoint(path: Path, ticks: int, warmup: int, seed: int, threads: in
     steppers = {
         "torch": _cached(torch_cached, frames),
         "onnxruntime": _cached(ort_cached, frames),
+        "onnxruntime_ahead": _ahead(ort_ahead, frames),
         "naive_torch": _naive(NaiveWindowEstimator(torch_engine, model, embeddings, capacity), frames),
         "naive_onnxruntime": _naive(NaiveWindowEstimator(ort_engine, model, embeddings, capacity), frames),
     }
     out: dict[str, Any] = {name: _stats(v) for name, v in _interleave(steppers, ticks, warmup).items()}
     for stat in ("p50", "p99", "mean"):
         out[f"torch_over_onnxruntime_{stat}"] = out["torch"][f"{stat}_ms"] / out["onnxruntime"][f"{stat}_ms"]
+        out[f"onnxruntime_over_onnxruntime_ahead_{stat}"] = (out["onnxruntime"][f"{stat}_ms"]
+                                                             / out["onnxruntime_ahead"][f"{stat}_ms"])
     for engine in ("torch", "onnxruntime"):
         out[f"naive_over_cache_{engine}_p50"] = out[f"naive_{engine}"]["p50_ms"] / out[engine]["p50_ms"]
         out[f"naive_over_cache_{engine}_mean"] = out[f"naive_{engine}"]["mean_ms"] / out[engine]["mean_ms"]

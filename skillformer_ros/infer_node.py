@@ -28,6 +28,7 @@ model and connects the topics, ``activate`` starts estimating and publishing, ``
 
 from __future__ import annotations
 
+import collections
 import sys
 import threading
 import time
@@ -45,7 +46,7 @@ from skillformer_core.errors import SkillformerError
 from skillformer_core.estimator.messages import event_fields, progress_fields
 from skillformer_core.live.node_config import InferNodeConfig
 from skillformer_core.live.gc_pauses import GcPauses, freeze_startup_objects
-from skillformer_core.estimator.online import EventRecord, TickResult
+from skillformer_core.estimator.online import AHEAD_PER_STREAM, EventRecord, TickResult
 from skillformer_core.sync.monitor import Health, Level, SequenceGaps, stream_verdict
 from skillformer_core.live.queues import DropOldestQueue
 from skillformer_core.live.runtime import EpisodeOrigin, InferenceRuntime
@@ -102,7 +103,13 @@ class _InferShell:
                                              rate_tolerance=cfg.rate_tolerance, min_rate_ratio=cfg.min_rate_ratio,
                                              engine=cfg.engine, onnx_cache_dir=cfg.onnx_cache_dir or None)
         self._passthrough = cfg.passthrough_encodings
-        self._queue: DropOldestQueue[_Observation] = DropOldestQueue(cfg.queue_size)
+        # The side lane: in_process frames to encode ahead of their set (never ahead of a waiting set).
+        self._queue: DropOldestQueue[_Observation] = DropOldestQueue(cfg.queue_size, side_size=8)
+        self._encode_ahead = cfg.encode_ahead and cfg.input_mode == "in_process"
+        # Per stream, (message, its frame) converted for encode_ahead, so that the set passes that array.
+        self._ahead_frames: tuple[collections.deque[tuple[Any, Any]], ...] = tuple(
+            collections.deque(maxlen=AHEAD_PER_STREAM) for _ in STREAMS)
+        self._used_stamps = [-1, -1, -1]  # member stamps of the last set estimated
         self._progress_pub = self._keep(self.create_publisher(SkillProgress, cfg.progress_topic, progress_qos()))
         self._event_pub = self._keep(self.create_publisher(SkillEvent, cfg.events_topic, event_qos()))
         self._diag_pub = self._keep(self.create_publisher(DiagnosticArray, "/diagnostics", output_qos()))
@@ -235,9 +242,12 @@ class _InferShell:
             return
         assert self._sync is not None
         # A backward stamp jump restarts the synchronizer here and the episode in the runtime.
-        sets = self._sync.add_message(stream, stamp_to_ns(msg.header.stamp), receipt_ns, msg)
+        stamp_ns = stamp_to_ns(msg.header.stamp)
+        sets = self._sync.add_message(stream, stamp_ns, receipt_ns, msg)
         self.runtime.record(STREAMS[stream], now, self._sync.gap_stamps()[stream])
         self._enqueue_sets(sets, now)
+        if self._encode_ahead and not any(member is msg for synced in sets for member in synced.payloads):
+            self._queue.put_side((stream, stamp_ns, msg))  # waits in the synchronizer: encode it meanwhile
         stamps = self._sync.stamps[stream]
         if not self._stamp_logged[stream] and (stamps.fallback or stamps.broken):
             self._stamp_logged[stream] = True
@@ -267,13 +277,17 @@ class _InferShell:
     # ---------------------------------------------------------------- worker
     def _run_worker(self) -> None:
         while not self._stop.is_set():
-            obs = self._queue.get(timeout_s=0.1)
-            if obs is None:
+            got = self._queue.get_any(timeout_s=0.1)
+            if got is None:
                 continue
             if not self._active:
                 continue  # a lifecycle node deactivated meanwhile: nothing is estimated or published
+            item, ahead = got
+            if ahead:
+                self._encode_member(*item)
+                continue
             try:
-                self._process(obs)
+                self._process(item)
             except SkillformerError as exc:
                 self.runtime.reject("rgb", str(exc))
                 self.get_logger().warning(f"dropping observation: {exc}", throttle_duration_sec=2.0)
@@ -284,11 +298,30 @@ class _InferShell:
                 self.get_logger().error(f"tick failed, dropped: {type(exc).__name__}: {exc}",
                                         throttle_duration_sec=2.0)
 
-    def _process(self, obs: _Observation) -> None:
+    def _frame(self, stream: int, msg: Any) -> Any:
+        """A member message as the encoder's input array (the one encoded ahead, if it was)."""
+        for given, frame in self._ahead_frames[stream]:
+            if given is msg:
+                return frame
         est = self.runtime.estimator
-        sizes = (est.rgb_size, est.tactile_size, est.tactile_size)
-        frames = [image_msg_to_rgb(member, size=size, where=f"{self._topics[i]}", passthrough=self._passthrough[i])
-                  for i, (member, size) in enumerate(zip(obs.members, sizes))]
+        size = est.rgb_size if stream == 0 else est.tactile_size
+        return image_msg_to_rgb(msg, size=size, where=f"{self._topics[stream]}", passthrough=self._passthrough[stream])
+
+    def _encode_member(self, stream: int, stamp_ns: int, msg: Any) -> None:
+        """Encode a frame that waits in the synchronizer (a frame of a set already estimated is skipped).
+        A frame that fails here is left for its set, which reports it (or never uses it)."""
+        if stamp_ns <= self._used_stamps[stream]:
+            return
+        try:
+            frame = self._frame(stream, msg)
+            if self.runtime.encode_ahead(STREAMS[stream], frame):
+                self._ahead_frames[stream].append((msg, frame))
+        except Exception:  # noqa: BLE001 - only a saving; the set's own tick converts and reports
+            return
+
+    def _process(self, obs: _Observation) -> None:
+        frames = [self._frame(i, member) for i, member in enumerate(obs.members)]
+        self._used_stamps = list(obs.stamps_ns)
         # Freshness is judged when the set arrived: a complete set is supported even if it waited in the queue.
         results = self.runtime.process_ticks(frames[0], frames[1], frames[2], obs.stamps_ns, now_s=obs.received_s)
         self._log_clock_events()
@@ -407,6 +440,7 @@ class _InferShell:
             "rate_state": status.rate_state, "rate_adaptation": self.config.rate_adaptation,
             "rate_note": status.rate_note,
             "rate_repeated": c.rate_repeated, "rate_skipped": c.rate_skipped, "rate_refused": c.rate_refused,
+            "encoded_ahead": c.encoded_ahead, "encoded_ahead_used": c.encoded_ahead_used,
             **self._gc.stats().diagnostic_values(),
         }
         for s in status.streams:

@@ -22,6 +22,7 @@ skillformer_infer:
     tactile_max_delay_ms: 0.0
     release_period_ms: 2.0        # in_process mode, with a receipt delay bound: the clock-release timer
     gc_freeze: false              # true: freeze the objects alive after start-up (GC pauses walk only new ones)
+    encode_ahead: true            # in_process mode only: encode each frame as it arrives, not once its set is complete
     sync_policy: approximate      # approximate (ApproximateTime) | latest (no policy wait, larger spread)
     rgb_stamp_source: auto        # header | receipt (arrival time) | auto (header; receipt if zero or frozen)
     tactile_stamp_source: auto

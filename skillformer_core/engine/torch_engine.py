@@ -23,8 +23,9 @@ class TorchEngine:
         self.model = model
         self.device = device
         self.encoder_dtype = encoder_dtype
-        self._background_of: np.ndarray | None = None  # the array the converted background came from
-        self._background: Tensor | None = None
+        # Backgrounds converted once per episode, not per tick: (the array given, its tensor), newest last
+        # (a tick's pair and the one-sensor rows that frames encoded ahead use).
+        self._backgrounds: list[tuple[np.ndarray, Tensor]] = []
 
     def prepare(self, num_skills: int, memory_slots: int | None) -> None:
         """Nothing to build ahead of the first tick."""
@@ -36,10 +37,11 @@ class TorchEngine:
         pixels = frames_to_tensor(frames, self.device, self.encoder_dtype)  # (N, 3, h, w)
         if background is None:
             return self.model.encode_tactile(pixels)  # (N, d)
-        if background is not self._background_of:  # converted once per episode, not per tick
-            self._background_of = background
-            self._background = frames_to_tensor(background, self.device, self.encoder_dtype)
-        return self.model.encode_tactile(pixels, background=self._background)  # (N, d)
+        converted = next((tensor for given, tensor in self._backgrounds if given is background), None)
+        if converted is None:
+            converted = frames_to_tensor(background, self.device, self.encoder_dtype)
+            self._backgrounds = self._backgrounds[-2:] + [(background, converted)]
+        return self.model.encode_tactile(pixels, background=converted)  # (N, d)
 
     def fuse(self, current: WindowTokens, memory: WindowTokens | None, skill_embeddings: Tensor) -> Tensor:
         return self.model.fuse(current, memory, skill_embeddings)  # (S,)

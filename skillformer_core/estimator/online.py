@@ -15,6 +15,9 @@ Per tick (:meth:`OnlineEstimator.step`):
    buffer holding ``history_length(H_m, d_m)`` ticks (the *token cache*: a window is a gather, never a
    re-encoding). The encodings and the fusion below are the calls of an inference engine
    (:mod:`skillformer_core.engine`: the model's own torch modules, or its ONNX graphs in ONNX Runtime).
+   A live caller whose frames arrive one by one may encode each as it arrives
+   (:meth:`OnlineEstimator.encode_ahead`); the tick then reuses that token, so only the frame that
+   completed the set is encoded after it exists.
 3. The current window of each modality is :func:`~skillformer_core.estimator.windows.window_indices` over the
    buffered history (the first frame repeats at the episode start).
 4. One batched ``fuse`` queries all ``S`` skills at once: the ``(1, ...)`` window and memory tokens are
@@ -56,12 +59,21 @@ __all__ = [
     "TickResult",
     "EpisodeRun",
     "OnlineEstimator",
+    "MEMBERS",
+    "AHEAD_PER_STREAM",
+    "AHEAD_TICKS",
     "PRECISIONS",
     "precision_dtypes",
     "run_episode",
 ]
 
 _IDENTITY = Perturbation()
+
+#: Stream names of a tick's three members, in the order of :meth:`OnlineEstimator.step`'s frames.
+MEMBERS: tuple[str, str, str] = ("rgb", "tactile_left", "tactile_right")
+
+#: Frames encoded ahead and kept per stream until a tick uses them or newer ones push them out.
+AHEAD_PER_STREAM = 4
 
 
 @dataclass(frozen=True)
@@ -121,6 +133,7 @@ class TickResult:
     event: EventRecord | None
     memory_size: int  # windows in the memory used for this tick (M_t)
     latency_ms: float  # preprocessing + encoding the new frames + the batched fusion
+    encoded_ahead: int = 0  # of the three member frames, how many were encoded ahead (encode_ahead)
 
 
 @dataclass(frozen=True)
@@ -307,7 +320,11 @@ class OnlineEstimator:
         }
         self._rings = {}  # allocated at the first tick, when d is known
         self._background: np.ndarray | None = None  # per-sensor no-contact frames (encoders that subtract one)
+        self._background_rows: tuple[np.ndarray, np.ndarray] | None = None  # (1, h, w, 3) each: left, right
         self._blank_memory: WindowTokens | None = None  # what the fusion sees under memory blackout
+        # Frames encoded before their tick (encode_ahead): per stream, (the frame as given, its token (d,)).
+        # Cleared here: a token depends on the episode's background and perturbation.
+        self._ahead: dict[str, list[tuple[np.ndarray, Tensor]]] = {name: [] for name in MEMBERS}
 
     def set_active(self, skill_name: str | None) -> None:
         """The planner's word on the active skill (tracker mode); tracking resumes after the next event.
@@ -322,19 +339,119 @@ class OnlineEstimator:
             image = resize(image, size)
         return image
 
-    def _encode(self, rgb: np.ndarray, left: np.ndarray, right: np.ndarray) -> tuple[Tensor, Tensor | None]:
-        rgb_token = self.engine.encode_rgb(rgb[None])  # (1, d)
+    def _encode(self, rgb: np.ndarray, left: np.ndarray, right: np.ndarray,
+                ahead: Sequence[Tensor | None] = (None, None, None)) -> tuple[Tensor, Tensor | None]:
+        """Tokens of the tick's frames; a member whose token was encoded ahead (``ahead``) is not encoded."""
+        rgb_token = ahead[0] if ahead[0] is not None else self.engine.encode_rgb(rgb[None])[0]  # (d,)
         if not self.use_tactile:
-            return rgb_token[0], None
-        pair = np.stack([left, right])  # (2, h, w, 3): both sensors in one call
-        if not self._needs_background:
-            return rgb_token[0], self.engine.encode_tactile(pair)  # (2, d)
-        if self._background is None:
+            return rgb_token, None
+        if self._needs_background and self._background is None:
             # FAF subtracts each sensor's no-contact frame; the episode's first frames are it (the
             # gripper starts open), as the FAF encoder itself and training's encoding default to. A
             # perturbation applies to the whole stream, this first frame included.
-            self._background = pair  # (2, h, w, 3): left, right (a new array: np.stack copies)
-        return rgb_token[0], self.engine.encode_tactile(pair, self._background)  # (2, d)
+            self._background = np.stack([left, right])  # (2, h, w, 3): left, right (np.stack copies)
+            self._background_rows = (self._background[0:1], self._background[1:2])
+        if ahead[1] is not None and ahead[2] is not None:
+            return rgb_token, torch.stack([ahead[1], ahead[2]])  # (2, d)
+        if ahead[1] is None and ahead[2] is None:
+            pair = np.stack([left, right])  # (2, h, w, 3): both sensors in one call
+            return rgb_token, self.engine.encode_tactile(pair, self._background)  # (2, d)
+        side = 1 if ahead[1] is None else 2  # the one sensor still to encode
+        token = self._encode_tactile_many((left if side == 1 else right)[None], side - 1)[0]
+        pair_tokens = [ahead[1], token] if side == 2 else [token, ahead[2]]
+        return rgb_token, torch.stack(pair_tokens)  # type: ignore[arg-type]
+
+    def _encode_tactile_many(self, frames: np.ndarray, sensor: int) -> Tensor:
+        """One sensor's frames ``(N, h, w, 3)`` (0 left, 1 right) -> tokens ``(N, d)``, against its background."""
+        background = None
+        if self._needs_background:
+            assert self._background_rows is not None
+            background = self._background_rows[sensor]
+            if frames.shape[0] > 1:  # each frame with its background, as the engines take them
+                background = np.ascontiguousarray(np.broadcast_to(background, frames.shape))
+        return self.engine.encode_tactile(frames, background)
+
+    def encode_ahead(self, stream: str, frame: np.ndarray) -> bool:
+        """Encode one member frame of a set that is not complete yet; a :meth:`step` given this very
+        array (the same object, unchanged) for ``stream`` uses the token instead of encoding it again.
+
+        For live input whose frames arrive one by one: all members but the one that completes a set
+        are then encoded before the set exists. The token equals the tick's own encoding to float
+        rounding (the engine runs one frame instead of the tactile pair); the last
+        :data:`AHEAD_PER_STREAM` frames per stream are kept, and a reset forgets them.
+
+        Returns False, encoding nothing, where the token could differ from the tick's own: a
+        perturbation is set (evaluation; :meth:`encode_ahead_ticks` takes whole ticks), or a
+        background-subtracting tactile encoder has no background yet (the episode's first tick sets
+        it). ConfigError for a ``stream`` not in :data:`MEMBERS`; ImageError for a frame that is not an
+        RGB image.
+        """
+        if stream not in MEMBERS:
+            raise ConfigError(f"encode_ahead: stream must be one of {list(MEMBERS)}, got {stream!r}")
+        if self._perturbation is not _IDENTITY:
+            return False
+        if stream != "rgb" and not self._tactile_ready():
+            return False
+        size = self.rgb_size if stream == "rgb" else self.tactile_size
+        image = self._prepare(frame, size, f"tick {self._tick} {stream} (ahead)")
+        with torch.inference_mode():
+            if stream == "rgb":
+                token = self.engine.encode_rgb(image[None])[0]
+            else:
+                token = self._encode_tactile_many(image[None], MEMBERS.index(stream) - 1)[0]
+        self._keep_ahead(stream, [frame], token[None])
+        return True
+
+    def encode_ahead_ticks(self, rgb: Sequence[np.ndarray], tactile_left: Sequence[np.ndarray],
+                           tactile_right: Sequence[np.ndarray]) -> bool:
+        """Encode the frames of several coming ticks, one engine call per stream (offline evaluation,
+        where a recording's frames are all there); each tick's :meth:`step`, given these very arrays,
+        uses the tokens. The episode's perturbation is applied tick by tick first, as :meth:`step`
+        applies it. The stream keeps the last ``max(AHEAD_PER_STREAM, N)`` frames encoded ahead.
+
+        Returns False, encoding nothing, before a background-subtracting encoder has its background
+        (the episode's first tick). ModelError for sequences of different lengths; ImageError for a
+        frame that is not an RGB image.
+        """
+        count = len(rgb)
+        if len(tactile_left) != count or len(tactile_right) != count:
+            raise ModelError(f"encode_ahead_ticks: {count} rgb, {len(tactile_left)} tactile_left and "
+                             f"{len(tactile_right)} tactile_right frames")
+        if count == 0 or (self.use_tactile and not self._tactile_ready()):
+            return False
+        ticks = []
+        for k, frames in enumerate(zip(rgb, tactile_left, tactile_right)):
+            where = f"tick {self._tick + k}"
+            prepared = [self._prepare(frame, size, f"{where} {name} (ahead)")
+                        for frame, size, name in zip(frames, (self.rgb_size, self.tactile_size, self.tactile_size),
+                                                     MEMBERS)]
+            ticks.append(self._perturbation.frames(*prepared))
+        with torch.inference_mode():
+            self._keep_ahead("rgb", rgb, self.engine.encode_rgb(np.stack([t[0] for t in ticks])))
+            if self.use_tactile:
+                for sensor, (name, given) in enumerate(zip(MEMBERS[1:], (tactile_left, tactile_right))):
+                    tokens = self._encode_tactile_many(np.stack([t[1 + sensor] for t in ticks]), sensor)
+                    self._keep_ahead(name, given, tokens)
+        return True
+
+    def _tactile_ready(self) -> bool:
+        """Whether a tactile frame can be encoded outside its tick (it has the background it needs)."""
+        return self.use_tactile and not (self._needs_background and self._background is None)
+
+    def _keep_ahead(self, stream: str, frames: Sequence[np.ndarray], tokens: Tensor) -> None:
+        kept = self._ahead[stream]
+        kept.extend(zip(frames, tokens))
+        del kept[:-max(AHEAD_PER_STREAM, len(frames))]
+
+    def _take_ahead(self, stream: str, frame: np.ndarray) -> Tensor | None:
+        """The token encoded ahead for this very ``frame`` (older ones of the stream are forgotten: their
+        sets are gone; this one stays for a held set's repeated tick)."""
+        kept = self._ahead[stream]
+        for index, (given, token) in enumerate(kept):
+            if given is frame:
+                del kept[:index]
+                return token
+        return None
 
     def _allocate(self, dim: int) -> None:
         self._rings = {"rgb": _TokenRing(self._lengths["rgb"], dim, self._device, self._dtype)}
@@ -411,13 +528,14 @@ class OnlineEstimator:
         tick = self._tick
         active, source = self._active(oracle_active)  # validated before any state changes
         started = time.perf_counter()
+        ahead = [self._take_ahead(name, frame) for name, frame in zip(MEMBERS, (rgb, tactile_left, tactile_right))]
         rgb = self._prepare(rgb, self.rgb_size, f"tick {tick} rgb")
         left = self._prepare(tactile_left, self.tactile_size, f"tick {tick} tactile_left")
         right = self._prepare(tactile_right, self.tactile_size, f"tick {tick} tactile_right")
         rgb, left, right = self._perturbation.frames(rgb, left, right)
         num_skills = self.task.num_skills
         with torch.inference_mode():
-            rgb_token, tactile_tokens = self._encode(rgb, left, right)
+            rgb_token, tactile_tokens = self._encode(rgb, left, right, ahead)
             if not self._rings:
                 self._allocate(int(rgb_token.shape[-1]))
             self._rings["rgb"].write(tick, rgb_token, stamps[0])
@@ -470,6 +588,7 @@ class OnlineEstimator:
             tick=tick, stamp_ns=stamp_ns, progress=progress.astype(np.float32, copy=False),
             active_skill_index=active, active_source=source, event=event,
             memory_size=memory_size, latency_ms=latency_ms,
+            encoded_ahead=sum(token is not None for token in ahead),
         )
 
     def _forget_window(self, skill_index: int) -> None:
@@ -552,18 +671,31 @@ def _replace(event: EventRecord, **changes: Any) -> EventRecord:
     return EventRecord(**values)
 
 
+#: Offline, the frames of this many coming ticks are encoded in one engine call per stream.
+AHEAD_TICKS = 32
+
+
 def run_episode(
     estimator: OnlineEstimator,
     episode: Any,
     perturbation: Perturbation | None = None,
     start_skill: str | None = None,
     on_tick: Callable[[TickResult], None] | None = None,
+    ahead_ticks: int = AHEAD_TICKS,
 ) -> EpisodeRun:
     """Run every tick of an exported episode (:class:`skillformer_core.recordings.dataset.EpisodeData`) causally.
 
     The estimator is reset first. In oracle mode the episode's annotated ``active`` array is the active
     skill. ``on_tick`` sees each :class:`TickResult` (progress bars, live plots).
+
+    The frames of the next ``ahead_ticks`` ticks are encoded in one batched call per stream
+    (:meth:`OnlineEstimator.encode_ahead_ticks`; a frame's token does not depend on the ticks before it,
+    only the fusion and the events do), so the per-tick work is the fusion; the tokens equal the
+    tick-by-tick ones to float rounding, and ``latency_ms`` of each tick includes its share of the batch.
+    ``ahead_ticks`` 1 encodes tick by tick.
     """
+    if isinstance(ahead_ticks, bool) or not isinstance(ahead_ticks, int) or ahead_ticks < 1:
+        raise ConfigError(f"ahead_ticks must be an integer >= 1, got {ahead_ticks!r}")
     estimator.reset(start_skill=start_skill, perturbation=perturbation)
     num_ticks = int(episode.num_ticks)
     num_skills = estimator.task.num_skills
@@ -574,16 +706,27 @@ def run_episode(
     stamps = np.asarray(episode.stamps_ns, dtype=np.int64)  # (T, 3)
     oracle = np.asarray(episode.active, dtype=np.int64) if estimator.active_source == "oracle" else None
     events: list[EventRecord] = []
+    streams = (episode.rgb, episode.tactile_left, episode.tactile_right)
+    members: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # the coming ticks' frames, encoded ahead
+    share_ms = 0.0
     for t in range(num_ticks):
+        if not members:
+            # Tick 0 alone: a background-subtracting encoder takes its background from the first tick.
+            end = min(num_ticks, t + (1 if t == 0 else ahead_ticks))
+            members = [(streams[0][k], streams[1][k], streams[2][k]) for k in range(t, end)]
+            started = time.perf_counter()
+            if len(members) > 1:
+                estimator.encode_ahead_ticks(*([m[i] for m in members] for i in range(3)))
+            share_ms = (time.perf_counter() - started) * 1e3 / len(members)
+        rgb, left, right = members.pop(0)
         result = estimator.step(
-            episode.rgb[t], episode.tactile_left[t], episode.tactile_right[t],
-            (int(stamps[t, 0]), int(stamps[t, 1]), int(stamps[t, 2])),
+            rgb, left, right, (int(stamps[t, 0]), int(stamps[t, 1]), int(stamps[t, 2])),
             oracle_active=None if oracle is None else int(oracle[t]),
         )
         progress[t] = result.progress
         active[t] = result.active_skill_index
         memory_size[t] = result.memory_size
-        latency[t] = result.latency_ms
+        latency[t] = result.latency_ms + share_ms
         if result.event is not None:
             events.append(result.event)
         if on_tick is not None:

@@ -25,7 +25,7 @@ import torch
 from ..engine import check_engine, make_engine
 from ..errors import ConfigError, DatasetError
 from .metrics import aggregate, episode_metrics, tick_rate_hz
-from ..estimator.online import EpisodeRun, OnlineEstimator, run_episode
+from ..estimator.online import AHEAD_TICKS, EpisodeRun, OnlineEstimator, run_episode
 from ..estimator.perturbations import Perturbation
 from ..tasks import TaskSpec, resolve_task
 from ..model.resolve import ResolvedModel, is_rewind, resolve_model, skill_embeddings_for
@@ -84,6 +84,7 @@ def evaluate(
     encoder_dtype: torch.dtype | None = None,
     engine: str = "torch",
     onnx_cache_dir: str | Path | None = None,
+    ahead_ticks: int = AHEAD_TICKS,
 ) -> EvalReport:
     """Run ``episodes`` (exported :class:`~skillformer_core.recordings.dataset.EpisodeData`) and score every skill.
 
@@ -93,8 +94,9 @@ def evaluate(
 
     ``engine`` computes the ticks (:mod:`skillformer_core.engine`): "torch", or "onnxruntime" with its
     graphs cached next to the checkpoint or in ``onnx_cache_dir`` (required for a model given without a
-    checkpoint directory). The ReWiND baseline is a clip model outside the per-tick engines: it always
-    runs in torch. The report's ``environment`` names the engine that ran and its version.
+    checkpoint directory). ``ahead_ticks``: the frames of that many coming ticks are encoded in one call
+    (:func:`~skillformer_core.estimator.online.run_episode`; 1 = tick by tick). The ReWiND baseline is a
+    clip model outside the per-tick engines: it always runs in torch. The report's ``environment`` names the engine that ran and its version.
 
     DatasetError for no episodes or one whose skills or targets do not fit the task, ConfigError /
     TaskError when the task cannot be inferred or resolved, CheckpointError when the model or its
@@ -117,7 +119,7 @@ def evaluate(
     for i, episode in enumerate(episodes):
         name = episode_id(episode, i)
         _check_episode(episode, task, name)
-        run = run_episode(estimator, episode, perturbation=perturbation)
+        run = run_episode(estimator, episode, perturbation=perturbation, ahead_ticks=ahead_ticks)
         targets = np.asarray(episode.targets, dtype=np.float32)
         rate = tick_rate_hz(run.tick_stamps_ns)
         metrics = episode_metrics(run.progress, targets, task.skill_names, rate_hz=rate)

@@ -317,6 +317,11 @@ class InferNodeConfig(_SensorInputs, _NodeConfig):
     #: but end-to-end p99 and the memory slope did not improve (docs/performance.md). ``/diagnostics`` counts
     #: the collections and their longest pauses either way (skillformer_core.live.gc_pauses).
     gc_freeze: bool = False
+    #: input_mode in_process: encode each sensor frame as it arrives, while the worker would otherwise
+    #: wait, so that once a set is complete only its last frame and the fusion are left to compute
+    #: (the token equals the tick's own encoding to float rounding; frames that join no set are encoded
+    #: for nothing). /diagnostics counts ``encoded_ahead`` and ``encoded_ahead_used``.
+    encode_ahead: bool = True
 
     def __post_init__(self) -> None:
         self._check_inputs()

@@ -82,6 +82,8 @@ class RuntimeCounters:
     rate_skipped: int = 0  # sets that became no tick: the input is faster than the trained rate
     rate_repeated: int = 0  # ticks that repeat a held set: the input is slower than the trained rate
     rate_refused: int = 0  # sets not estimated: the input rate is refused (rate_adaptation / too slow)
+    encoded_ahead: int = 0  # member frames encoded as they arrived, before their set was complete
+    encoded_ahead_used: int = 0  # member frames whose tick used the token encoded ahead
 
 
 @dataclass(frozen=True)
@@ -335,6 +337,7 @@ class InferenceRuntime:
             results = []
             for k in range(count):  # a held set repeated: the same frames, its stamps + k ns (rates.held_stamps)
                 result = self.estimator.step(*frames, held_stamps(stamps, k))
+                self.counters.encoded_ahead_used += result.encoded_ahead
                 self.counters.ticks += 1
                 self.counters.episode_ticks += 1
                 if result.event is not None:
@@ -347,6 +350,17 @@ class InferenceRuntime:
             if len(self._latencies) > 2000:
                 del self._latencies[:1000]
             return results
+
+    def encode_ahead(self, stream: str, frame: np.ndarray) -> bool:
+        """Encode one member frame as it arrives, before its set is complete
+        (:meth:`OnlineEstimator.encode_ahead`): a later :meth:`process_ticks` given this very array
+        does not encode it again, so a tick computes after its set completes only the last frame's
+        encoding and the fusion. Returns whether it was encoded. ConfigError for an unknown ``stream``,
+        ImageError for a frame that is not an RGB image."""
+        with self._lock:
+            done = self.estimator.encode_ahead(stream, frame)
+            self.counters.encoded_ahead += done
+            return done
 
     # ------------------------------------------------------------------------------ planner commands
     def _new_episode_locked(self, origin: EpisodeOrigin) -> None:

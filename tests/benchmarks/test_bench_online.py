@@ -39,6 +39,7 @@ def test_checkpoint_and_size_runs_time_every_variant_asked_for(tmp_path: Path, c
     assert json.loads(capsys.readouterr().out) == document
     timed = document["checkpoints"]["cpu_lamp_replacement"]
     assert timed["torch"]["ticks"] == 3 and timed["onnxruntime"]["ticks"] == 3
+    assert timed["onnxruntime_ahead"]["ticks"] == 3 and timed["onnxruntime_over_onnxruntime_ahead_p50"] > 0
     sizes = document["results"]["cpu_default"]["tasks"]["lamp_replacement"]
     assert sorted(k for k, v in sizes.items() if isinstance(v, dict) and "p50_ms" in v) == sorted(["cache", *variants])
     assert all(sizes[name]["p50_ms"] > 0 for name in ["cache", *variants])

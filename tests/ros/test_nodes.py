@@ -276,6 +276,8 @@ def test_infer_in_process_synchronizes_the_driver_topics_itself(ros_node, tmp_pa
             assert int(values[f"{name}.received"]) >= int(values["observations_received"])
             assert float(values[f"{name}.delay_max_ms"]) >= 0.0
         assert _unaccounted(values) <= 1, values
+        # Frames waiting in the synchronizer were encoded as they arrived, and the ticks used them.
+        assert 0 < int(values["encoded_ahead_used"]) <= int(values["encoded_ahead"]), values
 
         # Stall the left sensor: no progress stamped after it, diagnostics stale; then it recovers.
         diagnostics.clear()

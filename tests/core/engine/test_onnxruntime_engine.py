@@ -96,6 +96,36 @@ def test_engines_agree_on_the_sample_recordings(kind, sample_episodes, tmp_path)
     assert events > 0 or kind == "film"  # the event memory really took part (FiLM has none)
 
 
+def test_frames_encoded_ahead_give_the_same_run_on_onnxruntime(sample_episodes, tmp_path) -> None:
+    """The live in-process path: members encoded as they arrive (every combination of members) give the
+    torch engine's tick-by-tick run, events included, with the background-subtracting tactile encoder."""
+    path = tiny_checkpoint(tmp_path / "ckpt", seed=2, **KINDS["conv_background_subtraction"])
+    loaded = load_checkpoint(path)
+    task = _eager(builtin_task("blind_cube_search"))
+    episode = sample_episodes["blind_cube_search"]
+    embeddings = loaded.embeddings_for(builtin_task(task.name))
+    reference = run_episode(OnlineEstimator(loaded.model, task, embeddings), episode)
+    engine = OnnxRuntimeEngine.for_checkpoint(path, loaded.model, tmp_path / "onnx", num_threads=1)
+    estimator = OnlineEstimator(loaded.model, task, embeddings, engine=engine)
+    estimator.reset()
+    progress, events, used = [], [], 0
+    stamps = np.asarray(episode.stamps_ns, dtype=np.int64)
+    for t in range(episode.num_ticks):
+        members = (np.array(episode.rgb[t]), np.array(episode.tactile_left[t]), np.array(episode.tactile_right[t]))
+        for k, (name, frame) in enumerate(zip(("rgb", "tactile_left", "tactile_right"), members)):
+            if (t + k) % 3:  # two of every three frames arrive before their set completes
+                estimator.encode_ahead(name, frame)
+        result = estimator.step(*members, tuple(int(s) for s in stamps[t]))
+        used += result.encoded_ahead
+        progress.append(result.progress)
+        events.extend([result.event] if result.event is not None else [])
+    assert used >= 2 * episode.num_ticks - 3  # all but the first tick's tactile frames (no background yet)
+    np.testing.assert_allclose(np.stack(progress), reference.progress, rtol=0, atol=1e-4)
+    assert len(reference.events) > 0
+    assert [e.tick for e in events] == [e.tick for e in reference.events]
+    assert [e.skill_index for e in events] == [e.skill_index for e in reference.events]
+
+
 @pytest.mark.slow
 def test_efficientnet_tactile_encoder_of_the_no_faf_ablation(sample_episodes, tmp_path) -> None:
     pytest.importorskip("efficientnet_lite_pytorch")

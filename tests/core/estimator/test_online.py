@@ -534,3 +534,126 @@ def test_entry_guard_waits_for_a_discrete_skill_to_cross_its_threshold() -> None
     oracle = OnlineEstimator(ScriptedModel(tiny_config(), 5), guarded, torch.eye(5), active_source="oracle")
     events = [r.event for r in run(oracle, spike, 9, oracle=[0, 1, 2] + [3] * 6) if r.event is not None]
     assert [(e.tick, e.skill) for e in events][-1] == (3, "align bulb")
+
+
+# ------------------------------------------------------------------------------ frames encoded ahead
+
+def _ahead_pattern(t: int) -> tuple[bool, bool, bool]:
+    """Which members of tick ``t`` arrive before its set completes: every combination appears."""
+    return ((t % 2 == 0), (t % 3 != 1), (t % 4 in (0, 3)))
+
+
+@pytest.mark.parametrize("background", [False, True], ids=["plain", "background_subtraction"])
+def test_frames_encoded_ahead_give_the_ticks_own_progress(background: bool) -> None:
+    """encode_ahead tokens are the tick's own to float rounding, for any subset of members; a
+    background-subtracting encoder encodes no tactile frame ahead before the episode's first tick."""
+    torch.manual_seed(5)
+    enc = EncoderConfig(channels=(8, 8, 8, 8), background_subtraction=background)
+    model = build_model(tiny_config(tactile_encoder=enc)).eval()
+    embeddings = torch.randn(BLIND.num_skills, 384)
+    plain = OnlineEstimator(model, BLIND, embeddings)
+    ahead = OnlineEstimator(model, BLIND, embeddings)
+    rgb, left, right = random_episode(14, seed=6)
+    used = []
+    for t in range(14):
+        expected = plain.step(rgb[t], left[t], right[t], (t, t, t))
+        members = (rgb[t], left[t], right[t])
+        done = [ahead.encode_ahead(name, frame) if early else False
+                for name, frame, early in zip(("rgb", "tactile_left", "tactile_right"), members, _ahead_pattern(t))]
+        if t == 0:
+            assert done[1:] == [not background and e for e in _ahead_pattern(0)[1:]]
+        result = ahead.step(*members, (t, t, t))
+        assert result.encoded_ahead == sum(done)
+        used.append(result.encoded_ahead)
+        np.testing.assert_allclose(result.progress, expected.progress, atol=1e-5)
+    assert sum(used) >= 14  # the tokens encoded ahead were the ones used
+
+
+def test_a_frame_encoded_ahead_is_used_only_for_that_very_array_and_not_after_a_reset() -> None:
+    torch.manual_seed(7)
+    model = build_model(tiny_config()).eval()
+    counts = {"rgb": 0}
+    encode_rgb = model.encode_rgb
+
+    def counting_rgb(frames):
+        counts["rgb"] += frames.shape[0]
+        return encode_rgb(frames)
+
+    model.encode_rgb = counting_rgb
+    estimator = OnlineEstimator(model, LAMP, torch.randn(LAMP.num_skills, 384))
+    rgb, left, right = random_episode(4, seed=8)
+    assert estimator.encode_ahead("rgb", rgb[0]) and counts["rgb"] == 1
+    # An equal copy is another frame: encoded again (the cache keys on the object the caller passed).
+    assert estimator.step(rgb[0].copy(), left[0], right[0], (0, 0, 0)).encoded_ahead == 0 and counts["rgb"] == 2
+    frame = rgb[1].copy()
+    assert estimator.encode_ahead("rgb", frame)
+    assert estimator.step(frame, left[1], right[1], (1, 1, 1)).encoded_ahead == 1 and counts["rgb"] == 3
+    # A held set's repeated tick passes the same array again: still no second encoding.
+    assert estimator.step(frame, left[1], right[1], (2, 2, 2)).encoded_ahead == 1 and counts["rgb"] == 3
+    frame = rgb[2].copy()
+    assert estimator.encode_ahead("rgb", frame)
+    estimator.reset()  # a new episode forgets what was encoded ahead
+    assert estimator.step(frame, left[2], right[2], (3, 3, 3)).encoded_ahead == 0 and counts["rgb"] == 5
+    # Only the last AHEAD_PER_STREAM frames of a stream are kept.
+    from skillformer_core.estimator.online import AHEAD_PER_STREAM
+    frames = [rgb[3].copy() for _ in range(AHEAD_PER_STREAM + 1)]
+    for f in frames:
+        assert estimator.encode_ahead("rgb", f)
+    assert estimator.step(frames[0], left[3], right[3], (4, 4, 4)).encoded_ahead == 0
+    assert estimator.step(frames[-1], left[3], right[3], (5, 5, 5)).encoded_ahead == 1
+
+
+def test_encode_ahead_refuses_what_it_cannot_encode_like_the_tick() -> None:
+    torch.manual_seed(9)
+    estimator = OnlineEstimator(build_model(tiny_config()).eval(), LAMP, torch.randn(LAMP.num_skills, 384))
+    rgb, left, right = random_episode(2, seed=10)
+    with pytest.raises(ConfigError, match="stream must be one of"):
+        estimator.encode_ahead("depth", rgb[0])
+    estimator.reset(perturbation=TactileBlackout())  # evaluation perturbs frames: the tick encodes them itself
+    assert not estimator.encode_ahead("rgb", rgb[0])
+    estimator.reset()
+    assert estimator.encode_ahead("tactile_left", left[0])
+    vision = OnlineEstimator(build_model(tiny_config(use_tactile=False)).eval(), LAMP, torch.randn(LAMP.num_skills, 384))
+    assert not vision.encode_ahead("tactile_right", right[0]) and vision.encode_ahead("rgb", rgb[0])
+    from skillformer_core.errors import ImageError
+    with pytest.raises(ImageError):
+        estimator.encode_ahead("rgb", np.zeros((4, 4), dtype=np.uint8))
+
+
+@pytest.mark.parametrize("perturbation", [None, "blur", "flip_swap", "tactile_blackout", "memory_blackout"])
+def test_run_episode_encoding_coming_ticks_in_batches_gives_the_tick_by_tick_run(perturbation) -> None:
+    """run_episode encodes the frames of ``ahead_ticks`` coming ticks in one call per stream: the same
+    progress (to float rounding), events, memory and active skills as tick by tick, under perturbations
+    too, with a background-subtracting tactile encoder (its background is the first tick's)."""
+    from types import SimpleNamespace
+
+    from skillformer_core.estimator.perturbations import FlipSwap, GaussianBlur
+    from skillformer_core.estimator.online import run_episode
+
+    torch.manual_seed(11)
+    enc = EncoderConfig(channels=(8, 8, 8, 8), background_subtraction=True)
+    model = build_model(tiny_config(tactile_encoder=enc)).eval()
+    task = dataclasses.replace(BLIND, skills=tuple(dataclasses.replace(s, event_threshold=0.02) for s in BLIND.skills))
+    estimator = OnlineEstimator(model, task, torch.randn(BLIND.num_skills, 384))
+    rgb, left, right = random_episode(41, seed=12)
+    stamps = np.arange(41, dtype=np.int64)[:, None].repeat(3, axis=1) * 40_000_000
+    episode = SimpleNamespace(rgb=rgb, tactile_left=left, tactile_right=right, stamps_ns=stamps, num_ticks=41,
+                              active=np.zeros(41, dtype=np.int64), episode="ep")
+    chosen = {None: None, "blur": GaussianBlur(5), "flip_swap": FlipSwap(), "tactile_blackout": TactileBlackout(),
+              "memory_blackout": MemoryBlackout()}[perturbation]
+    tick_by_tick = run_episode(estimator, episode, perturbation=chosen, ahead_ticks=1)
+    calls = []
+    encode_rgb = estimator.engine.encode_rgb
+    estimator.engine.encode_rgb = lambda frames: calls.append(len(frames)) or encode_rgb(frames)
+    batched = run_episode(estimator, episode, perturbation=chosen, ahead_ticks=16)
+    assert calls == [1, 16, 16, 8]  # tick 0 alone, then the coming ticks in batches: no frame encoded twice
+    np.testing.assert_allclose(batched.progress, tick_by_tick.progress, rtol=0, atol=1e-5)
+    assert [(e.tick, e.skill_index, e.outcome) for e in batched.events] == \
+        [(e.tick, e.skill_index, e.outcome) for e in tick_by_tick.events]
+    np.testing.assert_array_equal(batched.active, tick_by_tick.active)
+    np.testing.assert_array_equal(batched.memory_size, tick_by_tick.memory_size)
+    assert (batched.latency_ms > 0).all()
+    if perturbation is None:
+        assert len(tick_by_tick.events) > 0  # the memory took part
+    with pytest.raises(ConfigError, match="ahead_ticks"):
+        run_episode(estimator, episode, ahead_ticks=0)

@@ -320,3 +320,18 @@ def test_malformed_stamps_are_a_model_error_and_change_nothing(checkpoint) -> No
             rt.process(*_frames(rng), bad, now_s=1.0)
     after = rt.process(*_frames(rng), (40_000_000,) * 3, now_s=1.0)
     assert first.tick == 0 and after.tick == 1 and rt.status(1.0).counters.ticks == 2
+
+
+def test_frames_encoded_ahead_are_counted_and_give_the_same_progress(checkpoint) -> None:
+    ahead = InferenceRuntime.load(checkpoint, "lamp_replacement")
+    plain = InferenceRuntime.load(checkpoint, "lamp_replacement")
+    rng = np.random.default_rng(3)
+    for t in range(6):
+        frames = _frames(rng)
+        stamps = (t * 40_000_000,) * 3
+        assert ahead.encode_ahead("rgb", frames[0]) and ahead.encode_ahead("tactile_right", frames[2])
+        np.testing.assert_allclose(ahead.process(*frames, stamps).progress, plain.process(*frames, stamps).progress,
+                                   atol=1e-5)
+    counters = ahead.status(0.0).counters
+    assert counters.encoded_ahead == 12 and counters.encoded_ahead_used == 12
+    assert plain.status(0.0).counters.encoded_ahead_used == 0
