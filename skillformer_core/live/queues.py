@@ -23,6 +23,13 @@ __all__ = ["DropOldestQueue"]
 T = TypeVar("T")
 
 
+def _append(lane: collections.deque[Any], maxsize: int, item: Any) -> tuple[Any] | None:
+    """Append ``item`` to ``lane``, first evicting its oldest item when it holds ``maxsize``: ``(evicted,)``."""
+    evicted = (lane.popleft(),) if len(lane) >= maxsize else None
+    lane.append(item)
+    return evicted
+
+
 class DropOldestQueue(Generic[T]):
     """FIFO of at most ``maxsize`` items; ``put`` never blocks and evicts the oldest item when full.
 
@@ -75,14 +82,11 @@ class DropOldestQueue(Generic[T]):
     def put(self, item: T) -> T | None:
         """Append ``item``; return the evicted oldest item, if any."""
         with self._cond:
-            evicted = None
-            if len(self._items) >= self._maxsize:
-                evicted = self._items.popleft()
-                self._dropped += 1
-            self._items.append(item)
+            evicted = _append(self._items, self._maxsize, item)
+            self._dropped += evicted is not None
             self._put += 1
             self._cond.notify()
-            return evicted
+            return evicted[0] if evicted else None
 
     def put_side(self, item: Any) -> Any | None:
         """Append ``item`` to the side lane; return the evicted oldest side item, if any.
@@ -90,13 +94,10 @@ class DropOldestQueue(Generic[T]):
         if self._side_size == 0:
             raise ConfigError("this DropOldestQueue has no side lane (side_size=0)")
         with self._cond:
-            evicted = None
-            if len(self._side) >= self._side_size:
-                evicted = self._side.popleft()
-                self._side_dropped += 1
-            self._side.append(item)
+            evicted = _append(self._side, self._side_size, item)
+            self._side_dropped += evicted is not None
             self._cond.notify()
-            return evicted
+            return evicted[0] if evicted else None
 
     def get(self, timeout_s: float | None = None) -> T | None:
         """Oldest main item, waiting up to ``timeout_s``; ``None`` on timeout or once closed and empty."""
