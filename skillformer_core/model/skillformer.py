@@ -103,7 +103,8 @@ def state_token_transformer(encoder: nn.TransformerEncoder, query: Tensor, conte
 def _attend(layer: nn.TransformerEncoderLayer, queries: Tensor, keys: Tensor, values: Tensor) -> Tensor:
     """Multi-head attention of ``queries (B, n, d)`` over ``keys`` / ``values (B, m, d)`` (projected, not
     yet split), with ``layer``'s out-projection: ``(B, n, d)``. Plain matmul / softmax, so the ONNX
-    exporter translates it as it is."""
+    exporter translates it as it is. In training mode the attention weights get the layer's attention
+    dropout, as ``nn.MultiheadAttention`` gives them (in eval mode nothing is added to the graph)."""
     heads = layer.self_attn.num_heads
     d = queries.shape[-1]
 
@@ -111,8 +112,21 @@ def _attend(layer: nn.TransformerEncoderLayer, queries: Tensor, keys: Tensor, va
         return t.unflatten(-1, (heads, d // heads)).transpose(1, 2)
 
     scores = torch.matmul(split_heads(queries), split_heads(keys).transpose(-1, -2)) * (d // heads) ** -0.5
-    mixed = torch.matmul(torch.softmax(scores, dim=-1), split_heads(values))  # (B, heads, n, d / heads)
+    weights = torch.softmax(scores, dim=-1)
+    if layer.training and layer.self_attn.dropout > 0.0:
+        weights = F.dropout(weights, layer.self_attn.dropout, training=True)
+    mixed = torch.matmul(weights, split_heads(values))  # (B, heads, n, d / heads)
     return layer.self_attn.out_proj(mixed.transpose(1, 2).flatten(-2))
+
+
+def _per_query(context_rows: Tensor, batch: int) -> Tensor:
+    """``(Bc, M, d)`` context rows for ``batch`` query rows grouped by context (Bc divides batch: query
+    rows ``b * q .. b * q + q - 1`` read context ``b``); batch 1 is broadcast without a copy."""
+    if context_rows.shape[0] == batch:
+        return context_rows
+    if context_rows.shape[0] == 1:
+        return context_rows.expand(batch, -1, -1)
+    return context_rows.repeat_interleave(batch // context_rows.shape[0], dim=0)
 
 
 def skill_independent_transformer(encoder: nn.TransformerEncoder, query: Tensor, context: Tensor,
@@ -121,17 +135,23 @@ def skill_independent_transformer(encoder: nn.TransformerEncoder, query: Tensor,
     ``ModelConfig.context_attention = "skill_independent"``: the context tokens attend only to each other,
     the query and the state token to every token (:func:`context_attention_mask`).
 
-    The context's layers then do not depend on the query, so they are computed once for all B queries
-    (``context`` batch 1) and each query adds its two tokens' rows; in the last layer only the state
-    token's row, and the context's keys and values alone. Equal (to float rounding) to
-    ``encoder(tokens, mask=context_attention_mask(...))[:, -1]`` for pre-LN layers in eval mode.
+    The context's layers then do not depend on the query, so they are computed once per context for all
+    its queries and each query adds its two tokens' rows; in the last layer only the state token's row,
+    and the context's keys and values alone. Equal (to float rounding) to
+    ``encoder(tokens, mask=context_attention_mask(...))[:, -1]`` for pre-LN layers, in eval mode and, with
+    the layers' dropout (other draws than the whole sequence's), in training: a training step with
+    several queries per window computes each window's context once.
 
-    ``query (B, 1, d)``, ``context (1|B, M, d)``, ``state (1, 1, d)`` -> ``(B, d)``.
+    ``query (B, 1, d)``, ``context (Bc, M, d)`` with Bc = 1 (shared by all queries) or dividing B (the
+    queries grouped by context), ``state (1, 1, d)`` -> ``(B, d)``.
     """
     batch, d = query.shape[0], query.shape[-1]
+    if batch % context.shape[0]:
+        raise ModelError(f"skill_independent_transformer: context batch {context.shape[0]} does not divide the "
+                         f"{batch} queries")
     layers = list(encoder.layers)
     x = torch.cat([query, state.expand(batch, -1, -1)], dim=1)  # (B, 2, d): the per-query rows
-    c = context  # (1|B, M, d)
+    c = context  # (Bc, M, d)
     for index, layer in enumerate(layers):
         if not layer.norm_first or layer.self_attn.in_proj_weight is None:
             raise ModelError("skill_independent_transformer needs pre-LN layers with a packed in-projection")
@@ -139,19 +159,24 @@ def skill_independent_transformer(encoder: nn.TransformerEncoder, query: Tensor,
         last = index == len(layers) - 1
         q_x, k_x, v_x = F.linear(layer.norm1(x), weight, bias).split(d, dim=-1)  # (B, 2, d) each
         if last:  # the context's queries are not needed: project its keys and values only
-            k_c, v_c = F.linear(layer.norm1(c), weight[d:], bias[d:]).split(d, dim=-1)  # (1|B, M, d) each
+            k_c, v_c = F.linear(layer.norm1(c), weight[d:], bias[d:]).split(d, dim=-1)  # (Bc, M, d) each
         else:
-            q_c, k_c, v_c = F.linear(layer.norm1(c), weight, bias).split(d, dim=-1)  # (1|B, M, d) each
-        keys = torch.cat([k_x, k_c.expand(batch, -1, -1)], dim=1)  # (B, 2 + M, d)
-        values = torch.cat([v_x, v_c.expand(batch, -1, -1)], dim=1)
+            q_c, k_c, v_c = F.linear(layer.norm1(c), weight, bias).split(d, dim=-1)  # (Bc, M, d) each
+        keys = torch.cat([k_x, _per_query(k_c, batch)], dim=1)  # (B, 2 + M, d)
+        values = torch.cat([v_x, _per_query(v_c, batch)], dim=1)
         if last:  # only the state token's output is read
-            x = x[:, -1:] + _attend(layer, q_x[:, -1:], keys, values)  # (B, 1, d)
+            x = x[:, -1:] + layer.dropout1(_attend(layer, q_x[:, -1:], keys, values))  # (B, 1, d)
         else:
-            x = x + _attend(layer, q_x, keys, values)  # (B, 2, d)
-            c = c + _attend(layer, q_c, k_c, v_c)  # (1|B, M, d): the context among itself
-            c = c + layer.linear2(layer.activation(layer.linear1(layer.norm2(c))))
-        x = x + layer.linear2(layer.activation(layer.linear1(layer.norm2(x))))
+            x = x + layer.dropout1(_attend(layer, q_x, keys, values))  # (B, 2, d)
+            c = c + layer.dropout1(_attend(layer, q_c, k_c, v_c))  # (Bc, M, d): the context among itself
+            c = c + _feed_forward(layer, c)
+        x = x + _feed_forward(layer, x)
     return x[:, -1]
+
+
+def _feed_forward(layer: nn.TransformerEncoderLayer, x: Tensor) -> Tensor:
+    """A pre-LN layer's feed-forward block with its dropouts (identities in eval mode)."""
+    return layer.dropout2(layer.linear2(layer.dropout(layer.activation(layer.linear1(layer.norm2(x))))))
 
 
 def context_attention_mask(length: int, device: torch.device | None = None) -> Tensor:
@@ -544,8 +569,12 @@ class SkillFormer(VisuotactileBase):
         batch = query.shape[0]
         window_emb = self.window_embeddings()  # (N_win, d)
 
+        skill_independent = self.config.context_attention == "skill_independent"
+        # The context's batch: 1 (shared by all queries) or the queries'; with a skill-independent context
+        # also any divisor of it (queries grouped by window, as a training step with several per window).
+        allowed = (lambda n: batch % n == 0) if skill_independent else (lambda n: n in (1, batch))  # noqa: E731
         cur = self._window_features(current, slot_axis=False, what="current")  # (Bc, N_win, d)
-        if cur.shape[0] not in (1, batch):
+        if not allowed(cur.shape[0]):
             raise ModelError(f"current window batch {cur.shape[0]} must be 1 or match the {batch} skill queries")
         cur = cur + (window_emb + self.segment[0])  # (Bc, N_win, d)
         parts = [query, cur]  # context parts keep batch 1 when shared by all queries
@@ -557,7 +586,7 @@ class SkillFormer(VisuotactileBase):
             else:
                 mem_feat = self._window_features(memory, slot_axis=True, what="memory")  # (Bm, K, N_win, d)
             mem_batch, slots = mem_feat.shape[0], mem_feat.shape[1]
-            if mem_batch not in (1, batch):
+            if not allowed(mem_batch):
                 raise ModelError(f"memory batch {mem_batch} must be 1 or match the {batch} skill queries")
             if slots > self.num_slots:
                 raise ModelError(f"memory has {slots} slots but the model has embeddings for {self.num_slots}")
@@ -571,17 +600,17 @@ class SkillFormer(VisuotactileBase):
             mem = (mem_feat + slot_emb).reshape(mem_batch, slots * self.num_window_tokens, -1)  # (Bm, K*N_win, d)
             parts.append(mem)
 
-        skill_independent = self.config.context_attention == "skill_independent"
-        if self.training or not self.state_token_inference:
-            tokens = torch.cat([p.expand(batch, -1, -1) for p in parts] + [self.state_token.expand(batch, -1, -1)],
+        if skill_independent and (self.training or self.state_token_inference):
+            # The context's layers once per window (training too: each window once for all its queries).
+            context_batch = max(p.shape[0] for p in parts[1:])
+            context = torch.cat([_per_query(p, context_batch) for p in parts[1:]], dim=1)  # (Bc, M, d)
+            hidden = skill_independent_transformer(self.transformer, query, context, self.state_token)  # (B, d)
+        elif self.training or not self.state_token_inference:
+            tokens = torch.cat([_per_query(p, batch) for p in parts] + [self.state_token.expand(batch, -1, -1)],
                                dim=1)  # (B, L, d)
             # "full": bidirectional, no mask (the paper); "skill_independent": the context ignores q and z_out.
             mask = context_attention_mask(tokens.shape[1], tokens.device) if skill_independent else None
             hidden = self.transformer(tokens, mask=mask)[:, -1]  # (B, d)
-        elif skill_independent:
-            context_batch = max(p.shape[0] for p in parts[1:])
-            context = torch.cat([p.expand(context_batch, -1, -1) for p in parts[1:]], dim=1)  # (1|B, M, d)
-            hidden = skill_independent_transformer(self.transformer, query, context, self.state_token)  # (B, d)
         else:
             context_batch = max(p.shape[0] for p in parts[1:])
             context = torch.cat([p.expand(context_batch, -1, -1) for p in parts[1:]]

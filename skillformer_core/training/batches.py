@@ -198,7 +198,8 @@ class SkillFormerStep(nn.Module):
     """Encode a :class:`WindowBatch` and fuse: ``forward(batch, skill_embeddings (B, E)) -> (B,)``.
 
     With ``skill_embeddings (B, q, E)`` every sample's windows are fused with each of its q queries
-    (the encoders still run once per distinct frame) and the result is ``(B, q)``.
+    (the encoders still run once per distinct frame; with ``context_attention = "skill_independent"``
+    the window's transformer layers too) and the result is ``(B, q)``.
     """
 
     def __init__(self, model: nn.Module, capacity: int, memory_grad: bool,
@@ -267,10 +268,15 @@ class SkillFormerStep(nn.Module):
                 memory = self._tagged(memory, batch.memory_event)
         if skill_embeddings.ndim == 3:  # (B, q, E): several queries of every sample
             batch_size, queries = skill_embeddings.shape[:2]
+            flat_queries = skill_embeddings.reshape(batch_size * queries, -1)
+            if getattr(self.model.config, "context_attention", "full") == "skill_independent":
+                # The context does not see the query: each window's layers once for its q queries.
+                flat = self.model.fuse(WindowTokens(current_rgb, left, right), memory, flat_queries)
+                return flat.view(batch_size, queries)
             current = WindowTokens(_repeat(current_rgb, queries), _repeat(left, queries), _repeat(right, queries))
             if memory is not None:
                 memory = WindowTokens(_repeat(memory.rgb, queries), _repeat(memory.tactile_left, queries),
                                       _repeat(memory.tactile_right, queries))
-            flat = self.model.fuse(current, memory, skill_embeddings.reshape(batch_size * queries, -1))
+            flat = self.model.fuse(current, memory, flat_queries)
             return flat.view(batch_size, queries)
         return self.model.fuse(WindowTokens(current_rgb, left, right), memory, skill_embeddings)

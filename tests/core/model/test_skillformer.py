@@ -344,7 +344,8 @@ def test_state_token_inference_equals_the_whole_sequence(changes: dict, shared: 
         whole = model.fuse(current, memory, skills)
     assert whole.std() > 1e-3
     torch.testing.assert_close(fast, whole, rtol=0, atol=2e-6)
-    # Training runs the whole sequence (dropout), whatever the flag says.
+    # Training runs with dropout (the whole sequence, or a skill-independent context's own layers),
+    # whatever the flag says.
     model.state_token_inference = True
     model.train()
     assert model.fuse(current, memory, skills).requires_grad
@@ -384,6 +385,42 @@ def test_skill_independent_transformer_matches_the_masked_stack() -> None:
                                    rtol=0, atol=2e-6)
         # Without the mask the context reads the query: another result.
         assert (stack(tokens)[:, -1] - expected).abs().max() > 1e-3
+
+
+def test_skill_independent_transformer_groups_queries_by_context_and_trains_with_dropout() -> None:
+    """Contexts (Bc, M, d) for Bc groups of queries equal the masked stack over the repeated contexts, in
+    training mode too (values and gradients, dropout 0); with dropout the layers' dropout is applied."""
+    from skillformer_core.model.skillformer import context_attention_mask, skill_independent_transformer
+
+    torch.manual_seed(1)
+    layer = torch.nn.TransformerEncoderLayer(48, 4, 96, dropout=0.0, activation="gelu", batch_first=True,
+                                             norm_first=True)
+    stack = torch.nn.TransformerEncoder(layer, num_layers=3, enable_nested_tensor=False).train()
+    query, state = torch.randn(6, 1, 48), torch.randn(1, 1, 48)
+    context = torch.randn(2, 20, 48, requires_grad=True)  # 2 windows, 3 queries each
+    grouped = skill_independent_transformer(stack, query, context, state)
+    grad_grouped = torch.autograd.grad(grouped.square().sum(), context)[0]
+    tokens = torch.cat([query, context.repeat_interleave(3, dim=0), state.expand(6, -1, -1)], dim=1)
+    whole = stack(tokens, mask=context_attention_mask(22))[:, -1]
+    grad_whole = torch.autograd.grad(whole.square().sum(), context)[0]
+    torch.testing.assert_close(grouped, whole, rtol=0, atol=2e-6)
+    torch.testing.assert_close(grad_grouped, grad_whole, rtol=0, atol=2e-5)
+    with pytest.raises(ModelError, match="does not divide"):
+        skill_independent_transformer(stack, query[:5], context, state)
+
+    dropped = torch.nn.TransformerEncoder(torch.nn.TransformerEncoderLayer(
+        48, 4, 96, dropout=0.3, activation="gelu", batch_first=True, norm_first=True), 2, enable_nested_tensor=False)
+    dropped.load_state_dict(stack.state_dict(), strict=False)
+    with torch.no_grad():
+        torch.manual_seed(5)
+        first = skill_independent_transformer(dropped.train(), query, context, state)
+        torch.manual_seed(5)
+        again = skill_independent_transformer(dropped, query, context, state)
+        torch.manual_seed(6)
+        other = skill_independent_transformer(dropped, query, context, state)
+        plain = skill_independent_transformer(dropped.eval(), query, context, state)
+    torch.testing.assert_close(first, again, rtol=0, atol=0)
+    assert (first - other).abs().max() > 1e-3 and (first - plain).abs().max() > 1e-3
 
 
 def test_skill_independent_context_does_not_read_the_query() -> None:

@@ -85,10 +85,10 @@ def test_batch_windows_memory_and_targets(episodes, lamp) -> None:
     assert batch.rgb.size == len(distinct) < batch.rgb_index.numel()
 
 
-def _tiny_setup(episodes, capacity: int, events: list[list[int]]):
+def _tiny_setup(episodes, capacity: int, events: list[list[int]], **model_changes):
     """A seeded tiny eval-mode model, its batcher with ``capacity`` slots, and the memory schedules of ``events``."""
     torch.manual_seed(0)
-    config = ModelConfig.from_dict(tiny_model_dict(dropout=0.0))
+    config = ModelConfig.from_dict(tiny_model_dict(dropout=0.0, **model_changes))
     model = build_model(config).eval()
     batcher = WindowBatcher(episodes, config, capacity, torch.device("cpu"), needs_background=False)
     schedules = [memory_schedule(ev, ep.num_ticks, capacity) for ev, ep in zip(events, episodes)]
@@ -174,10 +174,12 @@ def test_faf_backgrounds_are_each_sensors_first_frame(episodes, lamp) -> None:
 
 
 
-def test_several_queries_step_equals_one_query_at_a_time(episodes, lamp) -> None:
-    """``skill_embeddings (B, q, E)``: each sample's windows fused with each of its queries, as q separate calls."""
+@pytest.mark.parametrize("attention", ["full", "skill_independent"])
+def test_several_queries_step_equals_one_query_at_a_time(episodes, lamp, attention) -> None:
+    """``skill_embeddings (B, q, E)``: each sample's windows fused with each of its queries, as q separate calls
+    (a skill-independent context computed once per window for its q queries, in training mode too)."""
     capacity = 1
-    model, batcher, schedules = _tiny_setup(episodes, capacity, [[5], [8], [3]])
+    model, batcher, schedules = _tiny_setup(episodes, capacity, [[5], [8], [3]], context_attention=attention)
     sampler = TickSampler([np.asarray(ep.active) for ep in episodes], lamp.num_skills, 0.8)
     samples = sampler.with_queries(sampler.sample(6, np.random.default_rng(4)), 3, np.random.default_rng(5))
     table = random_embeddings(lamp).embeddings  # (S, E)
@@ -186,8 +188,12 @@ def test_several_queries_step_equals_one_query_at_a_time(episodes, lamp) -> None
     with torch.no_grad():
         several = step(batch, table[batch.queries])  # (B, 3)
         one_by_one = torch.stack([step(batch, table[batch.queries[:, j]]) for j in range(3)], dim=1)
+        model.train()  # dropout 0: training's path gives the same numbers
+        trained = step(batch, table[batch.queries])
+        model.eval()
     assert several.shape == (6, 3)
     torch.testing.assert_close(several, one_by_one, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(trained, several, rtol=1e-5, atol=1e-5)
     expected = [[episodes[e].targets[t, k] for k in ks] for e, t, ks in zip(samples.episode, samples.tick,
                                                                             samples.queries)]
     np.testing.assert_array_equal(batch.query_targets.numpy(), np.asarray(expected, dtype=np.float32))
