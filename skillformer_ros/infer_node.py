@@ -242,12 +242,12 @@ class _InferShell:
             return
         assert self._sync is not None
         # A backward stamp jump restarts the synchronizer here and the episode in the runtime.
-        stamp_ns = stamp_to_ns(msg.header.stamp)
-        sets = self._sync.add_message(stream, stamp_ns, receipt_ns, msg)
+        sets = self._sync.add_message(stream, stamp_to_ns(msg.header.stamp), receipt_ns, msg)
         self.runtime.record(STREAMS[stream], now, self._sync.gap_stamps()[stream])
         self._enqueue_sets(sets, now)
         if self._encode_ahead and not any(member is msg for synced in sets for member in synced.payloads):
-            self._queue.put_side((stream, stamp_ns, msg))  # waits in the synchronizer: encode it meanwhile
+            # It waits in the synchronizer: encode it meanwhile (stamped as the sets' members are).
+            self._queue.put_side((stream, self._sync.last_stamps()[stream], msg))
         stamps = self._sync.stamps[stream]
         if not self._stamp_logged[stream] and (stamps.fallback or stamps.broken):
             self._stamp_logged[stream] = True
@@ -307,10 +307,10 @@ class _InferShell:
         size = est.rgb_size if stream == 0 else est.tactile_size
         return image_msg_to_rgb(msg, size=size, where=f"{self._topics[stream]}", passthrough=self._passthrough[stream])
 
-    def _encode_member(self, stream: int, stamp_ns: int, msg: Any) -> None:
+    def _encode_member(self, stream: int, stamp_ns: int | None, msg: Any) -> None:
         """Encode a frame that waits in the synchronizer (a frame of a set already estimated is skipped).
         A frame that fails here is left for its set, which reports it (or never uses it)."""
-        if stamp_ns <= self._used_stamps[stream]:
+        if stamp_ns is None or stamp_ns <= self._used_stamps[stream]:
             return
         try:
             frame = self._frame(stream, msg)
